@@ -1,0 +1,797 @@
+//! Nonlinear MPC by continuation/GMRES (C/GMRES), paper section III.C-E.
+//!
+//! # Problem
+//! State `x = [w; B]` (rates, body field). Inputs per horizon step
+//! `u = [m_x, v]` with the dummy input `v` and equality constraint
+//! `C = m_x^2 + v^2 - m_max^2 = 0` (multiplier `rho`), so `|m_x| <= m_max`
+//! is built into the optimality conditions. Cost (eq. 15):
+//!
+//! `J = 1/2 |w(t+T)|^2 + int_t^{t+T} 1/2 (Qx wx^2 + Qy wy^2 + Qz wz^2)
+//!      + 1/2 R1 m_x^2 - R2 v  dtau`.
+//!
+//! **R1 choice.** Eq. 15/19 have unbalanced braces. We read eq. 19,
+//! `1/2{Q1 wx^2 + Q2 wy^2 + Q3 wz^2) + R1 m_x^2}`, as the `1/2` covering the
+//! whole quadratic form, i.e. `1/2 R1 m_x^2`, the usual LQ convention
+//! (gradient `R1 m_x`). The linear `-R2 v` term keeps `v > 0` (eq. 16 text).
+//!
+//! Hamiltonian (eq. 19) `H = L + lambda^T f + rho C`; optimality residual
+//! (eq. 18) `F_i = [dH/dm_x, dH/dv, C]` at step `i` with `lambda_{i+1}`, so
+//! `U` has `3N` unknowns `[m_x_i, v_i, rho_i]`.
+//!
+//! Discretisation: `dtau = T(t)/N`, `T(t) = Tf (1 - exp(-alpha t))`,
+//! forward Euler `x_{i+1} = x_i + f(x_i,u_i) dtau`, backward Euler costate
+//! `lambda_N = [w_N; 0]`, `lambda_i = lambda_{i+1} + H_x(x_i,u_i,lambda_{i+1}) dtau`.
+//! With this pairing `dtau * F_i` is the exact gradient of the discretised
+//! augmented cost (see [`Mpc::cost`]) w.r.t. `(u_i, rho_i)`.
+//!
+//! [`FieldModel::Hold`] keeps `B` constant over the horizon (paper);
+//! [`FieldModel::Predict`] propagates `B' = -w x B` (costate is 6-dim).
+
+use crate::linalg::{axpy, cross, dot, norm};
+use crate::{sanitize_dipole, Controller, Measurement, MeasurementLimits, Output};
+
+/// Stored unknowns: one `[m_x, v, rho]` triple per horizon step.
+pub type UVec<const N: usize> = [[f64; 3]; N];
+
+/// The paper's defaults: `N = 10` horizon steps, `k_max = 5` GMRES iterations.
+pub type PaperMpc = Mpc<10, 5>;
+
+/// How the body field evolves inside the prediction horizon.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum FieldModel {
+    /// `B` held at the last measurement (as in the paper's Hamiltonian).
+    #[default]
+    Hold,
+    /// `B` propagated with `B' = -w x B` (inertially fixed field).
+    Predict,
+}
+
+/// Tuning of [`Mpc`]. Paper values where given; the rest is documented.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MpcSettings {
+    /// Horizon steps; informational, overwritten with the const generic `N`.
+    pub n: usize,
+    /// GMRES iterations; informational, overwritten with the const generic `K`.
+    pub k_max: usize,
+    /// Final horizon length `Tf`, s.
+    pub tf_s: f64,
+    /// Horizon growth rate `alpha` in `T = Tf (1 - exp(-alpha t))`, 1/s.
+    pub alpha: f64,
+    /// Continuation stabilisation `zeta` in `F' = -zeta F`, 1/s.
+    pub zeta: f64,
+    /// Forward-difference step `h` of eq. 23, s (and U-direction scale).
+    pub h: f64,
+    /// Nominal control period, s (used when no previous sample exists).
+    pub dt_s: f64,
+    /// Input weight `R1` (paper Table 3).
+    pub r1: f64,
+    /// Dummy input weight `R2` (paper Table 3).
+    pub r2: f64,
+    /// `[Qx, Qy, Qz]` for condition 1 (`|w_x|` above threshold).
+    pub q1: [f64; 3],
+    /// `[Qx, Qy, Qz]` for condition 2 (`|w_x|` below threshold).
+    pub q2: [f64; 3],
+    /// `|w_x|` threshold between the conditions, rad/s (paper: 0.1 deg/s).
+    pub switch_threshold_rad_s: f64,
+    /// Condition 2 -> 1 only once `|w_x| > threshold + hysteresis`, rad/s.
+    pub hysteresis_rad_s: f64,
+    /// Field model over the horizon.
+    pub field_model: FieldModel,
+    /// Dipole saturation, A m^2 (paper Table 5).
+    pub m_max: f64,
+    /// Principal inertia `[Jx, Jy, Jz]`, kg m^2 (paper Table 4).
+    pub inertia: [f64; 3],
+    /// `||F||` above this (before an update) triggers a recovery.
+    pub f_norm_bound: f64,
+    /// `|m_x|, |v|` above `u_bound_factor * m_max` trigger a recovery.
+    pub u_bound_factor: f64,
+    /// `|rho|` above this triggers a recovery.
+    pub rho_bound: f64,
+    /// Per-step projection sweeps at the start of a recovery.
+    pub recovery_sweeps: usize,
+    /// Newton iterations of a recovery.
+    pub recovery_newton_iters: usize,
+    /// GMRES(K) restarts per Newton iteration.
+    pub recovery_gmres_restarts: usize,
+    /// Sample gaps longer than this re-solve instead of integrating, s.
+    pub max_gap_s: f64,
+    /// Measurement screening limits.
+    pub limits: MeasurementLimits,
+}
+
+/// 0.1 deg/s in rad/s (paper Table 1 threshold).
+pub const DEG_0_1_RAD_S: f64 = 0.1 * core::f64::consts::PI / 180.0;
+
+impl Default for MpcSettings {
+    fn default() -> Self {
+        let q_x = libm::pow(10.0, 3.5);
+        Self {
+            n: 10,
+            k_max: 5,
+            // Tf = 10 s covers ~ a quarter of the y/z nutation period at the
+            // initial tumble (the x-rate drains through w_y w_z coupling,
+            // which needs a look-ahead of several seconds), while 10 Euler
+            // steps of 1 s stay accurate for |w| up to ~0.5 rad/s.
+            tf_s: 10.0,
+            // Horizon reaches 99 % of Tf after ~9 s: fast, but slow enough
+            // for the continuation to track the growing problem.
+            alpha: 0.5,
+            // zeta * dt = 1: one-step (dead-beat) decay of F with the Euler
+            // update U += U' dt; larger would overshoot.
+            zeta: 10.0,
+            // Balances truncation (U ~ 10) and round-off (F ~ 1) errors.
+            h: 1.0e-6,
+            dt_s: 0.1,
+            r1: 1.0e-2,
+            r2: 1.0e-5,
+            q1: [q_x, 1.0e-2, 1.0e-2],
+            q2: [q_x, 10.0, 10.0],
+            switch_threshold_rad_s: DEG_0_1_RAD_S,
+            // Rate noise/nutation of ~0.01 deg/s would otherwise toggle the
+            // weights every sample near the threshold.
+            hysteresis_rad_s: 0.01 * core::f64::consts::PI / 180.0,
+            field_model: FieldModel::Hold,
+            m_max: 10.0,
+            inertia: [0.004_587_0, 0.031_420, 0.031_249],
+            // The paper reports ||F|| < 1.5 in normal operation.
+            f_norm_bound: 10.0,
+            u_bound_factor: 1.5,
+            rho_bound: 1.0e6,
+            recovery_sweeps: 3,
+            recovery_newton_iters: 6,
+            recovery_gmres_restarts: 4,
+            max_gap_s: 1.0,
+            limits: MeasurementLimits::default(),
+        }
+    }
+}
+
+/// Snapshot of everything `F` depends on besides `U`, `x`, `t`.
+#[derive(Clone, Copy, Debug)]
+struct Problem {
+    j: [f64; 3],
+    a: [f64; 3],
+    q: [f64; 3],
+    r1: f64,
+    r2: f64,
+    m_max: f64,
+    predict: bool,
+    tf: f64,
+    alpha: f64,
+}
+
+impl Problem {
+    fn new(s: &MpcSettings, q: [f64; 3]) -> Self {
+        let j = s.inertia;
+        Self {
+            j,
+            a: [
+                (j[1] - j[2]) / j[0],
+                (j[2] - j[0]) / j[1],
+                (j[0] - j[1]) / j[2],
+            ],
+            q,
+            r1: s.r1,
+            r2: s.r2,
+            m_max: s.m_max,
+            predict: s.field_model == FieldModel::Predict,
+            tf: s.tf_s,
+            alpha: s.alpha,
+        }
+    }
+
+    fn horizon(&self, t: f64) -> f64 {
+        self.tf * (1.0 - libm::exp(-self.alpha * t.max(0.0)))
+    }
+
+    /// Model `x' = f(x, u)`: Euler eq. (4) plus the field model.
+    fn f(&self, x: &[f64; 6], u: &[f64; 3]) -> [f64; 6] {
+        let (w, b, mx) = ([x[0], x[1], x[2]], [x[3], x[4], x[5]], u[0]);
+        let a = &self.a;
+        let mut d = [
+            a[0] * w[1] * w[2],
+            a[1] * w[2] * w[0] - b[2] * mx / self.j[1],
+            a[2] * w[0] * w[1] + b[1] * mx / self.j[2],
+            0.0,
+            0.0,
+            0.0,
+        ];
+        if self.predict {
+            let bd = cross(&b, &w); // -w x B
+            d[3..].copy_from_slice(&bd);
+        }
+        d
+    }
+
+    /// `dH/dx` for the costate recursion.
+    fn hx(&self, x: &[f64; 6], u: &[f64; 3], l: &[f64; 6]) -> [f64; 6] {
+        let (w, mx) = ([x[0], x[1], x[2]], u[0]);
+        let (a, q) = (&self.a, &self.q);
+        let mut g = [
+            q[0] * w[0] + l[1] * a[1] * w[2] + l[2] * a[2] * w[1],
+            q[1] * w[1] + l[0] * a[0] * w[2] + l[2] * a[2] * w[0],
+            q[2] * w[2] + l[0] * a[0] * w[1] + l[1] * a[1] * w[0],
+            0.0,
+            0.0,
+            0.0,
+        ];
+        if self.predict {
+            let b = [x[3], x[4], x[5]];
+            let lb = [l[3], l[4], l[5]];
+            // d/dw of lb.(B x w) = lb x B ; d/dB = w x lb.
+            let gw = cross(&lb, &b);
+            let gb = cross(&w, &lb);
+            for k in 0..3 {
+                g[k] += gw[k];
+                g[3 + k] = gb[k];
+            }
+            g[4] += l[2] * mx / self.j[2];
+            g[5] -= l[1] * mx / self.j[1];
+        }
+        g
+    }
+
+    /// The `m_x`-independent part of `dH/dm_x`: `-l_y B_z/Jy + l_z B_y/Jz`.
+    fn gain(&self, x: &[f64; 6], l: &[f64; 6]) -> f64 {
+        -l[1] * x[5] / self.j[1] + l[2] * x[4] / self.j[2]
+    }
+
+    /// `[dH/dm_x, dH/dv, C]` at one step.
+    fn hu_c(&self, x: &[f64; 6], u: &[f64; 3], l: &[f64; 6]) -> [f64; 3] {
+        let (mx, v, rho) = (u[0], u[1], u[2]);
+        [
+            self.r1 * mx + 2.0 * rho * mx + self.gain(x, l),
+            -self.r2 + 2.0 * rho * v,
+            mx * mx + v * v - self.m_max * self.m_max,
+        ]
+    }
+
+    /// Forward Euler state prediction; returns `x_N`.
+    fn forward<const N: usize>(
+        &self,
+        u: &UVec<N>,
+        x0: &[f64; 6],
+        dtau: f64,
+        xs: &mut [[f64; 6]; N],
+    ) -> [f64; 6] {
+        let mut x = *x0;
+        for i in 0..N {
+            xs[i] = x;
+            let d = self.f(&x, &u[i]);
+            for k in 0..6 {
+                x[k] += d[k] * dtau;
+            }
+        }
+        x
+    }
+
+    fn terminal_costate(x_n: &[f64; 6]) -> [f64; 6] {
+        [x_n[0], x_n[1], x_n[2], 0.0, 0.0, 0.0]
+    }
+
+    /// Optimality residual F (eq. 18).
+    fn residual<const N: usize>(&self, u: &UVec<N>, x0: &[f64; 6], t: f64, out: &mut UVec<N>) {
+        let dtau = self.horizon(t) / N as f64;
+        let mut xs = [[0.0; 6]; N];
+        let xn = self.forward(u, x0, dtau, &mut xs);
+        let mut l = Self::terminal_costate(&xn);
+        for i in (0..N).rev() {
+            out[i] = self.hu_c(&xs[i], &u[i], &l);
+            let g = self.hx(&xs[i], &u[i], &l);
+            for k in 0..6 {
+                l[k] += g[k] * dtau;
+            }
+        }
+    }
+
+    /// Discretised augmented cost `phi(x_N) + sum (L_i + rho_i C_i) dtau`.
+    fn cost<const N: usize>(&self, u: &UVec<N>, x0: &[f64; 6], t: f64) -> f64 {
+        let dtau = self.horizon(t) / N as f64;
+        let mut xs = [[0.0; 6]; N];
+        let xn = self.forward(u, x0, dtau, &mut xs);
+        let mut j = 0.5 * (xn[0] * xn[0] + xn[1] * xn[1] + xn[2] * xn[2]);
+        for i in 0..N {
+            let (x, ui) = (&xs[i], &u[i]);
+            let l = 0.5
+                * (self.q[0] * x[0] * x[0] + self.q[1] * x[1] * x[1] + self.q[2] * x[2] * x[2])
+                + 0.5 * self.r1 * ui[0] * ui[0]
+                - self.r2 * ui[1]
+                + ui[2] * (ui[0] * ui[0] + ui[1] * ui[1] - self.m_max * self.m_max);
+            j += l * dtau;
+        }
+        j
+    }
+
+    /// Exact per-step solve of `F_i = 0` for a given gain `g`, `v > 0`.
+    ///
+    /// With `m_x = m_max sin(th)`, `v = m_max cos(th)` the constraint holds
+    /// identically, `rho = R2/(2v)` zeroes `dH/dv`, and `dH/dm_x` becomes
+    /// `m_max sin(th)(R1 + R2/v) + g`, strictly increasing on
+    /// `(-pi/2, pi/2)`, so bisection (fixed 64 steps) always converges.
+    fn solve_step(&self, g: f64) -> [f64; 3] {
+        let (mm, r1, r2) = (self.m_max, self.r1, self.r2);
+        if !g.is_finite() {
+            return [0.0, mm, r2 / (2.0 * mm)];
+        }
+        let half_pi = core::f64::consts::FRAC_PI_2;
+        let (mut lo, mut hi) = (-half_pi, half_pi);
+        for _ in 0..64 {
+            let th = 0.5 * (lo + hi);
+            let v = mm * libm::cos(th);
+            if v <= 0.0 {
+                break;
+            }
+            let phi = mm * libm::sin(th) * (r1 + r2 / v) + g;
+            if phi > 0.0 {
+                hi = th;
+            } else {
+                lo = th;
+            }
+        }
+        let th = 0.5 * (lo + hi);
+        let v = (mm * libm::cos(th)).max(f64::MIN_POSITIVE);
+        [mm * libm::sin(th), v, r2 / (2.0 * v)]
+    }
+
+    /// Gauss-Seidel sweep: solve each step exactly with the costate frozen.
+    /// At `T = 0` (all steps share `lambda = w`) this is the exact solution.
+    fn project_steps<const N: usize>(&self, u: &mut UVec<N>, x0: &[f64; 6], t: f64) {
+        let dtau = self.horizon(t) / N as f64;
+        let mut xs = [[0.0; 6]; N];
+        let xn = self.forward(u, x0, dtau, &mut xs);
+        let mut l = Self::terminal_costate(&xn);
+        for i in (0..N).rev() {
+            u[i] = self.solve_step(self.gain(&xs[i], &l));
+            let g = self.hx(&xs[i], &u[i], &l);
+            for k in 0..6 {
+                l[k] += g[k] * dtau;
+            }
+        }
+    }
+}
+
+/// Unrestarted GMRES with `iters <= K` Arnoldi steps (modified
+/// Gram-Schmidt, Givens rotations). `x` holds the initial guess on entry and
+/// the solution on exit. Returns (iterations, final residual estimate).
+fn gmres<const N: usize, const K: usize>(
+    mut apply: impl FnMut(&UVec<N>, &mut UVec<N>),
+    b: &UVec<N>,
+    x: &mut UVec<N>,
+    basis: &mut [UVec<N>; K],
+    iters: usize,
+) -> (usize, f64) {
+    let iters = iters.min(K);
+    let mut r = [[0.0; 3]; N];
+    apply(x, &mut r);
+    for (ri, bi) in r.as_flattened_mut().iter_mut().zip(b.as_flattened()) {
+        *ri = bi - *ri;
+    }
+    let beta = norm(r.as_flattened());
+    if !(beta.is_finite() && beta > 0.0) || iters == 0 {
+        return (0, beta);
+    }
+    let mut rmat = [[0.0; K]; K]; // rmat[col][row], upper triangular
+    let mut cs = [0.0; K];
+    let mut sn = [0.0; K];
+    let mut g = [0.0; K];
+    g[0] = beta;
+    for (bi, ri) in basis[0].as_flattened_mut().iter_mut().zip(r.as_flattened()) {
+        *bi = ri / beta;
+    }
+    let mut res = beta;
+    let mut done = 0;
+    let mut w = [[0.0; 3]; N];
+    for j in 0..iters {
+        apply(&basis[j], &mut w);
+        let mut h = [0.0; K];
+        for i in 0..=j {
+            h[i] = dot(w.as_flattened(), basis[i].as_flattened());
+            axpy(w.as_flattened_mut(), -h[i], basis[i].as_flattened());
+        }
+        let hn = norm(w.as_flattened());
+        if !hn.is_finite() || !h.iter().all(|v| v.is_finite()) {
+            break;
+        }
+        for i in 0..j {
+            let t = cs[i] * h[i] + sn[i] * h[i + 1];
+            h[i + 1] = -sn[i] * h[i] + cs[i] * h[i + 1];
+            h[i] = t;
+        }
+        let d = libm::hypot(h[j], hn);
+        if d == 0.0 {
+            break;
+        }
+        cs[j] = h[j] / d;
+        sn[j] = hn / d;
+        h[j] = d;
+        let gj = g[j];
+        g[j] = cs[j] * gj;
+        let gn = -sn[j] * gj;
+        if j + 1 < K {
+            g[j + 1] = gn;
+        }
+        res = gn.abs();
+        rmat[j] = h;
+        done = j + 1;
+        // Lucky breakdown: the Krylov space is invariant, solution exact.
+        if hn <= 1e-14 * beta {
+            break;
+        }
+        if j + 1 < iters {
+            let inv = 1.0 / hn;
+            for (bi, wi) in basis[j + 1]
+                .as_flattened_mut()
+                .iter_mut()
+                .zip(w.as_flattened())
+            {
+                *bi = wi * inv;
+            }
+        }
+    }
+    // Back substitution R y = g.
+    let mut y = [0.0; K];
+    for i in (0..done).rev() {
+        let mut s = g[i];
+        for k in i + 1..done {
+            s -= rmat[k][i] * y[k];
+        }
+        y[i] = if rmat[i][i] != 0.0 { s / rmat[i][i] } else { 0.0 };
+    }
+    for i in 0..done {
+        axpy(x.as_flattened_mut(), y[i], basis[i].as_flattened());
+    }
+    (done, res)
+}
+
+/// C/GMRES detumbling MPC with `N` horizon steps and `K` GMRES iterations.
+#[derive(Clone, Debug)]
+pub struct Mpc<const N: usize, const K: usize> {
+    settings: MpcSettings,
+    u: UVec<N>,
+    udot: UVec<N>,
+    basis: [UVec<N>; K],
+    initialized: bool,
+    t0: f64,
+    t_last: f64,
+    phase: u8,
+    f_norm: f64,
+    recoveries: u32,
+}
+
+impl<const N: usize, const K: usize> Mpc<N, K> {
+    /// New controller; `settings.n`/`k_max` are overwritten with `N`/`K`.
+    pub fn new(mut settings: MpcSettings) -> Self {
+        settings.n = N;
+        settings.k_max = K;
+        Self {
+            settings,
+            u: [[0.0, settings.m_max, 0.0]; N],
+            udot: [[0.0; 3]; N],
+            basis: [[[0.0; 3]; N]; K],
+            initialized: false,
+            t0: 0.0,
+            t_last: 0.0,
+            phase: 1,
+            f_norm: 0.0,
+            recoveries: 0,
+        }
+    }
+
+    /// Current settings.
+    pub fn settings(&self) -> &MpcSettings {
+        &self.settings
+    }
+
+    /// Current solution `U` (`[m_x, v, rho]` per step).
+    pub fn u(&self) -> &UVec<N> {
+        &self.u
+    }
+
+    /// Overwrite `U` (tests, warm starts). `U'` is zeroed.
+    pub fn set_u(&mut self, u: &UVec<N>) {
+        self.u = *u;
+        self.udot = [[0.0; 3]; N];
+    }
+
+    /// `||F||` reported by the latest update.
+    pub fn f_norm(&self) -> f64 {
+        self.f_norm
+    }
+
+    /// Number of recoveries (re-solves of `F = 0`) since construction/reset.
+    pub fn recovery_count(&self) -> u32 {
+        self.recoveries
+    }
+
+    /// Current weight condition (1 or 2).
+    pub fn phase(&self) -> u8 {
+        self.phase
+    }
+
+    /// Force the weight condition (tests, ground commands).
+    pub fn set_phase(&mut self, phase: u8) {
+        self.phase = if phase == 2 { 2 } else { 1 };
+    }
+
+    /// Weights `[Qx, Qy, Qz]` of the current condition.
+    pub fn q(&self) -> [f64; 3] {
+        if self.phase == 2 {
+            self.settings.q2
+        } else {
+            self.settings.q1
+        }
+    }
+
+    /// Horizon length `T(t)` for `t` seconds since start.
+    pub fn horizon_s(&self, t: f64) -> f64 {
+        self.problem().horizon(t)
+    }
+
+    fn problem(&self) -> Problem {
+        Problem::new(&self.settings, self.q())
+    }
+
+    fn state(w: &[f64; 3], b: &[f64; 3]) -> [f64; 6] {
+        [w[0], w[1], w[2], b[0], b[1], b[2]]
+    }
+
+    /// Optimality residual `F(U, x, t)` (eq. 18) into `out`, current weights.
+    pub fn residual(&self, u: &UVec<N>, w: &[f64; 3], b: &[f64; 3], t: f64, out: &mut UVec<N>) {
+        self.problem().residual(u, &Self::state(w, b), t, out);
+    }
+
+    /// `||F(U, x, t)||` for the given `U`.
+    pub fn residual_norm(&self, u: &UVec<N>, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
+        let mut f = [[0.0; 3]; N];
+        self.residual(u, w, b, t, &mut f);
+        norm(f.as_flattened())
+    }
+
+    /// Discretised augmented cost; its gradient w.r.t. `U` is `dtau * F`.
+    pub fn cost(&self, u: &UVec<N>, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
+        self.problem().cost(u, &Self::state(w, b), t)
+    }
+
+    /// One continuation step (eq. 20-23) at state `(w, b)` and horizon time
+    /// `t`, then `U += U' dt`. With `frozen` the state and time are treated
+    /// as constant (drops the `F_x x'` and `F_t` terms), for analysis.
+    /// Returns `(||F|| before the step, GMRES iterations)`.
+    pub fn continuation_step(
+        &mut self,
+        w: &[f64; 3],
+        b: &[f64; 3],
+        t: f64,
+        dt: f64,
+        frozen: bool,
+    ) -> (f64, usize) {
+        let p = self.problem();
+        let s = &self.settings;
+        let (h, zeta) = (s.h, s.zeta);
+        let x = Self::state(w, b);
+        let mut f0 = [[0.0; 3]; N];
+        p.residual(&self.u, &x, t, &mut f0);
+        let fnorm = norm(f0.as_flattened());
+        let (x1, t1, fxt) = if frozen {
+            (x, t, f0)
+        } else {
+            let xd = p.f(&x, &self.u[0]);
+            let mut x1 = x;
+            for k in 0..6 {
+                x1[k] += h * xd[k];
+            }
+            let mut fxt = [[0.0; 3]; N];
+            p.residual(&self.u, &x1, t + h, &mut fxt);
+            (x1, t + h, fxt)
+        };
+        // b = -zeta F - (F(U, x+h x', t+h) - F(U, x, t)) / h
+        let mut rhs = [[0.0; 3]; N];
+        for ((r, a), c) in rhs
+            .as_flattened_mut()
+            .iter_mut()
+            .zip(f0.as_flattened())
+            .zip(fxt.as_flattened())
+        {
+            *r = -zeta * a - (c - a) / h;
+        }
+        let u = self.u;
+        let apply = |v: &UVec<N>, out: &mut UVec<N>| {
+            let mut up = u;
+            axpy(up.as_flattened_mut(), h, v.as_flattened());
+            p.residual(&up, &x1, t1, out);
+            for (o, c) in out.as_flattened_mut().iter_mut().zip(fxt.as_flattened()) {
+                *o = (*o - c) / h;
+            }
+        };
+        let mut udot = self.udot;
+        let (it, _) = gmres::<N, K>(apply, &rhs, &mut udot, &mut self.basis, K);
+        if udot.as_flattened().iter().all(|v| v.is_finite()) {
+            self.udot = udot;
+            axpy(self.u.as_flattened_mut(), dt, self.udot.as_flattened());
+        } else {
+            self.udot = [[0.0; 3]; N];
+        }
+        (fnorm, it)
+    }
+
+    /// True if `U` is unusable: non-finite, `v <= 0`, or out of bounds.
+    pub fn u_is_bad(&self) -> bool {
+        let s = &self.settings;
+        let ub = s.u_bound_factor * s.m_max;
+        self.u.iter().any(|ui| {
+            !(ui.iter().all(|v| v.is_finite())
+                && ui[1] > 0.0
+                && ui[0].abs() <= ub
+                && ui[1] <= ub
+                && ui[2].abs() <= s.rho_bound)
+        })
+    }
+
+    /// Re-solve `F(U, x, t) = 0` from the current state, keeping `v > 0`:
+    /// sanitise `U`, per-step projection sweeps, then Jacobian-free
+    /// Newton-GMRES with backtracking. Counts one recovery. Returns `||F||`.
+    pub fn recover(&mut self, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
+        self.recoveries = self.recoveries.saturating_add(1);
+        self.solve(w, b, t)
+    }
+
+    fn solve(&mut self, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
+        let p = self.problem();
+        let s = self.settings;
+        let x = Self::state(w, b);
+        for ui in self.u.iter_mut() {
+            if !ui.iter().all(|v| v.is_finite()) {
+                *ui = [0.0, s.m_max, s.r2 / (2.0 * s.m_max)];
+            }
+            ui[0] = ui[0].clamp(-s.m_max, s.m_max);
+        }
+        for _ in 0..s.recovery_sweeps.max(1) {
+            p.project_steps(&mut self.u, &x, t);
+        }
+        let mut f = [[0.0; 3]; N];
+        p.residual(&self.u, &x, t, &mut f);
+        let mut fnorm = norm(f.as_flattened());
+        let h = s.h;
+        for _ in 0..s.recovery_newton_iters {
+            if !(fnorm > 1e-10) {
+                break;
+            }
+            let u = self.u;
+            let f0 = f;
+            let apply = |v: &UVec<N>, out: &mut UVec<N>| {
+                let mut up = u;
+                axpy(up.as_flattened_mut(), h, v.as_flattened());
+                p.residual(&up, &x, t, out);
+                for (o, c) in out.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
+                    *o = (*o - c) / h;
+                }
+            };
+            let mut rhs = f0;
+            for r in rhs.as_flattened_mut() {
+                *r = -*r;
+            }
+            let mut d = [[0.0; 3]; N];
+            for _ in 0..s.recovery_gmres_restarts.max(1) {
+                gmres::<N, K>(apply, &rhs, &mut d, &mut self.basis, K);
+            }
+            let mut step = 1.0;
+            let mut accepted = false;
+            for _ in 0..12 {
+                let mut ut = u;
+                axpy(ut.as_flattened_mut(), step, d.as_flattened());
+                if ut.iter().all(|ui| ui[1] > 0.0) {
+                    let mut ft = [[0.0; 3]; N];
+                    p.residual(&ut, &x, t, &mut ft);
+                    let n = norm(ft.as_flattened());
+                    if n.is_finite() && n < fnorm {
+                        self.u = ut;
+                        f = ft;
+                        fnorm = n;
+                        accepted = true;
+                        break;
+                    }
+                }
+                step *= 0.5;
+            }
+            if !accepted {
+                break;
+            }
+        }
+        self.udot = [[0.0; 3]; N];
+        fnorm
+    }
+
+    /// Apply the weight switch with hysteresis; returns true on a change.
+    fn update_phase(&mut self, wx_abs: f64) -> bool {
+        let s = &self.settings;
+        let new = if self.phase == 1 {
+            if wx_abs < s.switch_threshold_rad_s {
+                2
+            } else {
+                1
+            }
+        } else if wx_abs > s.switch_threshold_rad_s + s.hysteresis_rad_s {
+            1
+        } else {
+            2
+        };
+        let changed = new != self.phase;
+        self.phase = new;
+        changed
+    }
+
+    fn output(&self, switched: bool, recovered: bool, iters: usize) -> Output {
+        Output {
+            m_x_am2: sanitize_dipole(self.u[0][0], self.settings.m_max),
+            v: if self.u[0][1].is_finite() {
+                self.u[0][1]
+            } else {
+                0.0
+            },
+            f_norm: self.f_norm,
+            phase: self.phase,
+            switched,
+            recovered,
+            gmres_iterations: iters.min(u8::MAX as usize) as u8,
+        }
+    }
+
+    fn rejected(&self) -> Output {
+        Output {
+            phase: if self.initialized { self.phase } else { 0 },
+            f_norm: self.f_norm,
+            ..Output::ZERO
+        }
+    }
+}
+
+impl<const N: usize, const K: usize> Default for Mpc<N, K> {
+    fn default() -> Self {
+        Self::new(MpcSettings::default())
+    }
+}
+
+impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
+    fn update(&mut self, m: &Measurement) -> Output {
+        if !self.settings.limits.accepts(m) {
+            return self.rejected();
+        }
+        let (w, b) = (&m.omega_rad_s, &m.b_body_t);
+        if !self.initialized {
+            self.t0 = m.t_s;
+            self.t_last = m.t_s;
+            self.phase = if w[0].abs() > self.settings.switch_threshold_rad_s {
+                1
+            } else {
+                2
+            };
+            self.u = [[0.0, self.settings.m_max, 0.0]; N];
+            // T(0) = 0: the projection sweep is the exact solution (eq. 21).
+            self.f_norm = self.solve(w, b, 0.0);
+            self.initialized = true;
+            return self.output(false, false, 0);
+        }
+        let dt = m.t_s - self.t_last;
+        if !(dt > 0.0) {
+            return self.rejected();
+        }
+        self.t_last = m.t_s;
+        let t = m.t_s - self.t0;
+        let switched = self.update_phase(w[0].abs());
+        if dt > self.settings.max_gap_s {
+            self.f_norm = self.recover(w, b, t);
+            return self.output(switched, true, 0);
+        }
+        let (fnorm, iters) = self.continuation_step(w, b, t, dt, false);
+        self.f_norm = fnorm;
+        let f_bad = !(fnorm <= self.settings.f_norm_bound);
+        if f_bad || self.u_is_bad() {
+            self.f_norm = self.recover(w, b, t);
+            return self.output(switched, true, iters);
+        }
+        self.output(switched, false, iters)
+    }
+
+    fn reset(&mut self) {
+        *self = Self::new(self.settings);
+    }
+}
