@@ -108,11 +108,14 @@ impl Default for MpcSettings {
         Self {
             n: 10,
             k_max: 5,
-            // Tf = 10 s covers ~ a quarter of the y/z nutation period at the
-            // initial tumble (the x-rate drains through w_y w_z coupling,
-            // which needs a look-ahead of several seconds), while 10 Euler
-            // steps of 1 s stay accurate for |w| up to ~0.5 rad/s.
-            tf_s: 10.0,
+            // Tuned in closed loop (examples/closed_loop.rs): Tf = 10 s
+            // barely drains w_x (it leaks through the weak w_y w_z coupling,
+            // a1 = (Jy-Jz)/Jx = 0.037, so the controller must see several
+            // seconds of pumped y/z motion); Tf = 20-30 s detumbles in
+            // ~45-170 min; 25 s was the most consistent over orbit phases.
+            // Longer horizons with N = 10 make the 2.5 s Euler steps too
+            // coarse for rates of ~0.3 rad/s (and unstable with Predict).
+            tf_s: 25.0,
             // Horizon reaches 99 % of Tf after ~9 s: fast, but slow enough
             // for the continuation to track the growing problem.
             alpha: 0.5,

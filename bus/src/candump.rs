@@ -1,0 +1,247 @@
+//! candump log files (`candump -l` format): `(1436509052.249713) vcan0 123#0011223344556677`.
+//!
+//! Written here rather than taken from socketcan's `dump` module because that crate only
+//! builds on Linux and its reader reports no line numbers; a test checks that both parsers
+//! read the same lines the same way. Reading streams line by line, so logs of millions of
+//! frames never sit in memory.
+
+use crate::CanFrame;
+use embedded_can::Frame;
+use std::io::{self, BufRead, Write};
+use std::time::Duration;
+
+/// One line of a candump log.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Record {
+    /// Time stamp since the Unix epoch (microsecond resolution in the file).
+    pub time: Duration,
+    /// Interface name as written in the log.
+    pub interface: String,
+    /// The frame.
+    pub frame: CanFrame,
+}
+
+/// Why a line of a log is not a candump record.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum ParseError {
+    /// Not of the form `(secs.micros) iface id#data`.
+    #[error("line {line}: {what}: {text:?}")]
+    Malformed {
+        /// 1-based line number.
+        line: u64,
+        /// What is wrong.
+        what: &'static str,
+        /// The offending line (cut to 120 characters).
+        text: String,
+    },
+}
+
+/// Formats one record as a candump log line (no newline).
+pub fn format_record(time: Duration, interface: &str, frame: &CanFrame) -> String {
+    let mut s = format!("({}.{:06}) {} ", time.as_secs(), time.subsec_micros(), interface);
+    if frame.is_extended() {
+        s.push_str(&format!("{:08X}#", frame.raw_id()));
+    } else {
+        s.push_str(&format!("{:03X}#", frame.raw_id()));
+    }
+    if frame.is_remote_frame() {
+        s.push('R');
+        if frame.dlc() > 0 {
+            s.push_str(&format!("{}", frame.dlc()));
+        }
+    } else {
+        for b in frame.data() {
+            s.push_str(&format!("{b:02X}"));
+        }
+    }
+    s
+}
+
+/// Parses one candump log line (`line_no` only for the error message).
+pub fn parse_line(text: &str, line_no: u64) -> Result<Record, ParseError> {
+    let bad = |what| ParseError::Malformed { line: line_no, what, text: text.chars().take(120).collect() };
+    let mut parts = text.split_ascii_whitespace();
+    let ts = parts.next().ok_or(bad("empty line"))?;
+    let iface = parts.next().ok_or(bad("missing interface"))?;
+    let frame = parts.next().ok_or(bad("missing frame"))?;
+    // Anything after the frame (candump's trailing flags column is absent in -l logs) is an error.
+    if parts.next().is_some() {
+        return Err(bad("trailing text after the frame"));
+    }
+    let ts = ts.strip_prefix('(').and_then(|t| t.strip_suffix(')')).ok_or(bad("time stamp not in parentheses"))?;
+    let (secs, frac) = ts.split_once('.').ok_or(bad("time stamp without fraction"))?;
+    if frac.is_empty() || frac.len() > 9 || !frac.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(bad("bad time stamp fraction"));
+    }
+    let secs: u64 = secs.parse().map_err(|_| bad("bad time stamp seconds"))?;
+    let nanos: u32 = format!("{frac:0<9}").parse().map_err(|_| bad("bad time stamp fraction"))?;
+    let (id, data) = frame.split_once('#').ok_or(bad("frame without '#'"))?;
+    if id.is_empty() || !id.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(bad("bad identifier"));
+    }
+    let raw = u32::from_str_radix(id, 16).map_err(|_| bad("bad identifier"))?;
+    if data.starts_with('#') {
+        return Err(bad("CAN FD frames are not supported"));
+    }
+    let frame = if let Some(dlc) = data.strip_prefix('R') {
+        let dlc: usize = if dlc.is_empty() { 0 } else { dlc.parse().map_err(|_| bad("bad remote DLC"))? };
+        let f = if id.len() > 3 {
+            embedded_can::ExtendedId::new(raw).and_then(|i| CanFrame::new_remote(i, dlc))
+        } else {
+            embedded_can::StandardId::new(raw as u16).and_then(|i| CanFrame::new_remote(i, dlc))
+        };
+        f.ok_or(bad("bad remote frame"))?
+    } else {
+        if data.len() % 2 != 0 || data.len() > 16 || !data.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(bad("bad data bytes"));
+        }
+        let bytes: Vec<u8> = (0..data.len()).step_by(2).map(|i| u8::from_str_radix(&data[i..i + 2], 16).unwrap_or(0)).collect();
+        let f = if id.len() > 3 { CanFrame::extended(raw, &bytes) } else { u16::try_from(raw).ok().and_then(|r| CanFrame::standard(r, &bytes)) };
+        f.ok_or(bad("identifier out of range"))?
+    };
+    Ok(Record { time: Duration::new(secs, nanos), interface: iface.to_string(), frame })
+}
+
+/// Streams the records of a candump log; each item is a record or the error of its line.
+pub struct Reader<R> {
+    input: R,
+    line_no: u64,
+    buf: String,
+}
+
+impl<R: BufRead> Reader<R> {
+    /// A reader over `input`.
+    pub fn new(input: R) -> Self {
+        Self { input, line_no: 0, buf: String::new() }
+    }
+
+    /// The number of the last line read (1-based).
+    pub fn line_no(&self) -> u64 {
+        self.line_no
+    }
+}
+
+impl<R: BufRead> Iterator for Reader<R> {
+    type Item = Result<Record, ReadError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            self.buf.clear();
+            match self.input.read_line(&mut self.buf) {
+                Ok(0) => return None,
+                Ok(_) => {
+                    self.line_no += 1;
+                    if !self.buf.ends_with('\n') {
+                        // A last line without newline is a truncated file unless it parses.
+                        return Some(parse_line(self.buf.trim_end(), self.line_no).map_err(|_| ReadError::Truncated { line: self.line_no }));
+                    }
+                    let line = self.buf.trim();
+                    if line.is_empty() {
+                        continue;
+                    }
+                    return Some(parse_line(line, self.line_no).map_err(ReadError::Parse));
+                }
+                Err(e) => return Some(Err(ReadError::Io { line: self.line_no + 1, message: e.to_string() })),
+            }
+        }
+    }
+}
+
+/// Why reading a log failed at a line.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum ReadError {
+    /// A malformed line.
+    #[error(transparent)]
+    Parse(#[from] ParseError),
+    /// The file ends in the middle of a line.
+    #[error("line {line}: file ends in the middle of a record (truncated log?)")]
+    Truncated {
+        /// 1-based line number.
+        line: u64,
+    },
+    /// The file could not be read (or is not UTF-8).
+    #[error("line {line}: read error: {message}")]
+    Io {
+        /// 1-based line number.
+        line: u64,
+        /// The I/O error.
+        message: String,
+    },
+}
+
+/// Writes candump log lines to any `Write`, flushing on drop through its buffer.
+pub struct Writer<W: Write> {
+    out: W,
+    interface: String,
+    written: u64,
+}
+
+impl<W: Write> Writer<W> {
+    /// A writer naming `interface` in each line.
+    pub fn new(out: W, interface: &str) -> Self {
+        Self { out, interface: interface.to_string(), written: 0 }
+    }
+
+    /// Appends one record.
+    pub fn write(&mut self, time: Duration, frame: &CanFrame) -> io::Result<()> {
+        self.written += 1;
+        writeln!(self.out, "{}", format_record(time, &self.interface, frame))
+    }
+
+    /// Records written so far.
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+
+    /// Flushes the underlying writer.
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formats_like_candump() {
+        let f = CanFrame::standard(0x123, &[0x00, 0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77]).unwrap();
+        let s = format_record(Duration::new(1_436_509_052, 249_713_000), "vcan0", &f);
+        assert_eq!(s, "(1436509052.249713) vcan0 123#0011223344556677");
+        let e = CanFrame::extended(0x1ABCDEF, &[]).unwrap();
+        assert_eq!(format_record(Duration::ZERO, "can0", &e), "(0.000000) can0 01ABCDEF#");
+        let r = CanFrame::new_remote(embedded_can::StandardId::new(0x7).unwrap(), 2).unwrap();
+        assert_eq!(format_record(Duration::ZERO, "can0", &r), "(0.000000) can0 007#R2");
+    }
+
+    #[test]
+    fn parses_what_it_writes() {
+        for f in [
+            CanFrame::standard(0x7FF, &[1, 2, 3]).unwrap(),
+            CanFrame::standard(0x0, &[]).unwrap(),
+            CanFrame::extended(0x1FFF_FFFF, &[9; 8]).unwrap(),
+            CanFrame::new_remote(embedded_can::StandardId::new(0x55).unwrap(), 8).unwrap(),
+        ] {
+            let t = Duration::new(12, 345_678_000);
+            let r = parse_line(&format_record(t, "vcan0", &f), 1).unwrap();
+            assert_eq!((r.time, r.interface.as_str(), r.frame), (t, "vcan0", f));
+        }
+    }
+
+    #[test]
+    fn reports_bad_lines_with_their_number() {
+        let log = "(1.000000) vcan0 030#00\n\ngarbage here\n(2.0) vcan0 030#0G\n(3.000000) vcan0 800#00\n(4.000000) vcan0 030#00";
+        let got: Vec<_> = Reader::new(log.as_bytes()).collect();
+        assert!(got[0].is_ok());
+        assert!(matches!(&got[1], Err(ReadError::Parse(ParseError::Malformed { line: 3, .. }))));
+        assert!(matches!(&got[2], Err(ReadError::Parse(ParseError::Malformed { line: 4, what: "bad data bytes", .. }))));
+        assert!(matches!(&got[3], Err(ReadError::Parse(ParseError::Malformed { line: 5, what: "identifier out of range", .. }))));
+        // The last line has no newline but parses: accepted.
+        assert!(got[4].is_ok());
+        let truncated = "(1.000000) vcan0 030#00\n(2.000000) vcan0 03";
+        let got: Vec<_> = Reader::new(truncated.as_bytes()).collect();
+        assert_eq!(got[1], Err(ReadError::Truncated { line: 2 }));
+        let msg = parse_line("(1.5) vcan0", 9).unwrap_err().to_string();
+        assert!(msg.starts_with("line 9: missing frame"), "{msg}");
+    }
+}

@@ -1,0 +1,79 @@
+//! SocketCAN backend (Linux): vcan for tests, can0 and friends for real hardware.
+
+use crate::{BusError, CanBus, CanFrame};
+use socketcan::{tokio::CanSocket, CanFilter, EmbeddedFrame, SocketOptions};
+use std::io;
+
+/// A raw CAN socket on one interface.
+pub struct SocketCanBus {
+    socket: CanSocket,
+    name: String,
+}
+
+/// Maps an OS error on `name` to a message that says what to do.
+fn classify(name: &str, e: io::Error) -> BusError {
+    match e.raw_os_error() {
+        Some(libc_enodev) if libc_enodev == 19 => BusError::NoSuchInterface(name.to_string()),
+        Some(97) => BusError::NoKernelSupport(name.to_string()), // EAFNOSUPPORT
+        Some(100) => BusError::InterfaceDown(name.to_string()),  // ENETDOWN
+        Some(105) => BusError::TxQueueFull(name.to_string()),    // ENOBUFS
+        Some(1) | Some(13) => BusError::PermissionDenied(name.to_string()),
+        _ if e.kind() == io::ErrorKind::NotFound => BusError::NoSuchInterface(name.to_string()),
+        _ => BusError::Io { interface: name.to_string(), source: e },
+    }
+}
+
+impl SocketCanBus {
+    /// Opens `name`, receiving only standard frames with an id in `ids` (all frames when empty)
+    /// and every error frame.
+    pub fn open(name: &str, ids: &[u16]) -> Result<Self, BusError> {
+        if !std::path::Path::new("/sys/class/net").join(name).exists() {
+            // Distinguish a missing interface from a kernel without CAN before the socket call,
+            // whose ENODEV would say less.
+            if std::path::Path::new("/sys/class/net").exists() {
+                return Err(BusError::NoSuchInterface(name.to_string()));
+            }
+        }
+        let socket = CanSocket::open(name).map_err(|e| classify(name, e))?;
+        if !ids.is_empty() {
+            let filters: Vec<CanFilter> = ids.iter().map(|&id| CanFilter::new(id as u32, 0x7FF | 0x4000_0000 | 0x8000_0000)).collect();
+            socket.set_filters(&filters).map_err(|e| classify(name, e))?;
+        }
+        socket.set_error_filter_accept_all().map_err(|e| classify(name, e))?;
+        Ok(Self { socket, name: name.to_string() })
+    }
+
+    fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
+        if frame.is_remote_frame() {
+            socketcan::CanFrame::new_remote(frame.id(), frame.dlc())
+        } else {
+            socketcan::CanFrame::new(frame.id(), frame.data())
+        }
+    }
+}
+
+impl CanBus for SocketCanBus {
+    async fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        let f = Self::to_socketcan(frame).ok_or_else(|| BusError::Io {
+            interface: self.name.clone(),
+            source: io::Error::new(io::ErrorKind::InvalidInput, "frame not representable"),
+        })?;
+        self.socket.write_frame(f).await.map_err(|e| classify(&self.name, e))
+    }
+
+    async fn recv(&mut self) -> Result<CanFrame, BusError> {
+        let f = self.socket.read_frame().await.map_err(|e| classify(&self.name, e))?;
+        match f {
+            socketcan::CanFrame::Data(d) => CanFrame::new(d.id(), d.data()),
+            socketcan::CanFrame::Remote(r) => CanFrame::new_remote(r.id(), r.dlc()),
+            socketcan::CanFrame::Error(e) => {
+                return Err(BusError::ErrorFrame { interface: self.name.clone(), description: format!("{}", e.into_error()) })
+            }
+        }
+        .ok_or_else(|| BusError::Io { interface: self.name.clone(), source: io::Error::new(io::ErrorKind::InvalidData, "bad frame from kernel") })
+    }
+
+    fn interface(&self) -> &str {
+        &self.name
+    }
+}

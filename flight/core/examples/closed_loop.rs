@@ -1,0 +1,305 @@
+//! Closed-loop sanity check: RK4 rigid body + rotating dipole-like field.
+//!
+//! `cargo run --release -p flight-core --example closed_loop -- <law> [min] [key=val ...]`
+//! with `<law>` one of `bdot`, `bdot-sign`, `bdot-prop`, `hold`, `predict`;
+//! keys: `tf`, `alpha`, `zeta`, `hyst_deg`, `fbound`, `n` (5|10|20|30), `csv`,
+//! `phase0` (orbit phase at t = 0, rad).
+#![allow(clippy::needless_range_loop)]
+
+use flight_core::bdot::{Bdot, BdotLaw, BdotSettings};
+use flight_core::mpc::{FieldModel, Mpc, MpcSettings};
+use flight_core::{Controller, Measurement, Output};
+use std::io::Write;
+
+const J: [f64; 3] = [0.004_587_0, 0.031_420, 0.031_249];
+const ORBIT_S: f64 = 94.0 * 60.0;
+const B0_T: f64 = 2.0e-5; // dipole equatorial strength: |B| spans 20-40 uT
+const THR: f64 = 0.1 * std::f64::consts::PI / 180.0;
+
+fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// Inertial field on a circular polar orbit in the x-z plane, dipole along -z.
+fn field_inertial(t: f64) -> [f64; 3] {
+    let th = 2.0 * std::f64::consts::PI * t / ORBIT_S + phase0();
+    let r = [th.cos(), 0.0, th.sin()];
+    let m = [0.0, 0.0, -1.0];
+    let mr = m[2] * r[2];
+    [
+        B0_T * (3.0 * mr * r[0] - m[0]),
+        B0_T * (3.0 * mr * r[1] - m[1]),
+        B0_T * (3.0 * mr * r[2] - m[2]),
+    ]
+}
+
+/// Rotate an inertial vector into body axes; q = body->inertial, scalar first.
+fn to_body(q: &[f64; 4], v: &[f64; 3]) -> [f64; 3] {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    let r = [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ];
+    // R^T v
+    [
+        r[0][0] * v[0] + r[1][0] * v[1] + r[2][0] * v[2],
+        r[0][1] * v[0] + r[1][1] * v[1] + r[2][1] * v[2],
+        r[0][2] * v[0] + r[1][2] * v[1] + r[2][2] * v[2],
+    ]
+}
+
+/// d/dt of [w; q] with dipole m_x held.
+fn deriv(s: &[f64; 7], t: f64, mx: f64) -> [f64; 7] {
+    let w = [s[0], s[1], s[2]];
+    let q = [s[3], s[4], s[5], s[6]];
+    let b = to_body(&q, &field_inertial(t));
+    let torque = cross(&[mx, 0.0, 0.0], &b);
+    let jw = [J[0] * w[0], J[1] * w[1], J[2] * w[2]];
+    let gyro = cross(&w, &jw);
+    let mut d = [0.0; 7];
+    for k in 0..3 {
+        d[k] = (torque[k] - gyro[k]) / J[k];
+    }
+    // q' = 1/2 q (x) [0, w]
+    d[3] = -0.5 * (q[1] * w[0] + q[2] * w[1] + q[3] * w[2]);
+    d[4] = 0.5 * (q[0] * w[0] + q[2] * w[2] - q[3] * w[1]);
+    d[5] = 0.5 * (q[0] * w[1] + q[3] * w[0] - q[1] * w[2]);
+    d[6] = 0.5 * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0]);
+    d
+}
+
+fn rk4(s: &mut [f64; 7], t: f64, h: f64, mx: f64) {
+    let add = |a: &[f64; 7], b: &[f64; 7], c: f64| {
+        let mut r = *a;
+        for k in 0..7 {
+            r[k] += c * b[k];
+        }
+        r
+    };
+    let k1 = deriv(s, t, mx);
+    let k2 = deriv(&add(s, &k1, h / 2.0), t + h / 2.0, mx);
+    let k3 = deriv(&add(s, &k2, h / 2.0), t + h / 2.0, mx);
+    let k4 = deriv(&add(s, &k3, h), t + h, mx);
+    for k in 0..7 {
+        s[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
+    }
+    let n = (s[3] * s[3] + s[4] * s[4] + s[5] * s[5] + s[6] * s[6]).sqrt();
+    for k in 3..7 {
+        s[k] /= n;
+    }
+}
+
+static PHASE0: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// Orbit phase at t = 0, rad (key `phase0`, default 0.3).
+fn phase0() -> f64 {
+    f64::from_bits(PHASE0.load(std::sync::atomic::Ordering::Relaxed))
+}
+
+#[derive(Default)]
+struct Stats {
+    last_violation_s: f64,
+    first_wx_below_s: Option<f64>,
+    peak_wy: f64,
+    peak_wz: f64,
+    min_v: f64,
+    max_f: f64,
+    max_f_all: f64,
+    switches: u32,
+    recoveries: u32,
+    bad_recoveries: u32,
+    sat_frac: f64,
+    n: u64,
+}
+
+fn run(ctrl: &mut dyn Controller, minutes: f64, mpc: bool, csv: Option<&str>) -> Stats {
+    let dt = 0.1;
+    let sub = 5;
+    let mut s = [0.1, 0.1, 0.1, 1.0, 0.0, 0.0, 0.0];
+    let mut st = Stats {
+        min_v: f64::INFINITY,
+        ..Default::default()
+    };
+    let mut file = csv.map(|p| std::io::BufWriter::new(std::fs::File::create(p).unwrap()));
+    let steps = (minutes * 60.0 / dt) as u64;
+    let mut since_switch = u32::MAX;
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        let w = [s[0], s[1], s[2]];
+        let b = to_body(&[s[3], s[4], s[5], s[6]], &field_inertial(t));
+        let out: Output = ctrl.update(&Measurement {
+            t_s: t,
+            omega_rad_s: w,
+            b_body_t: b,
+        });
+        if w.iter().any(|x| x.abs() >= THR) {
+            st.last_violation_s = t;
+        }
+        if st.first_wx_below_s.is_none() && w[0].abs() < THR {
+            st.first_wx_below_s = Some(t);
+        }
+        st.peak_wy = st.peak_wy.max(w[1].abs());
+        st.peak_wz = st.peak_wz.max(w[2].abs());
+        if out.switched {
+            st.switches += 1;
+            since_switch = 0;
+        } else {
+            since_switch = since_switch.saturating_add(1);
+        }
+        if out.recovered {
+            st.recoveries += 1;
+            if out.f_norm > 1.5 {
+                st.bad_recoveries += 1;
+            }
+        }
+        if mpc && k > 0 {
+            st.min_v = st.min_v.min(out.v);
+            st.max_f_all = st.max_f_all.max(out.f_norm);
+            // "Apart from switch instants": the switch sample and the next
+            // two, while the dead-beat continuation absorbs the jump.
+            if since_switch > 2 {
+                st.max_f = st.max_f.max(out.f_norm);
+            }
+        }
+        if out.m_x_am2.abs() > 9.99 {
+            st.sat_frac += 1.0;
+        }
+        st.n += 1;
+        if let Some(f) = file.as_mut() {
+            if k % 10 == 0 {
+                writeln!(
+                    f,
+                    "{t:.1},{:.6e},{:.6e},{:.6e},{:.4},{:.4e},{:.4e},{}",
+                    w[0], w[1], w[2], out.m_x_am2, out.v, out.f_norm, out.phase
+                )
+                .unwrap();
+            }
+        }
+        if k % (600 * 10 * 5) == 0 {
+            let d = 180.0 / std::f64::consts::PI;
+            eprintln!(
+                "t={:6.1} min  w[deg/s]=[{:8.4} {:8.4} {:8.4}] mx={:7.3} v={:.2e} F={:.2e} ph={}",
+                t / 60.0,
+                w[0] * d,
+                w[1] * d,
+                w[2] * d,
+                out.m_x_am2,
+                out.v,
+                out.f_norm,
+                out.phase
+            );
+        }
+        for j in 0..sub {
+            let h = dt / sub as f64;
+            rk4(&mut s, t + j as f64 * h, h, out.m_x_am2);
+        }
+    }
+    st.sat_frac /= st.n as f64;
+    let d = 180.0 / std::f64::consts::PI;
+    eprintln!(
+        "final w[deg/s]=[{:.4} {:.4} {:.4}]",
+        s[0] * d,
+        s[1] * d,
+        s[2] * d
+    );
+    st
+}
+
+fn run_mpc<const N: usize>(set: MpcSettings, minutes: f64, csv: Option<&str>) -> (Stats, u32) {
+    let mut c = Mpc::<N, 5>::new(set);
+    let st = run(&mut c, minutes, true, csv);
+    let r = c.recovery_count();
+    (st, r)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let law = args.first().map(String::as_str).unwrap_or("hold");
+    let minutes: f64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(250.0);
+    let mut set = MpcSettings::default();
+    let mut n = 10;
+    let mut csv: Option<String> = None;
+    PHASE0.store(0.3f64.to_bits(), std::sync::atomic::Ordering::Relaxed);
+    for kv in args.iter().skip(2) {
+        let (k, v) = kv.split_once('=').expect("key=value");
+        let x: f64 = v.parse().unwrap_or(0.0);
+        match k {
+            "tf" => set.tf_s = x,
+            "alpha" => set.alpha = x,
+            "zeta" => set.zeta = x,
+            "h" => set.h = x,
+            "hyst_deg" => set.hysteresis_rad_s = x.to_radians(),
+            "fbound" => set.f_norm_bound = x,
+            "n" => n = x as usize,
+            "csv" => csv = Some(v.to_string()),
+            "phase0" => PHASE0.store(x.to_bits(), std::sync::atomic::Ordering::Relaxed),
+            _ => panic!("unknown key {k}"),
+        }
+    }
+    let d = 180.0 / std::f64::consts::PI;
+    let t0 = std::time::Instant::now();
+    let (st, rec) = match law {
+        "bdot" | "bdot-sign" | "bdot-prop" => {
+            let mut bs = BdotSettings::default();
+            bs.law = match law {
+                "bdot-sign" => BdotLaw::Sign,
+                "bdot-prop" => BdotLaw::Proportional,
+                _ => BdotLaw::Paper,
+            };
+            let mut c = Bdot::new(bs);
+            (run(&mut c, minutes, false, csv.as_deref()), 0)
+        }
+        _ => {
+            set.field_model = if law == "predict" {
+                FieldModel::Predict
+            } else {
+                FieldModel::Hold
+            };
+            match n {
+                20 => run_mpc::<20>(set, minutes, csv.as_deref()),
+                30 => run_mpc::<30>(set, minutes, csv.as_deref()),
+                5 => run_mpc::<5>(set, minutes, csv.as_deref()),
+                _ => run_mpc::<10>(set, minutes, csv.as_deref()),
+            }
+        }
+    };
+    println!("law={law} minutes={minutes} n={n} tf={} zeta={} alpha={}", set.tf_s, set.zeta, set.alpha);
+    println!(
+        "detumbled(all |w|<0.1deg/s to the end): {}  last violation {:.1} min; first |wx|<0.1deg/s at {}",
+        st.last_violation_s < minutes * 60.0 - 0.2,
+        st.last_violation_s / 60.0,
+        st.first_wx_below_s
+            .map(|t| format!("{:.1} min", t / 60.0))
+            .unwrap_or("never".into())
+    );
+    println!(
+        "peak |wy|={:.3} deg/s |wz|={:.3} deg/s  min v={:.3e}  max||F|| excl switch={:.3}  (all {:.3})  switches={} recoveries={} ({rec}, {} left ||F||>1.5) sat_frac={:.3}  wall={:.1}s",
+        st.peak_wy * d,
+        st.peak_wz * d,
+        st.min_v,
+        st.max_f,
+        st.max_f_all,
+        st.switches,
+        st.recoveries,
+        st.bad_recoveries,
+        st.sat_frac,
+        t0.elapsed().as_secs_f64()
+    );
+}
