@@ -13,7 +13,7 @@ pub struct SocketCanBus {
 /// Maps an OS error on `name` to a message that says what to do.
 fn classify(name: &str, e: io::Error) -> BusError {
     match e.raw_os_error() {
-        Some(libc_enodev) if libc_enodev == 19 => BusError::NoSuchInterface(name.to_string()),
+        Some(19) => BusError::NoSuchInterface(name.to_string()),
         Some(97) => BusError::NoKernelSupport(name.to_string()), // EAFNOSUPPORT
         Some(100) => BusError::InterfaceDown(name.to_string()),  // ENETDOWN
         Some(105) => BusError::TxQueueFull(name.to_string()),    // ENOBUFS
@@ -27,13 +27,6 @@ impl SocketCanBus {
     /// Opens `name`, receiving only standard frames with an id in `ids` (all frames when empty)
     /// and every error frame.
     pub fn open(name: &str, ids: &[u16]) -> Result<Self, BusError> {
-        if !std::path::Path::new("/sys/class/net").join(name).exists() {
-            // Distinguish a missing interface from a kernel without CAN before the socket call,
-            // whose ENODEV would say less.
-            if std::path::Path::new("/sys/class/net").exists() {
-                return Err(BusError::NoSuchInterface(name.to_string()));
-            }
-        }
         let socket = CanSocket::open(name).map_err(|e| classify(name, e))?;
         if !ids.is_empty() {
             let filters: Vec<CanFilter> = ids.iter().map(|&id| CanFilter::new(id as u32, 0x7FF | 0x4000_0000 | 0x8000_0000)).collect();

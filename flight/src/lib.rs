@@ -1,1 +1,13 @@
-//! stub
+//! The reference flight software: a bus node around the `flight-core` control laws.
+//!
+//! * [`config`]: the settings (TOML, every key optional, the paper's case by default).
+//! * [`node`]: the node itself: E2E-checked frames in, dipole command and status out.
+//!
+//! The binary `flight` is a thin CLI over this library; the closed-loop harness runs the same
+//! [`node::FlightNode`] in-process on the virtual bus.
+
+pub mod config;
+pub mod node;
+
+pub use config::{ControllerChoice, FlightConfig};
+pub use node::{FlightNode, FlightReport};

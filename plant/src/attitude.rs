@@ -87,7 +87,10 @@ pub fn rk4_step(
     let k4 = deriv(h, &add(s, &k3, h));
     let q = s.q + (k1.0 + (k2.0 + k3.0) * 2.0 + k4.0) * (h / 6.0);
     let w = s.w + (k1.1 + (k2.1 + k3.1) * 2.0 + k4.1) * (h / 6.0);
-    AttitudeState { q: q.normalize(), w }
+    AttitudeState {
+        q: q.normalize(),
+        w,
+    }
 }
 
 #[cfg(test)]

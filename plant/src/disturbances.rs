@@ -5,7 +5,11 @@ use nalgebra::Vector3;
 /// Gravity-gradient torque 3 mu / r^3 (u x J u), with `r_body_km` the position of the
 /// spacecraft from Earth's centre in body axes and `j` the principal inertia.
 #[inline]
-pub fn gravity_gradient(mu_km3_s2: f64, r_body_km: &Vector3<f64>, j: &Vector3<f64>) -> Vector3<f64> {
+pub fn gravity_gradient(
+    mu_km3_s2: f64,
+    r_body_km: &Vector3<f64>,
+    j: &Vector3<f64>,
+) -> Vector3<f64> {
     let r = r_body_km.norm();
     let u = r_body_km / r;
     // mu/r^3 has units 1/s^2 whether in km or m, so km is fine here.

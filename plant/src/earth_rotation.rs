@@ -19,9 +19,9 @@ pub fn gmst_rad(unix_s: f64) -> f64 {
     let t = dt / SECONDS_PER_DAY / 36_525.0;
     // 876600 h * T is exactly 86400 s per elapsed day, so modulo one day it is just the
     // elapsed seconds modulo 86400: reduce it first to keep full precision.
-    let secs = 67_310.548_41 + dt.rem_euclid(SECONDS_PER_DAY) + 8_640_184.812_866 * t
-        + 0.093_104 * t * t
-        - 6.2e-6 * t * t * t;
+    let secs =
+        67_310.548_41 + dt.rem_euclid(SECONDS_PER_DAY) + 8_640_184.812_866 * t + 0.093_104 * t * t
+            - 6.2e-6 * t * t * t;
     (secs.rem_euclid(SECONDS_PER_DAY) / SECONDS_PER_DAY) * std::f64::consts::TAU
 }
 

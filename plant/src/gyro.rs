@@ -80,7 +80,11 @@ impl Gyro {
             }
         }
         self.samples_taken += 1;
-        let (rate, sat) = quantise3(m.into(), self.cfg.range_rad_s, protocol::scale::RATE_LSB_RAD_S);
+        let (rate, sat) = quantise3(
+            m.into(),
+            self.cfg.range_rad_s,
+            protocol::scale::RATE_LSB_RAD_S,
+        );
         self.held = GyroSample {
             rate_rad_s: rate,
             saturated: sat,

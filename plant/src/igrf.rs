@@ -62,7 +62,10 @@ impl Igrf {
             .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
         let nums = |ln: usize, l: &str| -> Result<Vec<f64>, Error> {
             l.split_whitespace()
-                .map(|t| t.parse::<f64>().map_err(|_| err(ln, format!("not a number: {t:?}"))))
+                .map(|t| {
+                    t.parse::<f64>()
+                        .map_err(|_| err(ln, format!("not a number: {t:?}")))
+                })
                 .collect()
         };
         let (ln, header) = lines.next().ok_or_else(|| err(0, "empty file".into()))?;
@@ -75,7 +78,9 @@ impl Igrf {
         if nmax == 0 || nmax > MAX_DEGREE {
             return Err(err(ln, format!("nmax {nmax} not in 1..={MAX_DEGREE}")));
         }
-        let (ln, epochs) = lines.next().ok_or_else(|| err(ln, "missing epoch line".into()))?;
+        let (ln, epochs) = lines
+            .next()
+            .ok_or_else(|| err(ln, "missing epoch line".into()))?;
         let epochs = nums(ln, epochs)?;
         if epochs.len() != ntimes || ntimes == 0 || epochs.windows(2).any(|w| w[1] <= w[0]) {
             return Err(err(ln, format!("expected {ntimes} increasing epochs")));
@@ -86,7 +91,10 @@ impl Igrf {
         for (ln, l) in lines {
             let v = nums(ln, l)?;
             if v.len() != ntimes + 2 {
-                return Err(err(ln, format!("expected {} columns, got {}", ntimes + 2, v.len())));
+                return Err(err(
+                    ln,
+                    format!("expected {} columns, got {}", ntimes + 2, v.len()),
+                ));
             }
             let (n, m) = (v[0] as i64, v[1] as i64);
             if n < 1 || n as usize > nmax || m.unsigned_abs() as i64 > n {
@@ -183,7 +191,11 @@ impl Coefficients {
             // Sectoral m = n.
             let k = idx(n, n);
             let kp = idx(n - 1, n - 1);
-            let f = if n == 1 { 1.0 } else { ((2 * n - 1) as f64 / (2 * n) as f64).sqrt() };
+            let f = if n == 1 {
+                1.0
+            } else {
+                ((2 * n - 1) as f64 / (2 * n) as f64).sqrt()
+            };
             p[k] = f * st * p[kp];
             dp[k] = f * (ct * p[kp] + st * dp[kp]);
             for m in 0..n {
@@ -228,7 +240,11 @@ impl Coefficients {
             bt -= rn * st_;
             bp -= rn * sp;
         }
-        let st_safe = if st.abs() < MIN_SIN_THETA { MIN_SIN_THETA.copysign(st) } else { st };
+        let st_safe = if st.abs() < MIN_SIN_THETA {
+            MIN_SIN_THETA.copysign(st)
+        } else {
+            st
+        };
         [br, bt, bp / st_safe]
     }
 
@@ -277,7 +293,9 @@ mod tests {
     fn shipped_file_parses_with_expected_shape() {
         let m = Igrf::igrf14();
         assert_eq!(m.nmax(), 13);
-        let c = m.coefficients_at(crate::time::unix_from_decimal_year(2025.0)).unwrap();
+        let c = m
+            .coefficients_at(crate::time::unix_from_decimal_year(2025.0))
+            .unwrap();
         assert_eq!(c.g(1, 0), -29350.0);
         assert_eq!(c.h(1, 1), 4545.5);
         let (a, b) = m.validity_unix_s();
@@ -291,7 +309,11 @@ mod tests {
         let m = Igrf::igrf14();
         let mut c = m.coefficients_at(0.0).unwrap();
         c.nmax = 1;
-        for r in [[7000.0, 0.0, 0.0], [1000.0, -3000.0, 6000.0], [-4000.0, 2000.0, -5000.0]] {
+        for r in [
+            [7000.0, 0.0, 0.0],
+            [1000.0, -3000.0, 6000.0],
+            [-4000.0, 2000.0, -5000.0],
+        ] {
             let a = c.field_ecef_nt(r);
             let b = c.dipole_ecef_nt(r);
             for i in 0..3 {

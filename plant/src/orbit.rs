@@ -59,8 +59,16 @@ pub struct Orbit {
 pub fn solve_kepler(mean_anomaly: f64, e: f64) -> f64 {
     let m = mean_anomaly.rem_euclid(TAU);
     // Solve on [-pi, pi) where E and M share sign; f(E) = E - e sin E - M is increasing.
-    let m = if m >= std::f64::consts::PI { m - TAU } else { m };
-    let mut x = if e < 0.8 { m + e * m.sin() } else { std::f64::consts::PI.copysign(m) };
+    let m = if m >= std::f64::consts::PI {
+        m - TAU
+    } else {
+        m
+    };
+    let mut x = if e < 0.8 {
+        m + e * m.sin()
+    } else {
+        std::f64::consts::PI.copysign(m)
+    };
     for _ in 0..50 {
         let f = x - e * x.sin() - m;
         let dx = f / (1.0 - e * x.cos());

@@ -11,7 +11,11 @@ pub fn quantise3(x: [f64; 3], range: f64, lsb: f64) -> ([f64; 3], [bool; 3]) {
     for i in 0..3 {
         let v = x[i];
         let over = !(v.abs() <= range);
-        let v = if v.is_nan() { 0.0 } else { v.clamp(-range, range) };
+        let v = if v.is_nan() {
+            0.0
+        } else {
+            v.clamp(-range, range)
+        };
         let bus_sat = match quantize_i16(v, lsb) {
             Ok((_, s)) => s,
             Err(_) => true,

@@ -439,7 +439,10 @@ impl Scenario {
         if a * (1.0 - e) <= re {
             return Err(Error::invalid(
                 "orbit.semi_major_axis_km",
-                format!("perigee radius {} km is inside the Earth ({re} km)", a * (1.0 - e)),
+                format!(
+                    "perigee radius {} km is inside the Earth ({re} km)",
+                    a * (1.0 - e)
+                ),
             ));
         }
 
@@ -479,7 +482,10 @@ impl Scenario {
         multiple_of_step("gyro.sample_period_s", g.sample_period_s, h)?;
         non_negative("gyro.noise_sigma_rad_s", g.noise_sigma_rad_s)?;
         all("gyro.bias_rad_s", &g.bias_rad_s, finite)?;
-        non_negative("gyro.bias_walk_rad_s_per_sqrt_s", g.bias_walk_rad_s_per_sqrt_s)?;
+        non_negative(
+            "gyro.bias_walk_rad_s_per_sqrt_s",
+            g.bias_walk_rad_s_per_sqrt_s,
+        )?;
         positive("gyro.range_rad_s", g.range_rad_s)?;
 
         let m = &self.magnetometer;
@@ -487,10 +493,17 @@ impl Scenario {
         multiple_of_step("magnetometer.sample_period_s", m.sample_period_s, h)?;
         non_negative("magnetometer.noise_sigma_t", m.noise_sigma_t)?;
         all("magnetometer.bias_t", &m.bias_t, finite)?;
-        finite("magnetometer.torquer_coupling_t_per_am2", m.torquer_coupling_t_per_am2)?;
+        finite(
+            "magnetometer.torquer_coupling_t_per_am2",
+            m.torquer_coupling_t_per_am2,
+        )?;
         positive("magnetometer.range_t", m.range_t)?;
 
-        all("disturbances.residual_dipole_am2", &self.disturbances.residual_dipole_am2, finite)?;
+        all(
+            "disturbances.residual_dipole_am2",
+            &self.disturbances.residual_dipole_am2,
+            finite,
+        )?;
 
         if self.log.truth_log.is_empty() {
             return Err(Error::invalid("log.truth_log", "must not be empty"));

@@ -64,14 +64,39 @@ pub fn parse_utc(text: &str) -> Result<f64, String> {
             Err(bad())
         }
     };
-    let (y, mo, d, h, mi) = (num(0..4)?, num(5..7)?, num(8..10)?, num(11..13)?, num(14..16)?);
+    let (y, mo, d, h, mi) = (
+        num(0..4)?,
+        num(5..7)?,
+        num(8..10)?,
+        num(11..13)?,
+        num(14..16)?,
+    );
     let sec_text = &text[17..text.len() - 1];
     if !sec_text.bytes().all(|c| c.is_ascii_digit() || c == b'.') || sec_text.len() < 2 {
         return Err(bad());
     }
     let s: f64 = sec_text.parse().map_err(|_| bad())?;
-    let dim = [31, if is_leap_year(y as i64) { 29 } else { 28 }, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31];
-    if !(1..=12).contains(&mo) || d == 0 || d > dim[mo as usize - 1] || h > 23 || mi > 59 || s >= 60.0 {
+    let dim = [
+        31,
+        if is_leap_year(y as i64) { 29 } else { 28 },
+        31,
+        30,
+        31,
+        30,
+        31,
+        31,
+        30,
+        31,
+        30,
+        31,
+    ];
+    if !(1..=12).contains(&mo)
+        || d == 0
+        || d > dim[mo as usize - 1]
+        || h > 23
+        || mi > 59
+        || s >= 60.0
+    {
         return Err(format!("date or time out of range in {text:?}"));
     }
     Ok(unix_from_utc(y as i64, mo, d, h, mi, s))
@@ -87,7 +112,10 @@ mod tests {
         assert_eq!(parse_utc("2000-01-01T12:00:00Z").unwrap(), J2000_UNIX_S);
         assert_eq!(parse_utc("2025-01-01T00:00:00Z").unwrap(), 1_735_689_600.0);
         assert_eq!(parse_utc("1900-01-01T00:00:00Z").unwrap(), -2_208_988_800.0);
-        assert_eq!(parse_utc("2024-02-29T23:59:59.5Z").unwrap(), 1_709_251_199.5);
+        assert_eq!(
+            parse_utc("2024-02-29T23:59:59.5Z").unwrap(),
+            1_709_251_199.5
+        );
         assert!(parse_utc("2023-02-29T00:00:00Z").is_err());
         assert!(parse_utc("2025-01-01T00:00:00").is_err());
         assert!(parse_utc("2025-01-01 00:00:00Z").is_err());

@@ -7,9 +7,27 @@ use std::io::{self, Write};
 
 /// Column names, in order.
 pub const HEADER: [&str; 21] = [
-    "t_s", "wx_rad_s", "wy_rad_s", "wz_rad_s", "wx_deg_s", "wy_deg_s", "wz_deg_s", "qw", "qx",
-    "qy", "qz", "r_eci_x_km", "r_eci_y_km", "r_eci_z_km", "b_eci_x_nt", "b_eci_y_nt",
-    "b_eci_z_nt", "b_body_x_nt", "b_body_y_nt", "b_body_z_nt", "mx_am2",
+    "t_s",
+    "wx_rad_s",
+    "wy_rad_s",
+    "wz_rad_s",
+    "wx_deg_s",
+    "wy_deg_s",
+    "wz_deg_s",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "r_eci_x_km",
+    "r_eci_y_km",
+    "r_eci_z_km",
+    "b_eci_x_nt",
+    "b_eci_y_nt",
+    "b_eci_z_nt",
+    "b_body_x_nt",
+    "b_body_y_nt",
+    "b_body_z_nt",
+    "mx_am2",
 ];
 
 /// The true state at one instant (one CSV row).

@@ -2,7 +2,8 @@
 //!
 //! `cargo run --release -p flight-core --example closed_loop -- <law> [min] [key=val ...]`
 //! with `<law>` one of `bdot`, `bdot-sign`, `bdot-prop`, `hold`, `predict`;
-//! keys: `tf`, `alpha`, `zeta`, `hyst_deg`, `fbound`, `n` (5|10|20|30), `csv`,
+//! keys: `tf`, `alpha`, `zeta`, `hyst_deg`, `fbound`, `n`/`k` (N, K pairs: 10/5, 10/10, 10/15, 10/20,
+//! 20/10, 20/20, 20/30, 5/5, 5/10), `csv`,
 //! `phase0` (orbit phase at t = 0, rad).
 #![allow(clippy::needless_range_loop)]
 
@@ -129,7 +130,13 @@ struct Stats {
     n: u64,
 }
 
-fn run(ctrl: &mut dyn Controller, minutes: f64, mpc: bool, csv: Option<&str>) -> Stats {
+fn run<C: Controller>(
+    ctrl: &mut C,
+    minutes: f64,
+    mpc: bool,
+    csv: Option<&str>,
+    mut probe: impl FnMut(&C, &Output),
+) -> Stats {
     let dt = 0.1;
     let sub = 5;
     let mut s = [0.1, 0.1, 0.1, 1.0, 0.0, 0.0, 0.0];
@@ -149,6 +156,7 @@ fn run(ctrl: &mut dyn Controller, minutes: f64, mpc: bool, csv: Option<&str>) ->
             omega_rad_s: w,
             b_body_t: b,
         });
+        probe(ctrl, &out);
         if w.iter().any(|x| x.abs() >= THR) {
             st.last_violation_s = t;
         }
@@ -222,9 +230,22 @@ fn run(ctrl: &mut dyn Controller, minutes: f64, mpc: bool, csv: Option<&str>) ->
     st
 }
 
-fn run_mpc<const N: usize>(set: MpcSettings, minutes: f64, csv: Option<&str>) -> (Stats, u32) {
-    let mut c = Mpc::<N, 5>::new(set);
-    let st = run(&mut c, minutes, true, csv);
+fn run_mpc<const N: usize, const K: usize>(
+    set: MpcSettings,
+    minutes: f64,
+    csv: Option<&str>,
+) -> (Stats, u32) {
+    let mut c = Mpc::<N, K>::new(set);
+    let mut reasons = std::collections::BTreeMap::new();
+    let st = run(&mut c, minutes, true, csv, |c, o| {
+        if o.recovered {
+            *reasons
+                .entry(format!("{:?}", c.last_recovery_reason()))
+                .or_insert(0u32) += 1;
+        }
+    });
+    eprintln!("recovery reasons: {reasons:?}");
+
     let r = c.recovery_count();
     (st, r)
 }
@@ -235,12 +256,13 @@ fn main() {
     let minutes: f64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(250.0);
     let mut set = MpcSettings::default();
     let mut n = 10;
+    let mut k = 10;
     let mut csv: Option<String> = None;
     PHASE0.store(0.3f64.to_bits(), std::sync::atomic::Ordering::Relaxed);
     for kv in args.iter().skip(2) {
-        let (k, v) = kv.split_once('=').expect("key=value");
+        let (key, v) = kv.split_once('=').expect("key=value");
         let x: f64 = v.parse().unwrap_or(0.0);
-        match k {
+        match key {
             "tf" => set.tf_s = x,
             "alpha" => set.alpha = x,
             "zeta" => set.zeta = x,
@@ -248,9 +270,10 @@ fn main() {
             "hyst_deg" => set.hysteresis_rad_s = x.to_radians(),
             "fbound" => set.f_norm_bound = x,
             "n" => n = x as usize,
+            "k" => k = x as usize,
             "csv" => csv = Some(v.to_string()),
             "phase0" => PHASE0.store(x.to_bits(), std::sync::atomic::Ordering::Relaxed),
-            _ => panic!("unknown key {k}"),
+            _ => panic!("unknown key {key}"),
         }
     }
     let d = 180.0 / std::f64::consts::PI;
@@ -264,7 +287,7 @@ fn main() {
                 _ => BdotLaw::Paper,
             };
             let mut c = Bdot::new(bs);
-            (run(&mut c, minutes, false, csv.as_deref()), 0)
+            (run(&mut c, minutes, false, csv.as_deref(), |_, _| {}), 0)
         }
         _ => {
             set.field_model = if law == "predict" {
@@ -272,15 +295,21 @@ fn main() {
             } else {
                 FieldModel::Hold
             };
-            match n {
-                20 => run_mpc::<20>(set, minutes, csv.as_deref()),
-                30 => run_mpc::<30>(set, minutes, csv.as_deref()),
-                5 => run_mpc::<5>(set, minutes, csv.as_deref()),
-                _ => run_mpc::<10>(set, minutes, csv.as_deref()),
+            let c = csv.as_deref();
+            match (n, k) {
+                (10, 5) => run_mpc::<10, 5>(set, minutes, c),
+                (10, 15) => run_mpc::<10, 15>(set, minutes, c),
+                (10, 20) => run_mpc::<10, 20>(set, minutes, c),
+                (20, 10) => run_mpc::<20, 10>(set, minutes, c),
+                (20, 20) => run_mpc::<20, 20>(set, minutes, c),
+                (20, 30) => run_mpc::<20, 30>(set, minutes, c),
+                (5, 5) => run_mpc::<5, 5>(set, minutes, c),
+                (5, 10) => run_mpc::<5, 10>(set, minutes, c),
+                _ => run_mpc::<10, 10>(set, minutes, c),
             }
         }
     };
-    println!("law={law} minutes={minutes} n={n} tf={} zeta={} alpha={}", set.tf_s, set.zeta, set.alpha);
+    println!("law={law} minutes={minutes} n={n} k={k} tf={} zeta={} alpha={}", set.tf_s, set.zeta, set.alpha);
     println!(
         "detumbled(all |w|<0.1deg/s to the end): {}  last violation {:.1} min; first |wx|<0.1deg/s at {}",
         st.last_violation_s < minutes * 60.0 - 0.2,

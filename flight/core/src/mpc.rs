@@ -33,8 +33,15 @@ use crate::{sanitize_dipole, Controller, Measurement, MeasurementLimits, Output}
 /// Stored unknowns: one `[m_x, v, rho]` triple per horizon step.
 pub type UVec<const N: usize> = [[f64; 3]; N];
 
-/// The paper's defaults: `N = 10` horizon steps, `k_max = 5` GMRES iterations.
-pub type PaperMpc = Mpc<10, 5>;
+/// Default configuration: `N = 10` horizon steps, `k_max = 10` GMRES
+/// iterations.
+///
+/// `k_max = 5` (the usual C/GMRES choice) was tried first: for the
+/// 3N = 30 unknowns here it stalls at `||F|| ~ 9` on a frozen problem started
+/// from `m_x = 0` (ill-conditioned because `rho ~ 1e-6` multiplies `v ~ 10`),
+/// while 10 iterations converge to `1e-9`; the cost is ~13 `F` evaluations
+/// per update instead of ~8.
+pub type PaperMpc = Mpc<10, 10>;
 
 /// How the body field evolves inside the prediction horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -44,6 +51,26 @@ pub enum FieldModel {
     Hold,
     /// `B` propagated with `B' = -w x B` (inertially fixed field).
     Predict,
+}
+
+/// Why the latest recovery (re-solve of `F = 0`) was triggered.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum RecoveryReason {
+    /// No recovery yet.
+    #[default]
+    None,
+    /// `U` or `||F||` became NaN/inf.
+    NonFinite,
+    /// Some horizon step had `v <= 0` (the wrong branch of eq. 16).
+    NegativeV,
+    /// `|m_x|`, `v` or `|rho|` beyond the configured bounds.
+    OutOfBounds,
+    /// `||F||` above [`MpcSettings::f_norm_bound`].
+    Residual,
+    /// Sample gap above [`MpcSettings::max_gap_s`].
+    Gap,
+    /// Requested through [`Mpc::recover`].
+    Commanded,
 }
 
 /// Tuning of [`Mpc`]. Paper values where given; the rest is documented.
@@ -107,7 +134,7 @@ impl Default for MpcSettings {
         let q_x = libm::pow(10.0, 3.5);
         Self {
             n: 10,
-            k_max: 5,
+            k_max: 10,
             // Tuned in closed loop (examples/closed_loop.rs): Tf = 10 s
             // barely drains w_x (it leaks through the weak w_y w_z coupling,
             // a1 = (Jy-Jz)/Jx = 0.037, so the controller must see several
@@ -459,6 +486,7 @@ pub struct Mpc<const N: usize, const K: usize> {
     phase: u8,
     f_norm: f64,
     recoveries: u32,
+    last_reason: RecoveryReason,
 }
 
 impl<const N: usize, const K: usize> Mpc<N, K> {
@@ -477,6 +505,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             phase: 1,
             f_norm: 0.0,
             recoveries: 0,
+            last_reason: RecoveryReason::None,
         }
     }
 
@@ -616,24 +645,42 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         (fnorm, it)
     }
 
-    /// True if `U` is unusable: non-finite, `v <= 0`, or out of bounds.
-    pub fn u_is_bad(&self) -> bool {
+    /// Classify `U`: `None` if usable, else why not (non-finite, `v <= 0`,
+    /// out of bounds).
+    pub fn check_u(&self) -> Option<RecoveryReason> {
         let s = &self.settings;
         let ub = s.u_bound_factor * s.m_max;
-        self.u.iter().any(|ui| {
-            !(ui.iter().all(|v| v.is_finite())
-                && ui[1] > 0.0
-                && ui[0].abs() <= ub
-                && ui[1] <= ub
-                && ui[2].abs() <= s.rho_bound)
-        })
+        if !self.u.iter().flatten().all(|v| v.is_finite()) {
+            return Some(RecoveryReason::NonFinite);
+        }
+        if self.u.iter().any(|ui| ui[1] <= 0.0) {
+            return Some(RecoveryReason::NegativeV);
+        }
+        if self
+            .u
+            .iter()
+            .any(|ui| ui[0].abs() > ub || ui[1] > ub || ui[2].abs() > s.rho_bound)
+        {
+            return Some(RecoveryReason::OutOfBounds);
+        }
+        None
+    }
+
+    /// Why the latest recovery happened.
+    pub fn last_recovery_reason(&self) -> RecoveryReason {
+        self.last_reason
     }
 
     /// Re-solve `F(U, x, t) = 0` from the current state, keeping `v > 0`:
     /// sanitise `U`, per-step projection sweeps, then Jacobian-free
     /// Newton-GMRES with backtracking. Counts one recovery. Returns `||F||`.
     pub fn recover(&mut self, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
+        self.recover_because(w, b, t, RecoveryReason::Commanded)
+    }
+
+    fn recover_because(&mut self, w: &[f64; 3], b: &[f64; 3], t: f64, why: RecoveryReason) -> f64 {
         self.recoveries = self.recoveries.saturating_add(1);
+        self.last_reason = why;
         self.solve(w, b, t)
     }
 
@@ -781,14 +828,20 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
         let t = m.t_s - self.t0;
         let switched = self.update_phase(w[0].abs());
         if dt > self.settings.max_gap_s {
-            self.f_norm = self.recover(w, b, t);
+            self.f_norm = self.recover_because(w, b, t, RecoveryReason::Gap);
             return self.output(switched, true, 0);
         }
         let (fnorm, iters) = self.continuation_step(w, b, t, dt, false);
         self.f_norm = fnorm;
-        let f_bad = !(fnorm <= self.settings.f_norm_bound);
-        if f_bad || self.u_is_bad() {
-            self.f_norm = self.recover(w, b, t);
+        let why = if !fnorm.is_finite() {
+            Some(RecoveryReason::NonFinite)
+        } else if fnorm > self.settings.f_norm_bound {
+            Some(RecoveryReason::Residual)
+        } else {
+            self.check_u()
+        };
+        if let Some(why) = why {
+            self.f_norm = self.recover_because(w, b, t, why);
             return self.output(switched, true, iters);
         }
         self.output(switched, false, iters)

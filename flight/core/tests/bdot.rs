@@ -113,10 +113,12 @@ fn lyapunov_three_axis_vs_single_axis() {
     println!("max per-step energy rise / E0 = {:e}", max_rise / e0);
     // 3-axis removes most of the energy (only H along B is unobservable).
     assert!(e3 < 0.5 * e0, "3-axis: {e3} vs {e0}");
-    // Single axis: y/z damped, x left free (Lasalle set N of eq. 14).
+    // Single axis: y/z reduced, x left free (Lasalle set N of eq. 14).
+    // (With B inertially fixed, H along B is conserved, so y/z cannot
+    // reach zero either; the rotating-field test below shows full damping.)
     let w = p1.w;
     assert!(w[0].abs() > 0.09, "w_x was damped: {w:?}");
-    assert!(w[1].abs() < 0.02 && w[2].abs() < 0.02, "y/z not damped: {w:?}");
+    assert!(w[1].hypot(w[2]) < 0.5 * 0.1f64.hypot(0.1), "y/z not reduced: {w:?}");
 }
 
 /// Sampled single-axis controller on the rotating field: w_x stays ~0.1 rad/s.

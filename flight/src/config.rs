@@ -1,0 +1,313 @@
+//! Flight software settings: a TOML table (`[flight]` in a scenario file, or a file of its own)
+//! mapped onto the control core's settings. Every key is optional and defaults to the paper's
+//! case; unknown keys are errors.
+
+use flight_core::bdot::{BdotLaw, BdotSettings};
+use flight_core::mpc::{FieldModel, MpcSettings};
+use flight_core::Controller;
+use serde::Deserialize;
+
+/// Which control law the flight software runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerChoice {
+    /// Single-axis B-dot (paper section III.B).
+    Bdot,
+    /// C/GMRES nonlinear MPC with switched weights (paper section III.C-E).
+    #[default]
+    Mpc,
+}
+
+/// `[flight]`: the whole flight software configuration.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlightToml {
+    /// `"bdot"` or `"mpc"`.
+    pub controller: Option<ControllerChoice>,
+    /// Oldest sensor sample still used, s of simulated time (older: safe mode).
+    pub max_sample_age_s: Option<f64>,
+    /// Wall-clock wait for a step's sensor frames after its sync, ms.
+    pub step_deadline_ms: Option<f64>,
+    /// `[flight.bdot]`.
+    pub bdot: Option<BdotToml>,
+    /// `[flight.mpc]`.
+    pub mpc: Option<MpcToml>,
+}
+
+/// `[flight.bdot]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BdotToml {
+    /// `"paper"`, `"sign"` or `"proportional"`.
+    pub law: Option<String>,
+    /// Dipole limit, A m^2.
+    pub m_max_am2: Option<f64>,
+    /// Gain of the proportional law, A m^2 per T/s.
+    pub gain_am2_per_t_s: Option<f64>,
+    /// Low-pass time constant on B', s (0 = off).
+    pub filter_tau_s: Option<f64>,
+}
+
+/// `[flight.mpc]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpcToml {
+    /// Horizon steps N (5, 10, 20 or 50).
+    pub n: Option<usize>,
+    /// GMRES iterations k_max (3, 5 or 10).
+    pub k_max: Option<usize>,
+    /// Final horizon length Tf, s.
+    pub tf_s: Option<f64>,
+    /// Horizon growth rate alpha, 1/s.
+    pub alpha: Option<f64>,
+    /// Continuation gain zeta, 1/s.
+    pub zeta: Option<f64>,
+    /// Forward-difference step h, s.
+    pub h: Option<f64>,
+    /// Input weight R1.
+    pub r1: Option<f64>,
+    /// Dummy-input weight R2.
+    pub r2: Option<f64>,
+    /// [Qx, Qy, Qz] of condition 1 (|w_x| above the threshold).
+    pub q1: Option<[f64; 3]>,
+    /// [Qx, Qy, Qz] of condition 2.
+    pub q2: Option<[f64; 3]>,
+    /// |w_x| threshold of the weight switch, deg/s.
+    pub switch_threshold_deg_s: Option<f64>,
+    /// Hysteresis band above the threshold, deg/s.
+    pub hysteresis_deg_s: Option<f64>,
+    /// `"hold"` (the paper) or `"predict"` (B' = -w x B over the horizon).
+    pub field_model: Option<String>,
+    /// Dipole limit, A m^2.
+    pub m_max_am2: Option<f64>,
+    /// Inertia the controller's model uses, kg m^2.
+    pub inertia_kg_m2: Option<[f64; 3]>,
+}
+
+/// A bad setting, naming its key.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// TOML syntax or an unknown key.
+    #[error("flight settings: {0}")]
+    Toml(#[from] toml::de::Error),
+    /// A value outside its domain.
+    #[error("flight settings: {key}: {why}")]
+    Value {
+        /// The key, e.g. `flight.mpc.tf_s`.
+        key: &'static str,
+        /// What is wrong.
+        why: String,
+    },
+    /// The settings file could not be read.
+    #[error("flight settings file {path}: {source}")]
+    Io {
+        /// The path.
+        path: String,
+        /// The error.
+        source: std::io::Error,
+    },
+}
+
+/// Resolved flight settings.
+#[derive(Debug, Clone)]
+pub struct FlightConfig {
+    /// The control law.
+    pub controller: ControllerChoice,
+    /// B-dot settings.
+    pub bdot: BdotSettings,
+    /// MPC settings (N and k_max select the compiled size).
+    pub mpc: MpcSettings,
+    /// Oldest sensor sample still used, s of simulated time.
+    pub max_sample_age_s: f64,
+    /// Wall-clock wait for a step's frames after its sync, s.
+    pub step_deadline_s: f64,
+}
+
+impl Default for FlightConfig {
+    fn default() -> Self {
+        Self {
+            controller: ControllerChoice::Mpc,
+            bdot: BdotSettings::default(),
+            mpc: MpcSettings::default(),
+            // Two and a half control periods: one lost frame is bridged with the held sample.
+            max_sample_age_s: 0.25,
+            // Generous for a loaded 2-core machine; only waited out when frames are lost.
+            step_deadline_s: 0.2,
+        }
+    }
+}
+
+fn positive(key: &'static str, v: Option<f64>) -> Result<Option<f64>, ConfigError> {
+    match v {
+        Some(x) if !(x.is_finite() && x > 0.0) => Err(ConfigError::Value { key, why: format!("must be a finite number > 0, got {x}") }),
+        other => Ok(other),
+    }
+}
+
+fn non_negative(key: &'static str, v: Option<f64>) -> Result<Option<f64>, ConfigError> {
+    match v {
+        Some(x) if !(x.is_finite() && x >= 0.0) => Err(ConfigError::Value { key, why: format!("must be a finite number >= 0, got {x}") }),
+        other => Ok(other),
+    }
+}
+
+/// Supported (N, k_max) pairs: each is a separate compiled size (static memory).
+pub const SIZES: [(usize, usize); 9] = [(5, 3), (5, 5), (10, 3), (10, 5), (10, 10), (20, 5), (20, 10), (50, 5), (50, 10)];
+
+impl FlightConfig {
+    /// Parses a `[flight]` table's contents (the table itself, not the whole scenario).
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let t: FlightToml = toml::from_str(text)?;
+        Self::from_toml(t)
+    }
+
+    /// Reads a settings file holding the `[flight]` keys at its top level.
+    pub fn from_path(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
+        Self::from_toml_str(&text)
+    }
+
+    /// Applies a parsed table over the defaults, checking every value.
+    pub fn from_toml(t: FlightToml) -> Result<Self, ConfigError> {
+        let mut c = Self::default();
+        if let Some(x) = t.controller {
+            c.controller = x;
+        }
+        if let Some(x) = positive("flight.max_sample_age_s", t.max_sample_age_s)? {
+            c.max_sample_age_s = x;
+        }
+        if let Some(x) = positive("flight.step_deadline_ms", t.step_deadline_ms)? {
+            c.step_deadline_s = x / 1000.0;
+        }
+        if let Some(b) = t.bdot {
+            if let Some(l) = b.law {
+                c.bdot.law = match l.as_str() {
+                    "paper" => BdotLaw::Paper,
+                    "sign" => BdotLaw::Sign,
+                    "proportional" => BdotLaw::Proportional,
+                    other => return Err(ConfigError::Value { key: "flight.bdot.law", why: format!("must be \"paper\", \"sign\" or \"proportional\", got {other:?}") }),
+                };
+            }
+            if let Some(x) = positive("flight.bdot.m_max_am2", b.m_max_am2)? {
+                c.bdot.m_max = x;
+            }
+            if let Some(x) = positive("flight.bdot.gain_am2_per_t_s", b.gain_am2_per_t_s)? {
+                c.bdot.gain_am2_per_t_s = x;
+            }
+            if let Some(x) = non_negative("flight.bdot.filter_tau_s", b.filter_tau_s)? {
+                c.bdot.filter_tau_s = x;
+            }
+        }
+        if let Some(m) = t.mpc {
+            let s = &mut c.mpc;
+            if let Some(n) = m.n {
+                s.n = n;
+            }
+            if let Some(k) = m.k_max {
+                s.k_max = k;
+            }
+            if !SIZES.contains(&(s.n, s.k_max)) {
+                return Err(ConfigError::Value { key: "flight.mpc.n", why: format!("(n, k_max) = ({}, {}) is not a compiled size; choose one of {SIZES:?}", s.n, s.k_max) });
+            }
+            macro_rules! set_pos {
+                ($field:ident, $key:literal) => {
+                    if let Some(x) = positive($key, m.$field)? {
+                        s.$field = x;
+                    }
+                };
+            }
+            set_pos!(tf_s, "flight.mpc.tf_s");
+            set_pos!(alpha, "flight.mpc.alpha");
+            set_pos!(zeta, "flight.mpc.zeta");
+            set_pos!(h, "flight.mpc.h");
+            set_pos!(r1, "flight.mpc.r1");
+            set_pos!(r2, "flight.mpc.r2");
+            for (key, v, dst) in [("flight.mpc.q1", m.q1, &mut s.q1), ("flight.mpc.q2", m.q2, &mut s.q2)] {
+                if let Some(q) = v {
+                    if q.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+                        return Err(ConfigError::Value { key, why: format!("weights must be finite and >= 0, got {q:?}") });
+                    }
+                    *dst = q;
+                }
+            }
+            if let Some(x) = positive("flight.mpc.switch_threshold_deg_s", m.switch_threshold_deg_s)? {
+                s.switch_threshold_rad_s = x.to_radians();
+            }
+            if let Some(x) = non_negative("flight.mpc.hysteresis_deg_s", m.hysteresis_deg_s)? {
+                s.hysteresis_rad_s = x.to_radians();
+            }
+            if let Some(f) = m.field_model {
+                s.field_model = match f.as_str() {
+                    "hold" => FieldModel::Hold,
+                    "predict" => FieldModel::Predict,
+                    other => return Err(ConfigError::Value { key: "flight.mpc.field_model", why: format!("must be \"hold\" or \"predict\", got {other:?}") }),
+                };
+            }
+            if let Some(x) = positive("flight.mpc.m_max_am2", m.m_max_am2)? {
+                s.m_max = x;
+            }
+            if let Some(j) = m.inertia_kg_m2 {
+                if j.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+                    return Err(ConfigError::Value { key: "flight.mpc.inertia_kg_m2", why: format!("must be finite and > 0, got {j:?}") });
+                }
+                s.inertia = j;
+            }
+        }
+        Ok(c)
+    }
+
+    /// The configured controller, sized by (N, k_max).
+    pub fn build_controller(&self) -> Box<dyn Controller + Send> {
+        use flight_core::bdot::Bdot;
+        use flight_core::mpc::Mpc;
+        match self.controller {
+            ControllerChoice::Bdot => Box::new(Bdot::new(self.bdot)),
+            ControllerChoice::Mpc => {
+                let s = self.mpc;
+                match (s.n, s.k_max) {
+                    (5, 3) => Box::new(Mpc::<5, 3>::new(s)),
+                    (5, 5) => Box::new(Mpc::<5, 5>::new(s)),
+                    (10, 3) => Box::new(Mpc::<10, 3>::new(s)),
+                    (10, 10) => Box::new(Mpc::<10, 10>::new(s)),
+                    (20, 5) => Box::new(Mpc::<20, 5>::new(s)),
+                    (20, 10) => Box::new(Mpc::<20, 10>::new(s)),
+                    (50, 5) => Box::new(Mpc::<50, 5>::new(s)),
+                    (50, 10) => Box::new(Mpc::<50, 10>::new(s)),
+                    // from_toml admits only SIZES; anything else falls back to the paper size.
+                    _ => Box::new(Mpc::<10, 5>::new(s)),
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_overrides() {
+        let c = FlightConfig::from_toml_str("").unwrap();
+        assert_eq!(c.controller, ControllerChoice::Mpc);
+        let c = FlightConfig::from_toml_str("controller = \"bdot\"\n[bdot]\nlaw = \"sign\"\n[mpc]\nn = 20\ntf_s = 12.5\nfield_model = \"predict\"").unwrap();
+        assert_eq!(c.controller, ControllerChoice::Bdot);
+        assert_eq!(c.bdot.law, BdotLaw::Sign);
+        assert_eq!((c.mpc.n, c.mpc.tf_s, c.mpc.field_model), (20, 12.5, FieldModel::Predict));
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        for (text, key) in [
+            ("[mpc]\ntf_s = -1", "flight.mpc.tf_s"),
+            ("[mpc]\nn = 7", "flight.mpc.n"),
+            ("[bdot]\nlaw = \"magic\"", "flight.bdot.law"),
+            ("[mpc]\nfield_model = \"guess\"", "flight.mpc.field_model"),
+            ("max_sample_age_s = 0", "flight.max_sample_age_s"),
+        ] {
+            let e = FlightConfig::from_toml_str(text).unwrap_err().to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
+        let e = FlightConfig::from_toml_str("[mpc]\nhorizon = 3").unwrap_err().to_string();
+        assert!(e.contains("unknown field `horizon`"), "{e}");
+    }
+}

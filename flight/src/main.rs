@@ -1,0 +1,83 @@
+//! `flight`: the reference flight software as a process on a SocketCAN bus.
+use clap::Parser;
+use flight::{ControllerChoice, FlightConfig, FlightNode};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Reference flight software of the Q-Li detumbling HIL bench.
+///
+/// Listens for the plant's sync, gyro and magnetometer frames on a CAN interface, runs B-dot
+/// or C/GMRES MPC each step and answers with the x-axis dipole command and status frames.
+/// Exits when the plant ends the run. For a loop in one process, use `hil run` instead.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Args {
+    /// CAN interface (SocketCAN), e.g. vcan0 or can0.
+    #[arg(long, default_value = "vcan0")]
+    bus: String,
+    /// Control law (overrides the settings file).
+    #[arg(long, value_enum)]
+    controller: Option<ControllerChoice>,
+    /// Flight settings (TOML: the keys of a scenario's [flight] table at top level).
+    #[arg(long)]
+    settings: Option<PathBuf>,
+    /// Write every step (m_x, v, ||F||, mode, compute time) to this CSV file.
+    #[arg(long)]
+    status_log: Option<PathBuf>,
+    /// Report 0 as the compute time in status frames, so bus logs repeat bit for bit.
+    #[arg(long)]
+    reproducible: bool,
+    /// No log lines on stderr.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn run(args: Args) -> Result<(), String> {
+    let mut cfg = match &args.settings {
+        Some(p) => FlightConfig::from_path(p).map_err(|e| e.to_string())?,
+        None => FlightConfig::default(),
+    };
+    if let Some(c) = args.controller {
+        cfg.controller = c;
+    }
+    if args.bus == "virtual" {
+        return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
+    }
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| format!("cannot start the runtime: {e}"))?;
+    rt.block_on(async {
+        let mut bus = bus::AnyBus::open_socketcan(&args.bus, &[]).map_err(|e| e.to_string())?;
+        let mut node = FlightNode::new(cfg).quiet(args.quiet).report_compute_time(!args.reproducible);
+        if let Some(p) = &args.status_log {
+            let f = std::fs::File::create(p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
+            node = node.with_step_log(Box::new(std::io::BufWriter::new(f))).map_err(|e| e.to_string())?;
+        }
+        let report = tokio::select! {
+            r = node.run(&mut bus) => r.map_err(|e| e.to_string())?,
+            _ = tokio::signal::ctrl_c() => { eprintln!("flight: interrupted"); node.report() }
+        };
+        drop(node);
+        if !args.quiet {
+            eprintln!(
+                "flight: {} steps ({} in safe mode), {} frames sent, {} received, {} rejected, {} recoveries",
+                report.steps,
+                report.safe_steps,
+                report.frames_sent,
+                report.frames_received,
+                report.checker.rejected(),
+                report.recoveries
+            );
+        }
+        Ok(())
+    })
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("flight: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,422 @@
+//! The flight software node: on each sync frame it gathers that step's gyro and magnetometer
+//! frames, runs the controller and answers with the dipole command and its status frames.
+//!
+//! It never trusts a frame blindly: every frame goes through the E2E [`Checker`]; a sensor
+//! frame counts for a step only if its counter equals the step's tick modulo 16; a sample older
+//! than `max_sample_age_s`, or one the controller screens out, puts the node in safe mode
+//! (torquer off, `enable = false`), with a log line on entry and on exit.
+
+use crate::config::{ControllerChoice, FlightConfig};
+use bus::{BusError, CanBus, CanFrame};
+use flight_core::{Controller, Measurement, Output};
+use protocol::checker::Checker;
+use protocol::{
+    encode, fault, ControllerKind, DipoleCommand, FlightHeartbeat, FlightMode, FlightStatus, Gyro, Heartbeat, Mag, Message, MpcStatus, NodeState, Sync,
+};
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+/// One control step as the flight software saw it (a row of `flight_status.csv`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRecord {
+    /// Tick of the step.
+    pub tick: u16,
+    /// Simulated time of the sync, s.
+    pub t_s: f64,
+    /// Commanded dipole, A m^2.
+    pub m_x_am2: f64,
+    /// Controller output (v, ||F||, phase, switch, recovery).
+    pub output: Output,
+    /// Mode reported.
+    pub mode: FlightMode,
+    /// Fault bits reported.
+    pub faults: u8,
+    /// Wall-clock compute time of the controller update, s.
+    pub compute_time_s: f64,
+}
+
+/// Header of the per-step CSV.
+pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,faults,compute_time_us";
+
+impl StepRecord {
+    /// The record as a CSV row matching [`STEP_CSV_HEADER`].
+    pub fn csv_row(&self) -> String {
+        format!(
+            "{},{},{},{},{},{:?},{},{},{},{},{},{:.3}",
+            self.tick,
+            self.t_s,
+            self.m_x_am2,
+            self.output.v,
+            self.output.f_norm,
+            self.mode,
+            self.output.phase,
+            self.output.switched as u8,
+            self.output.recovered as u8,
+            self.output.gmres_iterations,
+            self.faults,
+            self.compute_time_s * 1e6
+        )
+    }
+}
+
+/// What the node did over a run.
+#[derive(Debug, Clone, Default)]
+pub struct FlightReport {
+    /// Steps answered.
+    pub steps: u64,
+    /// Steps answered in safe mode.
+    pub safe_steps: u64,
+    /// Entries into safe mode.
+    pub safe_entries: u64,
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// Frames received (all, before checking).
+    pub frames_received: u64,
+    /// Verdict counts of the E2E checker.
+    pub checker: protocol::checker::Counts,
+    /// Sensor frames that passed E2E but belonged to no open step (late, misaligned).
+    pub unmatched: u64,
+    /// Controller recoveries (MPC re-solves).
+    pub recoveries: u64,
+    /// Transient bus errors survived.
+    pub bus_errors: u64,
+    /// Largest ||F|| over all steps, and over steps that were not a weight switch.
+    pub max_f_norm: f64,
+    /// Largest ||F|| excluding switch instants (and the step right after).
+    pub max_f_norm_no_switch: f64,
+    /// Smallest v seen (MPC).
+    pub min_v: f64,
+    /// Largest |m_x| commanded.
+    pub max_abs_m_x: f64,
+}
+
+/// Why the node stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum FlightError {
+    /// The bus failed for good.
+    #[error("bus: {0}")]
+    Bus(#[from] BusError),
+    /// The per-step log could not be written.
+    #[error("writing the flight status log: {0}")]
+    Log(#[from] std::io::Error),
+}
+
+struct OpenStep {
+    sync: Sync,
+    gyro: Option<Gyro>,
+    mag: Option<Mag>,
+    opened: Instant,
+}
+
+impl OpenStep {
+    fn complete(&self) -> bool {
+        (!self.sync.gyro_follows || self.gyro.is_some()) && (!self.sync.mag_follows || self.mag.is_some())
+    }
+}
+
+/// The flight software node.
+pub struct FlightNode {
+    cfg: FlightConfig,
+    controller: Box<dyn Controller + Send>,
+    checker: Checker,
+    step_log: Option<Box<dyn Write + Send>>,
+    /// Put the measured compute time in the status frames (off: 0, for bit-reproducible bus logs).
+    report_compute_time: bool,
+    last_gyro: Option<(f64, Gyro)>,
+    last_mag: Option<(f64, Mag)>,
+    safe: bool,
+    hb_counter: u8,
+    next_heartbeat_s: f64,
+    last_switch_tick: Option<u64>,
+    report: FlightReport,
+    rejected_since_report: bool,
+    quiet: bool,
+}
+
+impl FlightNode {
+    /// A node running `cfg`'s controller.
+    pub fn new(cfg: FlightConfig) -> Self {
+        let controller = cfg.build_controller();
+        Self {
+            cfg,
+            controller,
+            checker: Checker::default(),
+            step_log: None,
+            report_compute_time: true,
+            last_gyro: None,
+            last_mag: None,
+            safe: false,
+            hb_counter: 0,
+            next_heartbeat_s: 0.0,
+            last_switch_tick: None,
+            report: FlightReport { min_v: f64::INFINITY, ..Default::default() },
+            rejected_since_report: false,
+            quiet: false,
+        }
+    }
+
+    /// Writes every step to `out` as CSV ([`STEP_CSV_HEADER`]).
+    pub fn with_step_log(mut self, mut out: Box<dyn Write + Send>) -> std::io::Result<Self> {
+        writeln!(out, "{STEP_CSV_HEADER}")?;
+        self.step_log = Some(out);
+        Ok(self)
+    }
+
+    /// Whether status frames carry the measured compute time (default) or 0 (reproducible logs).
+    pub fn report_compute_time(mut self, on: bool) -> Self {
+        self.report_compute_time = on;
+        self
+    }
+
+    /// No log lines on stderr (the harness prints its own summary).
+    pub fn quiet(mut self, q: bool) -> Self {
+        self.quiet = q;
+        self
+    }
+
+    /// The report so far.
+    pub fn report(&self) -> FlightReport {
+        let mut r = self.report.clone();
+        r.checker = *self.checker.counts();
+        if r.min_v == f64::INFINITY {
+            r.min_v = 0.0;
+        }
+        r
+    }
+
+    fn log(&self, msg: &str) {
+        if !self.quiet {
+            eprintln!("flight: {msg}");
+        }
+    }
+
+    /// Runs until the plant ends the run (a sync with `last`, or a `Finished` heartbeat) or
+    /// the bus fails for good. Transient bus errors are logged, counted and survived.
+    pub async fn run<B: CanBus>(&mut self, bus: &mut B) -> Result<FlightReport, FlightError> {
+        let mut open: Option<OpenStep> = None;
+        loop {
+            let received = match &open {
+                Some(step) => {
+                    let deadline = Duration::from_secs_f64(self.cfg.step_deadline_s).saturating_sub(step.opened.elapsed());
+                    match tokio::time::timeout(deadline, bus.recv()).await {
+                        Ok(r) => r,
+                        Err(_) => {
+                            // Deadline: answer with what arrived.
+                            let step = open.take().expect("open step");
+                            if self.finish_step(bus, step).await? {
+                                return Ok(self.report());
+                            }
+                            continue;
+                        }
+                    }
+                }
+                None => bus.recv().await,
+            };
+            let frame = match received {
+                Ok(f) => f,
+                Err(e) if e.is_transient() => {
+                    self.report.bus_errors += 1;
+                    self.log(&format!("{e} (continuing)"));
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            };
+            self.report.frames_received += 1;
+            let checked = self.checker.check(&frame);
+            let Some(d) = checked.accepted() else {
+                self.rejected_since_report = true;
+                continue;
+            };
+            let counter = d.counter;
+            match d.message {
+                Message::Sync(s) => {
+                    if let Some(prev) = open.take() {
+                        if self.finish_step(bus, prev).await? {
+                            return Ok(self.report());
+                        }
+                    }
+                    let step = OpenStep { sync: s, gyro: None, mag: None, opened: Instant::now() };
+                    open = Some(step);
+                }
+                Message::Gyro(g) => match open.as_mut() {
+                    Some(step) if counter == (step.sync.tick & 0x0F) as u8 => step.gyro = Some(g),
+                    _ => self.report.unmatched += 1,
+                },
+                Message::Mag(m) => match open.as_mut() {
+                    Some(step) if counter == (step.sync.tick & 0x0F) as u8 => step.mag = Some(m),
+                    _ => self.report.unmatched += 1,
+                },
+                Message::PlantHeartbeat(hb) if hb.0.state == NodeState::Finished => {
+                    if let Some(prev) = open.take() {
+                        self.finish_step(bus, prev).await?;
+                    }
+                    return Ok(self.report());
+                }
+                // Status frames of other nodes: nothing to act on.
+                _ => {}
+            }
+            if open.as_ref().is_some_and(|s| s.complete()) {
+                let step = open.take().expect("open step");
+                if self.finish_step(bus, step).await? {
+                    return Ok(self.report());
+                }
+            }
+        }
+    }
+
+    /// Computes and sends the answer of one step. Returns whether the run ends here.
+    async fn finish_step<B: CanBus>(&mut self, bus: &mut B, step: OpenStep) -> Result<bool, FlightError> {
+        let t = step.sync.time_s;
+        let tick = step.sync.tick;
+        if let Some(g) = step.gyro {
+            if g.fresh || self.last_gyro.is_none() {
+                self.last_gyro = Some((t, g));
+            }
+        }
+        if let Some(m) = step.mag {
+            if m.fresh || self.last_mag.is_none() {
+                self.last_mag = Some((t, m));
+            }
+        }
+        let mut faults = 0u8;
+        let age_ok = |s: Option<f64>| s.is_some_and(|ts| t - ts <= self.cfg.max_sample_age_s + 1e-9);
+        let needs_gyro = self.cfg.controller == ControllerChoice::Mpc;
+        if needs_gyro && !age_ok(self.last_gyro.map(|x| x.0)) {
+            faults |= fault::GYRO_STALE;
+        }
+        if !age_ok(self.last_mag.map(|x| x.0)) {
+            faults |= fault::MAG_STALE;
+        }
+        let sat = self.last_gyro.is_some_and(|g| g.1.saturated.iter().any(|&s| s)) || self.last_mag.is_some_and(|m| m.1.saturated.iter().any(|&s| s));
+        if sat {
+            // Clipped values are still used (the sign is right), but reported.
+            faults |= fault::SENSOR_INVALID;
+        }
+        if self.rejected_since_report {
+            faults |= fault::FRAMES_REJECTED;
+            self.rejected_since_report = false;
+        }
+        let stale = faults & (fault::GYRO_STALE | fault::MAG_STALE) != 0;
+        let mut output = Output::ZERO;
+        let mut compute = 0.0;
+        let mut valid = !stale;
+        if valid {
+            let meas = Measurement {
+                t_s: t,
+                omega_rad_s: self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]),
+                b_body_t: self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]),
+            };
+            let bdot_held = self.cfg.controller == ControllerChoice::Bdot && step.mag.is_some_and(|m| !m.fresh);
+            if !bdot_held {
+                let start = Instant::now();
+                output = self.controller.update(&meas);
+                compute = start.elapsed().as_secs_f64();
+            }
+            if !output.m_x_am2.is_finite() {
+                output = Output::ZERO;
+                valid = false;
+                faults |= fault::SENSOR_INVALID;
+            }
+        }
+        if valid == self.safe {
+            if valid {
+                self.log(&format!("t={t:.1} s: sensor data good again, leaving safe mode"));
+            } else {
+                self.report.safe_entries += 1;
+                self.log(&format!("t={t:.1} s: entering safe mode (torquer off): faults 0x{faults:02X}"));
+            }
+            self.safe = !valid;
+        }
+        if output.recovered {
+            faults |= fault::SOLVER_RECOVERED;
+            self.report.recoveries += 1;
+        }
+        let mode = if !valid {
+            FlightMode::Safe
+        } else {
+            match (self.cfg.controller, output.phase) {
+                (ControllerChoice::Mpc, 1) => FlightMode::MpcCondition1,
+                (ControllerChoice::Mpc, 2) => FlightMode::MpcCondition2,
+                _ => FlightMode::Detumble,
+            }
+        };
+        let m_x = if valid { output.m_x_am2 } else { 0.0 };
+        let counter = (tick & 0x0F) as u8;
+        let reported_compute = if self.report_compute_time { compute } else { 0.0 };
+        let controller = match self.cfg.controller {
+            ControllerChoice::Bdot => ControllerKind::Bdot,
+            ControllerChoice::Mpc => ControllerKind::Mpc,
+        };
+        let mut msgs = vec![
+            Message::DipoleCommand(DipoleCommand { tick, m_x_am2: m_x, enable: valid, saturated: false }),
+            Message::FlightStatus(FlightStatus { tick, mode, controller, faults, compute_time_s: reported_compute }),
+        ];
+        if self.cfg.controller == ControllerChoice::Mpc {
+            msgs.push(Message::MpcStatus(MpcStatus {
+                f_norm: output.f_norm as f32,
+                v_am2: output.v,
+                switched: output.switched,
+                recovered: output.recovered,
+                v_saturated: false,
+            }));
+        }
+        for m in &msgs {
+            self.send(bus, m, counter).await?;
+        }
+        if t + 1e-9 >= self.next_heartbeat_s {
+            self.next_heartbeat_s = t + 1.0;
+            let state = if self.safe { NodeState::Safe } else { NodeState::Running };
+            let hb = Heartbeat { state, faults, rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16, tick };
+            let c = self.hb_counter;
+            self.hb_counter = (self.hb_counter + 1) & 0x0F;
+            self.send(bus, &Message::FlightHeartbeat(FlightHeartbeat(hb)), c).await?;
+        }
+        // Statistics.
+        self.report.steps += 1;
+        if !valid {
+            self.report.safe_steps += 1;
+        }
+        let step_no = self.report.steps;
+        if output.switched {
+            self.last_switch_tick = Some(step_no);
+        }
+        self.report.max_f_norm = self.report.max_f_norm.max(output.f_norm);
+        // The spike of a switch decays over a few steps (zeta dt = 1 per step): exclude 10 steps.
+        if self.last_switch_tick.is_none_or(|s| step_no >= s + 10) {
+            self.report.max_f_norm_no_switch = self.report.max_f_norm_no_switch.max(output.f_norm);
+        }
+        if valid && self.cfg.controller == ControllerChoice::Mpc {
+            self.report.min_v = self.report.min_v.min(output.v);
+        }
+        self.report.max_abs_m_x = self.report.max_abs_m_x.max(m_x.abs());
+        let rec = StepRecord { tick, t_s: t, m_x_am2: m_x, output, mode, faults, compute_time_s: compute };
+        if let Some(out) = self.step_log.as_mut() {
+            writeln!(out, "{}", rec.csv_row())?;
+        }
+        Ok(step.sync.last)
+    }
+
+    async fn send<B: CanBus>(&mut self, bus: &mut B, m: &Message, counter: u8) -> Result<(), FlightError> {
+        let frame: CanFrame = match encode(m, counter) {
+            Ok(f) => f,
+            Err(e) => {
+                // Cannot happen for values the node builds (all finite); never send garbage.
+                self.log(&format!("not sending {}: {e}", m.name()));
+                return Ok(());
+            }
+        };
+        match bus.send(&frame).await {
+            Ok(()) => {
+                self.report.frames_sent += 1;
+                Ok(())
+            }
+            Err(e) if e.is_transient() => {
+                self.report.bus_errors += 1;
+                self.log(&format!("send {}: {e} (frame dropped)", m.name()));
+                Ok(())
+            }
+            Err(e) => Err(e.into()),
+        }
+    }
+}

@@ -1,0 +1,181 @@
+//! Scenario parsing, the shipped paper case, and rejection messages.
+
+use plant::{Error, Scenario};
+
+const PAPER: &str = include_str!("../../scenarios/paper.toml");
+
+#[test]
+fn paper_toml_is_exactly_the_default() {
+    let s = Scenario::from_toml_str(PAPER).unwrap();
+    assert_eq!(s, Scenario::default());
+    // And it spells out every key: its table equals the serialised default.
+    let file: toml::Table = toml::from_str(PAPER).unwrap();
+    let default: toml::Table = toml::from_str(&Scenario::default().to_toml_string()).unwrap();
+    assert_eq!(file, default);
+    // The paper's numbers, stated independently of the Default impl.
+    assert_eq!(s.spacecraft.inertia_kg_m2, [0.0045870, 0.031420, 0.031249]);
+    assert_eq!(s.actuator.m_max_am2, 10.0);
+    assert_eq!(s.initial.omega0_rad_s, [0.1; 3]);
+    assert_eq!(s.orbit.semi_major_axis_km, 6691.6);
+    assert_eq!(s.orbit.eccentricity, 0.00046440);
+    assert_eq!(s.orbit.inclination_deg, 96.700);
+    assert_eq!(s.orbit.raan_deg, 100.90);
+    assert_eq!(s.orbit.arg_perigee_deg, 119.70);
+    assert_eq!(s.orbit.mean_anomaly_deg, 240.49);
+    assert_eq!(s.sim.duration_s, 250.0 * 60.0);
+    assert_eq!(s.gyro.range_rad_s, protocol::scale::RATE_MAX_RAD_S);
+    assert_eq!(s.magnetometer.range_t, protocol::scale::FIELD_MAX_T);
+}
+
+#[test]
+fn paper_toml_loads_from_path() {
+    let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper.toml");
+    assert_eq!(Scenario::from_path(p).unwrap(), Scenario::default());
+    let e = Scenario::from_path("/nonexistent/x.toml").unwrap_err();
+    assert!(matches!(e, Error::Io { .. }), "{e}");
+}
+
+#[test]
+fn partial_scenario_takes_defaults_and_flight_table_is_carried() {
+    let s =
+        Scenario::from_toml_str("[sim]\nseed = 99\n[flight]\ncontroller = \"bdot\"\ngain = 2.5\n")
+            .unwrap();
+    assert_eq!(s.sim.seed, 99);
+    assert_eq!(s.spacecraft, Scenario::default().spacecraft);
+    let f = s.flight.as_ref().unwrap();
+    assert_eq!(f["controller"].as_str(), Some("bdot"));
+    assert_eq!(f["gain"].as_float(), Some(2.5));
+    // Round trip through TOML text keeps everything, flight included.
+    assert_eq!(Scenario::from_toml_str(&s.to_toml_string()).unwrap(), s);
+}
+
+fn rejects(toml_text: &str, want: &str) {
+    match Scenario::from_toml_str(toml_text) {
+        Ok(_) => panic!("accepted: {toml_text}"),
+        Err(e) => {
+            let msg = e.to_string();
+            assert!(msg.contains(want), "message {msg:?} lacks {want:?}");
+        }
+    }
+}
+
+#[test]
+fn invalid_values_are_rejected_naming_the_key() {
+    rejects(
+        "[spacecraft]\ninertia_kg_m2 = [-1.0, 0.03, 0.03]",
+        "spacecraft.inertia_kg_m2: must be > 0, got -1",
+    );
+    rejects(
+        "[spacecraft]\ninertia_kg_m2 = [0.0, 0.03, 0.03]",
+        "spacecraft.inertia_kg_m2: must be > 0, got 0",
+    );
+    rejects(
+        "[spacecraft]\ninertia_kg_m2 = [1.0, 0.03, 0.03]",
+        "spacecraft.inertia_kg_m2: violates the triangle",
+    );
+    rejects(
+        "[actuator]\nm_max_am2 = 0.0",
+        "actuator.m_max_am2: must be > 0, got 0",
+    );
+    rejects(
+        "[actuator]\nm_max_am2 = -3.0",
+        "actuator.m_max_am2: must be > 0, got -3",
+    );
+    rejects(
+        "[orbit]\nepoch = \"1899-12-31T00:00:00Z\"",
+        "orbit.epoch: run 1899-12-31T00:00:00Z",
+    );
+    rejects(
+        "[orbit]\nepoch = \"2029-12-31T23:00:00Z\"",
+        "IGRF-14 validity",
+    );
+    rejects(
+        "[orbit]\nepoch = \"2025-01-01\"",
+        "orbit.epoch: expected YYYY-MM-DDTHH:MM:SS",
+    );
+    rejects(
+        "[initial]\nq0_wxyz = [1.0, 0.1, 0.0, 0.0]",
+        "initial.q0_wxyz: must be a unit quaternion",
+    );
+    rejects(
+        "[initial]\nomega0_rad_s = [nan, 0.0, 0.0]",
+        "initial.omega0_rad_s: must be finite, got NaN",
+    );
+    rejects(
+        "[orbit]\nsemi_major_axis_km = inf",
+        "orbit.semi_major_axis_km: must be finite, got inf",
+    );
+    rejects(
+        "[orbit]\neccentricity = 1.0",
+        "orbit.eccentricity: must be < 1",
+    );
+    rejects(
+        "[orbit]\nsemi_major_axis_km = 6000.0",
+        "orbit.semi_major_axis_km: perigee radius",
+    );
+    rejects(
+        "[sim]\nintegrator_step_s = 0.0",
+        "sim.integrator_step_s: must be > 0, got 0",
+    );
+    rejects(
+        "[sim]\ncontrol_period_s = -0.1",
+        "sim.control_period_s: must be > 0, got -0.1",
+    );
+    rejects("[sim]\nduration_s = 0.0", "sim.duration_s: must be > 0");
+    rejects(
+        "[sim]\nintegrator_step_s = 0.03",
+        "sim.integrator_step_s: must divide sim.control_period_s",
+    );
+    rejects(
+        "[gyro]\nsample_period_s = 0.05",
+        "gyro.sample_period_s: must be an integer multiple",
+    );
+    rejects(
+        "[gyro]\nnoise_sigma_rad_s = -1e-4",
+        "gyro.noise_sigma_rad_s: must be >= 0",
+    );
+    rejects(
+        "[magnetometer]\nrange_t = 0.0",
+        "magnetometer.range_t: must be > 0",
+    );
+    rejects(
+        "[field]\neval_interval_s = 0.0",
+        "field.eval_interval_s: must be > 0",
+    );
+    rejects("[log]\ninterval_s = -1.0", "log.interval_s: must be > 0");
+    rejects(
+        "[actuator]\ntime_constant_s = -0.5",
+        "actuator.time_constant_s: must be >= 0",
+    );
+    rejects(
+        "[disturbances]\nresidual_dipole_am2 = [0.0, inf, 0.0]",
+        "disturbances.residual_dipole_am2: must be finite",
+    );
+}
+
+#[test]
+fn toml_errors_keep_line_column_and_key() {
+    // Unknown key: toml reports where and which.
+    let e = Scenario::from_toml_str("[sim]\nseed = 1\nintegrator_stp_s = 0.01\n").unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, Error::Toml(_)));
+    assert!(
+        msg.contains("line 3") && msg.contains("integrator_stp_s"),
+        "{msg}"
+    );
+    // Wrong type.
+    let msg = Scenario::from_toml_str("[actuator]\nm_max_am2 = \"ten\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("line 2") && msg.contains("m_max_am2"), "{msg}");
+    // Unknown section.
+    let msg = Scenario::from_toml_str("[sensorz]\nx = 1\n")
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("sensorz"), "{msg}");
+    // Bad enum value.
+    let msg = Scenario::from_toml_str("[gyro]\nmode = \"perfect\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("perfect") && msg.contains("line 2"), "{msg}");
+}
