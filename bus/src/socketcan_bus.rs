@@ -27,7 +27,15 @@ impl SocketCanBus {
     /// Opens `name`, receiving only standard frames with an id in `ids` (all frames when empty)
     /// and every error frame.
     pub fn open(name: &str, ids: &[u16]) -> Result<Self, BusError> {
-        let socket = CanSocket::open(name).map_err(|e| classify(name, e))?;
+        let socket = CanSocket::open(name).map_err(|e| match classify(name, e) {
+            // socketcan looks the name up before it makes the socket: check that the kernel
+            // has AF_CAN at all, so the message says the right thing.
+            BusError::NoSuchInterface(n) => match <socketcan::CanSocket as socketcan::Socket>::open_iface(0) {
+                Err(e2) if e2.raw_os_error() == Some(97) => BusError::NoKernelSupport(n),
+                _ => BusError::NoSuchInterface(n),
+            },
+            other => other,
+        })?;
         if !ids.is_empty() {
             let filters: Vec<CanFilter> = ids.iter().map(|&id| CanFilter::new(id as u32, 0x7FF | 0x4000_0000 | 0x8000_0000)).collect();
             socket.set_filters(&filters).map_err(|e| classify(name, e))?;

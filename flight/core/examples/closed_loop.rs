@@ -280,11 +280,13 @@ fn main() {
     let t0 = std::time::Instant::now();
     let (st, rec) = match law {
         "bdot" | "bdot-sign" | "bdot-prop" => {
-            let mut bs = BdotSettings::default();
-            bs.law = match law {
-                "bdot-sign" => BdotLaw::Sign,
-                "bdot-prop" => BdotLaw::Proportional,
-                _ => BdotLaw::Paper,
+            let bs = BdotSettings {
+                law: match law {
+                    "bdot-sign" => BdotLaw::Sign,
+                    "bdot-prop" => BdotLaw::Proportional,
+                    _ => BdotLaw::Paper,
+                },
+                ..Default::default()
             };
             let mut c = Bdot::new(bs);
             (run(&mut c, minutes, false, csv.as_deref(), |_, _| {}), 0)
@@ -309,7 +311,10 @@ fn main() {
             }
         }
     };
-    println!("law={law} minutes={minutes} n={n} k={k} tf={} zeta={} alpha={}", set.tf_s, set.zeta, set.alpha);
+    println!(
+        "law={law} minutes={minutes} n={n} k={k} tf={} zeta={} alpha={}",
+        set.tf_s, set.zeta, set.alpha
+    );
     println!(
         "detumbled(all |w|<0.1deg/s to the end): {}  last violation {:.1} min; first |wx|<0.1deg/s at {}",
         st.last_violation_s < minutes * 60.0 - 0.2,

@@ -1,4 +1,5 @@
 #![no_std]
+#![warn(missing_docs)]
 // Index loops over small fixed-size arrays mirror the paper's component-wise
 // equations; rewriting them as iterator chains would obscure the maths.
 #![allow(clippy::needless_range_loop)]
@@ -34,6 +35,12 @@
 //!   that keeps `v > 0`).
 //! * Invalid measurements (non-finite, |w| or |B| absurd, time not
 //!   increasing) produce `m_x = 0` and leave the controller state untouched.
+//!
+//! * Defaults not in the paper (see [`mpc::MpcSettings`]): control period
+//!   0.1 s, `Tf = 25 s`, `N = 10`, `alpha = 0.5 1/s`, `zeta = 10 1/s`
+//!   (`zeta dt = 1`), `h = 1e-6`, `k_max = 10` ([`mpc::PaperMpc`]), weight
+//!   hysteresis 0.01 deg/s, field held over the horizon; chosen by
+//!   closed-loop simulation (`examples/closed_loop.rs`).
 //!
 //! No heap, no panics on bad input, and all per-update work is bounded by
 //! compile-time sizes (`N`, `K`) and fixed iteration counts in the settings.

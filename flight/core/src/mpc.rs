@@ -26,6 +26,30 @@
 //!
 //! [`FieldModel::Hold`] keeps `B` constant over the horizon (paper);
 //! [`FieldModel::Predict`] propagates `B' = -w x B` (costate is 6-dim).
+//! Internally the state is always 6-dim; with `Hold` the field rows of `f`
+//! and `H_x` are zero, which is exactly the paper's 3-state problem.
+//!
+//! # One update ([`Controller::update`])
+//! 1. Screen the sample; `dt = t_k - t_{k-1}` must be positive.
+//! 2. Weight switch on `|w_x|` (condition 1 -> 2 below the threshold,
+//!    2 -> 1 only above threshold + hysteresis).
+//! 3. Continuation: GMRES (`K` Arnoldi steps, warm-started with the last
+//!    `U'`) on the forward-difference form of eq. 22-23 using the model
+//!    `x' = f(x, u_0)` and `t + h`, then `U += U' dt`.
+//!    `Output::f_norm` is `||F(U, x_k, t_k)||` before that step.
+//! 4. Recovery if `||F||` is non-finite or above `f_norm_bound`, or the new
+//!    `U` has a non-finite entry, any `v_i <= 0`, or is out of bounds. It
+//!    re-solves `F = 0` at the current sample (`Output::f_norm` is then the
+//!    residual after the re-solve) and zeroes `U'`.
+//!
+//! # Closed-loop tuning (examples/closed_loop.rs, 6 orbit phases)
+//! Defaults (Hold, Tf = 25 s, N = 10, K = 10, zeta = 10) detumbled all three
+//! axes below 0.1 deg/s in 39-111 min; `Tf = 10 s` did not detumble in
+//! 250 min; Predict detumbled in 64-86 min but needed 2-4x more recoveries
+//! and spun the satellite up with `Tf = 30 s` (Euler steps of 3 s rotate the
+//! predicted field by > 1 rad and inflate it), so Hold is the default.
+//! Almost all recoveries are `v <= 0` crossings while `m_x` is saturated
+//! (`v ~ 1e-5`), as the paper's formulation predicts.
 
 use crate::linalg::{axpy, cross, dot, norm};
 use crate::{sanitize_dipole, Controller, Measurement, MeasurementLimits, Output};
@@ -108,7 +132,10 @@ pub struct MpcSettings {
     pub m_max: f64,
     /// Principal inertia `[Jx, Jy, Jz]`, kg m^2 (paper Table 4).
     pub inertia: [f64; 3],
-    /// `||F||` above this (before an update) triggers a recovery.
+    /// `||F||` above this (before an update) triggers a recovery. The
+    /// continuation normally keeps `||F||` well below; 1.5 (the paper's
+    /// reported maximum) also works and caps the reported residual there at
+    /// the price of ~15 % more recoveries.
     pub f_norm_bound: f64,
     /// `|m_x|, |v|` above `u_bound_factor * m_max` trigger a recovery.
     pub u_bound_factor: f64,
@@ -138,8 +165,8 @@ impl Default for MpcSettings {
             // Tuned in closed loop (examples/closed_loop.rs): Tf = 10 s
             // barely drains w_x (it leaks through the weak w_y w_z coupling,
             // a1 = (Jy-Jz)/Jx = 0.037, so the controller must see several
-            // seconds of pumped y/z motion); Tf = 20-30 s detumbles in
-            // ~45-170 min; 25 s was the most consistent over orbit phases.
+            // seconds of pumped y/z motion); Tf = 20-30 s detumbled in
+            // ~40-170 min over 6 orbit phases, 25 s most consistently.
             // Longer horizons with N = 10 make the 2.5 s Euler steps too
             // coarse for rates of ~0.3 rad/s (and unstable with Predict).
             tf_s: 25.0,
@@ -253,8 +280,8 @@ impl Problem {
             let gb = cross(&w, &lb);
             for k in 0..3 {
                 g[k] += gw[k];
-                g[3 + k] = gb[k];
             }
+            g[3..].copy_from_slice(&gb);
             g[4] += l[2] * mx / self.j[2];
             g[5] -= l[1] * mx / self.j[1];
         }
@@ -465,7 +492,11 @@ fn gmres<const N: usize, const K: usize>(
         for k in i + 1..done {
             s -= rmat[k][i] * y[k];
         }
-        y[i] = if rmat[i][i] != 0.0 { s / rmat[i][i] } else { 0.0 };
+        y[i] = if rmat[i][i] != 0.0 {
+            s / rmat[i][i]
+        } else {
+            0.0
+        };
     }
     for i in 0..done {
         axpy(x.as_flattened_mut(), y[i], basis[i].as_flattened());
@@ -702,7 +733,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         let mut fnorm = norm(f.as_flattened());
         let h = s.h;
         for _ in 0..s.recovery_newton_iters {
-            if !(fnorm > 1e-10) {
+            if fnorm.is_nan() || fnorm <= 1e-10 {
                 break;
             }
             let u = self.u;
@@ -821,7 +852,7 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
             return self.output(false, false, 0);
         }
         let dt = m.t_s - self.t_last;
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return self.rejected();
         }
         self.t_last = m.t_s;

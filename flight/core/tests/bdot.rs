@@ -8,7 +8,11 @@ use flight_core::bdot::{dipole_3axis, single_axis_dipole, Bdot, BdotLaw, BdotSet
 use flight_core::{Controller, Measurement};
 
 fn meas(t: f64, b: [f64; 3]) -> Measurement {
-    Measurement { t_s: t, omega_rad_s: [0.1; 3], b_body_t: b }
+    Measurement {
+        t_s: t,
+        omega_rad_s: [0.1; 3],
+        b_body_t: b,
+    }
 }
 
 #[test]
@@ -22,7 +26,10 @@ fn first_sample_and_bad_dt_give_zero() {
     let o = c.update(&meas(0.1, [2e-5, 2e-5, 3e-5]));
     // B' = [1e-4, 0, 0] T/s -> paper law gives -m_max.
     assert!((o.m_x_am2 + 10.0).abs() < 1e-12, "{o:?}");
-    assert_eq!((o.v, o.f_norm, o.phase, o.gmres_iterations), (0.0, 0.0, 0, 0));
+    assert_eq!(
+        (o.v, o.f_norm, o.phase, o.gmres_iterations),
+        (0.0, 0.0, 0, 0)
+    );
 }
 
 #[test]
@@ -45,9 +52,11 @@ fn laws_match_definitions() {
 
 #[test]
 fn low_pass_filter_smooths_bdot() {
-    let mut s = BdotSettings::default();
-    s.filter_tau_s = 0.9;
-    s.law = BdotLaw::Proportional;
+    let s = BdotSettings {
+        filter_tau_s: 0.9,
+        law: BdotLaw::Proportional,
+        ..Default::default()
+    };
     let mut c = Bdot::new(s);
     c.update(&meas(0.0, [0.0; 3]));
     c.update(&meas(0.1, [1e-7, 0.0, 0.0])); // B'_x = 1e-6 primes the filter
@@ -61,17 +70,26 @@ fn nan_and_absurd_inputs_give_zero_without_corrupting_state() {
     let mut a = Bdot::default();
     let mut b = Bdot::default();
     let bad = [
-        Measurement { t_s: f64::NAN, ..meas(0.05, [1e-5; 3]) },
+        Measurement {
+            t_s: f64::NAN,
+            ..meas(0.05, [1e-5; 3])
+        },
         meas(0.05, [f64::NAN, 0.0, 0.0]),
         meas(0.05, [f64::INFINITY, 0.0, 0.0]),
         meas(0.05, [1.0, 0.0, 0.0]), // 1 T: absurd
-        Measurement { omega_rad_s: [f64::NAN; 3], ..meas(0.05, [1e-5; 3]) },
+        Measurement {
+            omega_rad_s: [f64::NAN; 3],
+            ..meas(0.05, [1e-5; 3])
+        },
     ];
     for k in 0..20 {
         let t = k as f64 * 0.1;
         let m = meas(t, [1e-5 * (t).cos(), 2e-5 * t.sin(), 3e-5]);
         for x in &bad {
-            let o = a.update(&Measurement { t_s: x.t_s + t, ..*x });
+            let o = a.update(&Measurement {
+                t_s: x.t_s + t,
+                ..*x
+            });
             assert_eq!(o.m_x_am2, 0.0);
         }
         assert_eq!(a.update(&m), b.update(&m));
@@ -118,7 +136,10 @@ fn lyapunov_three_axis_vs_single_axis() {
     // reach zero either; the rotating-field test below shows full damping.)
     let w = p1.w;
     assert!(w[0].abs() > 0.09, "w_x was damped: {w:?}");
-    assert!(w[1].hypot(w[2]) < 0.5 * 0.1f64.hypot(0.1), "y/z not reduced: {w:?}");
+    assert!(
+        w[1].hypot(w[2]) < 0.5 * 0.1f64.hypot(0.1),
+        "y/z not reduced: {w:?}"
+    );
 }
 
 /// Sampled single-axis controller on the rotating field: w_x stays ~0.1 rad/s.
@@ -128,7 +149,11 @@ fn sampled_single_axis_leaves_wx_free() {
     let mut c = Bdot::default();
     for _ in 0..(60 * 60 * 10) {
         let b = p.b_body(&field_orbit);
-        let o = c.update(&Measurement { t_s: p.t, omega_rad_s: p.w, b_body_t: b });
+        let o = c.update(&Measurement {
+            t_s: p.t,
+            omega_rad_s: p.w,
+            b_body_t: b,
+        });
         assert!(o.m_x_am2.abs() <= 10.0);
         let m = o.m_x_am2;
         for _ in 0..2 {

@@ -13,7 +13,10 @@ const B: [f64; 3] = [2.0e-5, -1.5e-5, 3.0e-5];
 const T_FULL: f64 = 100.0;
 
 fn settings(fm: FieldModel) -> MpcSettings {
-    MpcSettings { field_model: fm, ..MpcSettings::default() }
+    MpcSettings {
+        field_model: fm,
+        ..MpcSettings::default()
+    }
 }
 
 fn test_u() -> UVec<10> {
@@ -44,7 +47,8 @@ fn costate_gradient_matches_finite_differences() {
                 let (mut up, mut um) = (u, u);
                 up[i][k] += e;
                 um[i][k] -= e;
-                grad[i][k] = (c.cost(&up, &W, &B, T_FULL) - c.cost(&um, &W, &B, T_FULL)) / (2.0 * e);
+                grad[i][k] =
+                    (c.cost(&up, &W, &B, T_FULL) - c.cost(&um, &W, &B, T_FULL)) / (2.0 * e);
                 scale = scale.max(grad[i][k].abs());
             }
         }
@@ -57,7 +61,10 @@ fn costate_gradient_matches_finite_differences() {
                 .fold(0.0, f64::max);
             println!("{fm:?} comp {k}: max |fd - dtau F| = {worst:e}, scale {col_scale:e}");
             assert!(col_scale > 1e-3, "degenerate test point");
-            assert!(worst <= 1e-6 * col_scale, "{fm:?} comp {k}: {worst} vs {col_scale}");
+            assert!(
+                worst <= 1e-6 * col_scale,
+                "{fm:?} comp {k}: {worst} vs {col_scale}"
+            );
         }
         assert!(scale > 0.0);
     }
@@ -68,7 +75,11 @@ fn costate_gradient_matches_finite_differences() {
 fn initial_solution_has_zero_residual() {
     for fm in [FieldModel::Hold, FieldModel::Predict] {
         let mut c = PaperMpc::new(settings(fm));
-        let o = c.update(&Measurement { t_s: 5.0, omega_rad_s: W, b_body_t: B });
+        let o = c.update(&Measurement {
+            t_s: 5.0,
+            omega_rad_s: W,
+            b_body_t: B,
+        });
         assert!(o.f_norm < 1e-9, "{o:?}");
         assert!(o.v > 0.0 && o.m_x_am2.abs() <= 10.0);
         assert_eq!(o.phase, 1);
@@ -119,21 +130,37 @@ fn saturated_problem_stays_on_positive_branch_via_recovery() {
     let mut c = PaperMpc::default();
     let mut f_last = f64::NAN;
     for k in 0..3000 {
-        let o = c.update(&Measurement { t_s: 0.1 * k as f64, omega_rad_s: W, b_body_t: B });
+        let o = c.update(&Measurement {
+            t_s: 0.1 * k as f64,
+            omega_rad_s: W,
+            b_body_t: B,
+        });
         assert!(o.v > 0.0 && o.m_x_am2.abs() <= 10.0, "{k}: {o:?}");
         f_last = o.f_norm;
     }
-    println!("final ||F|| {f_last:e}, recoveries {} ({:?})", c.recovery_count(), c.last_recovery_reason());
+    println!(
+        "final ||F|| {f_last:e}, recoveries {} ({:?})",
+        c.recovery_count(),
+        c.last_recovery_reason()
+    );
     assert!(f_last < 1e-3, "{f_last}");
     assert!(c.u().iter().all(|u| u[1] > 0.0));
 }
 
-fn run_closed_loop(c: &mut dyn Controller, minutes: f64, mut each: impl FnMut(&flight_core::Output)) -> Plant {
+fn run_closed_loop(
+    c: &mut dyn Controller,
+    minutes: f64,
+    mut each: impl FnMut(&flight_core::Output),
+) -> Plant {
     let mut p = Plant::paper();
     let steps = (minutes * 600.0) as usize;
     for _ in 0..steps {
         let b = p.b_body(&field_orbit);
-        let o = c.update(&Measurement { t_s: p.t, omega_rad_s: p.w, b_body_t: b });
+        let o = c.update(&Measurement {
+            t_s: p.t,
+            omega_rad_s: p.w,
+            b_body_t: b,
+        });
         each(&o);
         let m = o.m_x_am2;
         for _ in 0..5 {
@@ -157,7 +184,10 @@ fn v_positive_and_dipole_bounded_in_closed_loop() {
             min_v = min_v.min(o.v);
             n += 1;
         });
-        println!("{fm:?}: {n} updates, min v {min_v:e}, recoveries {}", c.recovery_count());
+        println!(
+            "{fm:?}: {n} updates, min v {min_v:e}, recoveries {}",
+            c.recovery_count()
+        );
     }
 }
 
@@ -167,7 +197,11 @@ fn recovery_restores_positive_branch() {
     let mut c = PaperMpc::default();
     let mut t = 0.0;
     for _ in 0..200 {
-        c.update(&Measurement { t_s: t, omega_rad_s: W, b_body_t: B });
+        c.update(&Measurement {
+            t_s: t,
+            omega_rad_s: W,
+            b_body_t: B,
+        });
         t += 0.1;
     }
     let before = c.recovery_count();
@@ -178,13 +212,21 @@ fn recovery_restores_positive_branch() {
         ui[2] = -ui[2].abs();
     }
     c.set_u(&u);
-    let o = c.update(&Measurement { t_s: t, omega_rad_s: W, b_body_t: B });
+    let o = c.update(&Measurement {
+        t_s: t,
+        omega_rad_s: W,
+        b_body_t: B,
+    });
     assert!(o.recovered, "{o:?}");
     assert_eq!(c.recovery_count(), before + 1);
     assert!(c.u().iter().all(|ui| ui[1] > 0.0), "{:?}", c.u());
     assert!(o.v > 0.0 && o.f_norm < 1e-3, "{o:?}");
     // The next ordinary update does not need another one.
-    let o2 = c.update(&Measurement { t_s: t + 0.1, omega_rad_s: W, b_body_t: B });
+    let o2 = c.update(&Measurement {
+        t_s: t + 0.1,
+        omega_rad_s: W,
+        b_body_t: B,
+    });
     assert!(!o2.recovered && o2.v > 0.0, "{o2:?}");
 }
 
@@ -192,11 +234,19 @@ fn recovery_restores_positive_branch() {
 #[test]
 fn recovery_from_non_finite_u() {
     let mut c = PaperMpc::default();
-    c.update(&Measurement { t_s: 0.0, omega_rad_s: W, b_body_t: B });
+    c.update(&Measurement {
+        t_s: 0.0,
+        omega_rad_s: W,
+        b_body_t: B,
+    });
     let mut u = *c.u();
     u[3] = [f64::NAN, f64::INFINITY, 0.0];
     c.set_u(&u);
-    let o = c.update(&Measurement { t_s: 0.1, omega_rad_s: W, b_body_t: B });
+    let o = c.update(&Measurement {
+        t_s: 0.1,
+        omega_rad_s: W,
+        b_body_t: B,
+    });
     assert!(o.recovered && o.m_x_am2.is_finite() && o.v > 0.0, "{o:?}");
     assert!(c.u().iter().flatten().all(|x| x.is_finite()));
 }
@@ -206,11 +256,31 @@ fn nan_and_absurd_measurements_give_zero_and_keep_state() {
     let mut a = PaperMpc::default();
     let mut b = PaperMpc::default();
     let bad = [
-        Measurement { t_s: 0.0, omega_rad_s: [f64::NAN, 0.0, 0.0], b_body_t: B },
-        Measurement { t_s: 0.0, omega_rad_s: W, b_body_t: [0.0, f64::INFINITY, 0.0] },
-        Measurement { t_s: f64::NAN, omega_rad_s: W, b_body_t: B },
-        Measurement { t_s: 0.0, omega_rad_s: [1e3, 0.0, 0.0], b_body_t: B },
-        Measurement { t_s: 0.0, omega_rad_s: W, b_body_t: [5.0, 0.0, 0.0] },
+        Measurement {
+            t_s: 0.0,
+            omega_rad_s: [f64::NAN, 0.0, 0.0],
+            b_body_t: B,
+        },
+        Measurement {
+            t_s: 0.0,
+            omega_rad_s: W,
+            b_body_t: [0.0, f64::INFINITY, 0.0],
+        },
+        Measurement {
+            t_s: f64::NAN,
+            omega_rad_s: W,
+            b_body_t: B,
+        },
+        Measurement {
+            t_s: 0.0,
+            omega_rad_s: [1e3, 0.0, 0.0],
+            b_body_t: B,
+        },
+        Measurement {
+            t_s: 0.0,
+            omega_rad_s: W,
+            b_body_t: [5.0, 0.0, 0.0],
+        },
     ];
     for x in &bad {
         assert_eq!(a.update(x).m_x_am2, 0.0);
@@ -218,11 +288,18 @@ fn nan_and_absurd_measurements_give_zero_and_keep_state() {
     for k in 0..50 {
         let t = 0.1 * k as f64;
         for x in &bad {
-            let o = a.update(&Measurement { t_s: x.t_s + t, ..*x });
+            let o = a.update(&Measurement {
+                t_s: x.t_s + t,
+                ..*x
+            });
             assert_eq!(o.m_x_am2, 0.0);
             assert!(!o.recovered);
         }
-        let m = Measurement { t_s: t, omega_rad_s: W, b_body_t: B };
+        let m = Measurement {
+            t_s: t,
+            omega_rad_s: W,
+            b_body_t: B,
+        };
         assert_eq!(a.update(&m), b.update(&m));
         // Repeated time stamp: zero command, no state change.
         assert_eq!(a.update(&m).m_x_am2, 0.0);
@@ -239,22 +316,38 @@ fn weight_switch_both_ways_with_hysteresis() {
     let seq: [(f64, u8, bool); 8] = [
         (5.0 * thr, 1, false),
         (1.05 * thr, 1, false),
-        (-0.95 * thr, 2, true), // |w_x| below threshold, sign irrelevant
+        (-0.95 * thr, 2, true),     // |w_x| below threshold, sign irrelevant
         (thr + 0.5 * hy, 2, false), // inside the band: stay
         (-(thr + 0.5 * hy), 2, false),
         (-(thr + 1.5 * hy), 1, true), // above band (by |w_x|): back to 1
-        (thr + 0.5 * hy, 1, false), // above threshold: stay in 1
+        (thr + 0.5 * hy, 1, false),   // above threshold: stay in 1
         (0.5 * thr, 2, true),
     ];
     for (k, (wx, phase, switched)) in seq.iter().enumerate() {
-        let o = c.update(&Measurement { t_s: 0.1 * k as f64, omega_rad_s: [*wx, 0.01, -0.01], b_body_t: B });
-        assert_eq!((o.phase, o.switched), (*phase, *switched), "step {k}: {o:?}");
-        let q = if *phase == 1 { c.settings().q1 } else { c.settings().q2 };
+        let o = c.update(&Measurement {
+            t_s: 0.1 * k as f64,
+            omega_rad_s: [*wx, 0.01, -0.01],
+            b_body_t: B,
+        });
+        assert_eq!(
+            (o.phase, o.switched),
+            (*phase, *switched),
+            "step {k}: {o:?}"
+        );
+        let q = if *phase == 1 {
+            c.settings().q1
+        } else {
+            c.settings().q2
+        };
         assert_eq!(c.q(), q);
     }
     // Starting below threshold starts in condition 2.
     let mut c = PaperMpc::default();
-    let o = c.update(&Measurement { t_s: 0.0, omega_rad_s: [0.5 * thr, 0.1, 0.1], b_body_t: B });
+    let o = c.update(&Measurement {
+        t_s: 0.0,
+        omega_rad_s: [0.5 * thr, 0.1, 0.1],
+        b_body_t: B,
+    });
     assert_eq!(o.phase, 2);
 }
 
@@ -262,11 +355,19 @@ fn weight_switch_both_ways_with_hysteresis() {
 fn reset_restarts_horizon_and_counters() {
     let mut c = PaperMpc::default();
     for k in 0..30 {
-        c.update(&Measurement { t_s: 0.1 * k as f64, omega_rad_s: W, b_body_t: B });
+        c.update(&Measurement {
+            t_s: 0.1 * k as f64,
+            omega_rad_s: W,
+            b_body_t: B,
+        });
     }
     c.reset();
     assert_eq!(c.recovery_count(), 0);
-    let o = c.update(&Measurement { t_s: 1000.0, omega_rad_s: W, b_body_t: B });
+    let o = c.update(&Measurement {
+        t_s: 1000.0,
+        omega_rad_s: W,
+        b_body_t: B,
+    });
     assert!(o.f_norm < 1e-9, "{o:?}");
 }
 
@@ -276,7 +377,11 @@ fn other_sizes_work() {
     let mut c = Mpc::<20, 8>::default();
     assert_eq!((c.settings().n, c.settings().k_max), (20, 8));
     for k in 0..50 {
-        let o = c.update(&Measurement { t_s: 0.1 * k as f64, omega_rad_s: W, b_body_t: B });
+        let o = c.update(&Measurement {
+            t_s: 0.1 * k as f64,
+            omega_rad_s: W,
+            b_body_t: B,
+        });
         assert!(o.m_x_am2.abs() <= 10.0 && o.v > 0.0);
         assert!(o.gmres_iterations <= 8);
     }
@@ -293,7 +398,11 @@ fn closed_loop_250_min_detumbles() {
         let p = run_closed_loop(&mut c, 250.0, |_| {});
         let _ = (&mut last_bad, &mut t);
         let thr = DEG_0_1_RAD_S;
-        println!("{fm:?}: final w = {:?}, recoveries {}", p.w, c.recovery_count());
+        println!(
+            "{fm:?}: final w = {:?}, recoveries {}",
+            p.w,
+            c.recovery_count()
+        );
         assert!(p.w.iter().all(|w| w.abs() < thr), "{fm:?}: {:?}", p.w);
     }
 }

@@ -22,16 +22,32 @@ pub fn field_orbit(t: f64) -> [f64; 3] {
     let r = [th.cos(), 0.0, th.sin()];
     let mr = -r[2];
     let b0 = 2.0e-5;
-    [b0 * 3.0 * mr * r[0], b0 * 3.0 * mr * r[1], b0 * (3.0 * mr * r[2] + 1.0)]
+    [
+        b0 * 3.0 * mr * r[0],
+        b0 * 3.0 * mr * r[1],
+        b0 * (3.0 * mr * r[2] + 1.0),
+    ]
 }
 
 /// Inertial -> body with q = body->inertial (scalar first): R(q)^T v.
 pub fn to_body(q: &[f64; 4], v: &[f64; 3]) -> [f64; 3] {
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
     let r = [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ];
     [
         r[0][0] * v[0] + r[1][0] * v[1] + r[2][0] * v[2],
@@ -39,6 +55,9 @@ pub fn to_body(q: &[f64; 4], v: &[f64; 3]) -> [f64; 3] {
         r[0][2] * v[0] + r[1][2] * v[1] + r[2][2] * v[2],
     ]
 }
+
+/// Dipole law `m(w, b_body)` evaluated inside the integrator.
+pub type DipoleLaw<'a> = &'a dyn Fn(&[f64; 3], &[f64; 3]) -> [f64; 3];
 
 /// Plant state: body rate and attitude quaternion.
 #[derive(Clone, Copy, Debug)]
@@ -50,7 +69,11 @@ pub struct Plant {
 
 impl Plant {
     pub fn paper() -> Self {
-        Self { w: [0.1; 3], q: [1.0, 0.0, 0.0, 0.0], t: 0.0 }
+        Self {
+            w: [0.1; 3],
+            q: [1.0, 0.0, 0.0, 0.0],
+            t: 0.0,
+        }
     }
 
     /// Body field for an inertial field function.
@@ -59,12 +82,7 @@ impl Plant {
     }
 
     /// RK4 step with a dipole law evaluated at each stage (`dipole(w, b_body)`).
-    pub fn step(
-        &mut self,
-        h: f64,
-        field: &dyn Fn(f64) -> [f64; 3],
-        dipole: &dyn Fn(&[f64; 3], &[f64; 3]) -> [f64; 3],
-    ) {
+    pub fn step(&mut self, h: f64, field: &dyn Fn(f64) -> [f64; 3], dipole: DipoleLaw) {
         let deriv = |s: &[f64; 7], t: f64| -> [f64; 7] {
             let w = [s[0], s[1], s[2]];
             let q = [s[3], s[4], s[5], s[6]];
@@ -83,7 +101,9 @@ impl Plant {
                 0.5 * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0]),
             ]
         };
-        let s0 = [self.w[0], self.w[1], self.w[2], self.q[0], self.q[1], self.q[2], self.q[3]];
+        let s0 = [
+            self.w[0], self.w[1], self.w[2], self.q[0], self.q[1], self.q[2], self.q[3],
+        ];
         let add = |a: &[f64; 7], b: &[f64; 7], c: f64| {
             let mut r = *a;
             for k in 0..7 {
