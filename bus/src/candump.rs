@@ -38,7 +38,12 @@ pub enum ParseError {
 
 /// Formats one record as a candump log line (no newline).
 pub fn format_record(time: Duration, interface: &str, frame: &CanFrame) -> String {
-    let mut s = format!("({}.{:06}) {} ", time.as_secs(), time.subsec_micros(), interface);
+    let mut s = format!(
+        "({}.{:06}) {} ",
+        time.as_secs(),
+        time.subsec_micros(),
+        interface
+    );
     if frame.is_extended() {
         s.push_str(&format!("{:08X}#", frame.raw_id()));
     } else {
@@ -59,7 +64,11 @@ pub fn format_record(time: Duration, interface: &str, frame: &CanFrame) -> Strin
 
 /// Parses one candump log line (`line_no` only for the error message).
 pub fn parse_line(text: &str, line_no: u64) -> Result<Record, ParseError> {
-    let bad = |what| ParseError::Malformed { line: line_no, what, text: text.chars().take(120).collect() };
+    let bad = |what| ParseError::Malformed {
+        line: line_no,
+        what,
+        text: text.chars().take(120).collect(),
+    };
     let mut parts = text.split_ascii_whitespace();
     let ts = parts.next().ok_or(bad("empty line"))?;
     let iface = parts.next().ok_or(bad("missing interface"))?;
@@ -68,13 +77,20 @@ pub fn parse_line(text: &str, line_no: u64) -> Result<Record, ParseError> {
     if parts.next().is_some() {
         return Err(bad("trailing text after the frame"));
     }
-    let ts = ts.strip_prefix('(').and_then(|t| t.strip_suffix(')')).ok_or(bad("time stamp not in parentheses"))?;
-    let (secs, frac) = ts.split_once('.').ok_or(bad("time stamp without fraction"))?;
+    let ts = ts
+        .strip_prefix('(')
+        .and_then(|t| t.strip_suffix(')'))
+        .ok_or(bad("time stamp not in parentheses"))?;
+    let (secs, frac) = ts
+        .split_once('.')
+        .ok_or(bad("time stamp without fraction"))?;
     if frac.is_empty() || frac.len() > 9 || !frac.bytes().all(|b| b.is_ascii_digit()) {
         return Err(bad("bad time stamp fraction"));
     }
     let secs: u64 = secs.parse().map_err(|_| bad("bad time stamp seconds"))?;
-    let nanos: u32 = format!("{frac:0<9}").parse().map_err(|_| bad("bad time stamp fraction"))?;
+    let nanos: u32 = format!("{frac:0<9}")
+        .parse()
+        .map_err(|_| bad("bad time stamp fraction"))?;
     let (id, data) = frame.split_once('#').ok_or(bad("frame without '#'"))?;
     if id.is_empty() || !id.bytes().all(|b| b.is_ascii_hexdigit()) {
         return Err(bad("bad identifier"));
@@ -84,7 +100,11 @@ pub fn parse_line(text: &str, line_no: u64) -> Result<Record, ParseError> {
         return Err(bad("CAN FD frames are not supported"));
     }
     let frame = if let Some(dlc) = data.strip_prefix('R') {
-        let dlc: usize = if dlc.is_empty() { 0 } else { dlc.parse().map_err(|_| bad("bad remote DLC"))? };
+        let dlc: usize = if dlc.is_empty() {
+            0
+        } else {
+            dlc.parse().map_err(|_| bad("bad remote DLC"))?
+        };
         let f = if id.len() > 3 {
             embedded_can::ExtendedId::new(raw).and_then(|i| CanFrame::new_remote(i, dlc))
         } else {
@@ -95,11 +115,24 @@ pub fn parse_line(text: &str, line_no: u64) -> Result<Record, ParseError> {
         if data.len() % 2 != 0 || data.len() > 16 || !data.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(bad("bad data bytes"));
         }
-        let bytes: Vec<u8> = (0..data.len()).step_by(2).map(|i| u8::from_str_radix(&data[i..i + 2], 16).unwrap_or(0)).collect();
-        let f = if id.len() > 3 { CanFrame::extended(raw, &bytes) } else { u16::try_from(raw).ok().and_then(|r| CanFrame::standard(r, &bytes)) };
+        let bytes: Vec<u8> = (0..data.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&data[i..i + 2], 16).unwrap_or(0))
+            .collect();
+        let f = if id.len() > 3 {
+            CanFrame::extended(raw, &bytes)
+        } else {
+            u16::try_from(raw)
+                .ok()
+                .and_then(|r| CanFrame::standard(r, &bytes))
+        };
         f.ok_or(bad("identifier out of range"))?
     };
-    Ok(Record { time: Duration::new(secs, nanos), interface: iface.to_string(), frame })
+    Ok(Record {
+        time: Duration::new(secs, nanos),
+        interface: iface.to_string(),
+        frame,
+    })
 }
 
 /// Streams the records of a candump log; each item is a record or the error of its line.
@@ -112,7 +145,11 @@ pub struct Reader<R> {
 impl<R: BufRead> Reader<R> {
     /// A reader over `input`.
     pub fn new(input: R) -> Self {
-        Self { input, line_no: 0, buf: String::new() }
+        Self {
+            input,
+            line_no: 0,
+            buf: String::new(),
+        }
     }
 
     /// The number of the last line read (1-based).
@@ -133,7 +170,10 @@ impl<R: BufRead> Iterator for Reader<R> {
                     self.line_no += 1;
                     if !self.buf.ends_with('\n') {
                         // A last line without newline is a truncated file unless it parses.
-                        return Some(parse_line(self.buf.trim_end(), self.line_no).map_err(|_| ReadError::Truncated { line: self.line_no }));
+                        return Some(
+                            parse_line(self.buf.trim_end(), self.line_no)
+                                .map_err(|_| ReadError::Truncated { line: self.line_no }),
+                        );
                     }
                     let line = self.buf.trim();
                     if line.is_empty() {
@@ -141,7 +181,12 @@ impl<R: BufRead> Iterator for Reader<R> {
                     }
                     return Some(parse_line(line, self.line_no).map_err(ReadError::Parse));
                 }
-                Err(e) => return Some(Err(ReadError::Io { line: self.line_no + 1, message: e.to_string() })),
+                Err(e) => {
+                    return Some(Err(ReadError::Io {
+                        line: self.line_no + 1,
+                        message: e.to_string(),
+                    }))
+                }
             }
         }
     }
@@ -179,7 +224,11 @@ pub struct Writer<W: Write> {
 impl<W: Write> Writer<W> {
     /// A writer naming `interface` in each line.
     pub fn new(out: W, interface: &str) -> Self {
-        Self { out, interface: interface.to_string(), written: 0 }
+        Self {
+            out,
+            interface: interface.to_string(),
+            written: 0,
+        }
     }
 
     /// Appends one record.
@@ -205,13 +254,20 @@ mod tests {
 
     #[test]
     fn formats_like_candump() {
-        let f = CanFrame::standard(0x123, &[0x00, 0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77]).unwrap();
+        let f =
+            CanFrame::standard(0x123, &[0x00, 0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77]).unwrap();
         let s = format_record(Duration::new(1_436_509_052, 249_713_000), "vcan0", &f);
         assert_eq!(s, "(1436509052.249713) vcan0 123#0011223344556677");
         let e = CanFrame::extended(0x1ABCDEF, &[]).unwrap();
-        assert_eq!(format_record(Duration::ZERO, "can0", &e), "(0.000000) can0 01ABCDEF#");
+        assert_eq!(
+            format_record(Duration::ZERO, "can0", &e),
+            "(0.000000) can0 01ABCDEF#"
+        );
         let r = CanFrame::new_remote(embedded_can::StandardId::new(0x7).unwrap(), 2).unwrap();
-        assert_eq!(format_record(Duration::ZERO, "can0", &r), "(0.000000) can0 007#R2");
+        assert_eq!(
+            format_record(Duration::ZERO, "can0", &r),
+            "(0.000000) can0 007#R2"
+        );
     }
 
     #[test]
@@ -233,9 +289,26 @@ mod tests {
         let log = "(1.000000) vcan0 030#00\n\ngarbage here\n(2.0) vcan0 030#0G\n(3.000000) vcan0 800#00\n(4.000000) vcan0 030#00";
         let got: Vec<_> = Reader::new(log.as_bytes()).collect();
         assert!(got[0].is_ok());
-        assert!(matches!(&got[1], Err(ReadError::Parse(ParseError::Malformed { line: 3, .. }))));
-        assert!(matches!(&got[2], Err(ReadError::Parse(ParseError::Malformed { line: 4, what: "bad data bytes", .. }))));
-        assert!(matches!(&got[3], Err(ReadError::Parse(ParseError::Malformed { line: 5, what: "identifier out of range", .. }))));
+        assert!(matches!(
+            &got[1],
+            Err(ReadError::Parse(ParseError::Malformed { line: 3, .. }))
+        ));
+        assert!(matches!(
+            &got[2],
+            Err(ReadError::Parse(ParseError::Malformed {
+                line: 4,
+                what: "bad data bytes",
+                ..
+            }))
+        ));
+        assert!(matches!(
+            &got[3],
+            Err(ReadError::Parse(ParseError::Malformed {
+                line: 5,
+                what: "identifier out of range",
+                ..
+            }))
+        ));
         // The last line has no newline but parses: accepted.
         assert!(got[4].is_ok());
         let truncated = "(1.000000) vcan0 030#00\n(2.000000) vcan0 03";

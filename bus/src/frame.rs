@@ -57,11 +57,21 @@ impl Frame for CanFrame {
         }
         let mut d = [0u8; 8];
         d[..data.len()].copy_from_slice(data);
-        Some(Self { id: id.into(), remote: false, dlc: data.len() as u8, data: d })
+        Some(Self {
+            id: id.into(),
+            remote: false,
+            dlc: data.len() as u8,
+            data: d,
+        })
     }
 
     fn new_remote(id: impl Into<Id>, dlc: usize) -> Option<Self> {
-        (dlc <= 8).then(|| Self { id: id.into(), remote: true, dlc: dlc as u8, data: [0; 8] })
+        (dlc <= 8).then(|| Self {
+            id: id.into(),
+            remote: true,
+            dlc: dlc as u8,
+            data: [0; 8],
+        })
     }
 
     fn is_extended(&self) -> bool {

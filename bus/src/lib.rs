@@ -60,7 +60,10 @@ pub enum BusError {
 impl BusError {
     /// Errors after which the bus may work again (interface down, error frame, full queue).
     pub fn is_transient(&self) -> bool {
-        matches!(self, BusError::InterfaceDown(_) | BusError::ErrorFrame { .. } | BusError::TxQueueFull(_))
+        matches!(
+            self,
+            BusError::InterfaceDown(_) | BusError::ErrorFrame { .. } | BusError::TxQueueFull(_)
+        )
     }
 }
 

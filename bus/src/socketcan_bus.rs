@@ -19,7 +19,10 @@ fn classify(name: &str, e: io::Error) -> BusError {
         Some(105) => BusError::TxQueueFull(name.to_string()),    // ENOBUFS
         Some(1) | Some(13) => BusError::PermissionDenied(name.to_string()),
         _ if e.kind() == io::ErrorKind::NotFound => BusError::NoSuchInterface(name.to_string()),
-        _ => BusError::Io { interface: name.to_string(), source: e },
+        _ => BusError::Io {
+            interface: name.to_string(),
+            source: e,
+        },
     }
 }
 
@@ -30,18 +33,30 @@ impl SocketCanBus {
         let socket = CanSocket::open(name).map_err(|e| match classify(name, e) {
             // socketcan looks the name up before it makes the socket: check that the kernel
             // has AF_CAN at all, so the message says the right thing.
-            BusError::NoSuchInterface(n) => match <socketcan::CanSocket as socketcan::Socket>::open_iface(0) {
-                Err(e2) if e2.raw_os_error() == Some(97) => BusError::NoKernelSupport(n),
-                _ => BusError::NoSuchInterface(n),
-            },
+            BusError::NoSuchInterface(n) => {
+                match <socketcan::CanSocket as socketcan::Socket>::open_iface(0) {
+                    Err(e2) if e2.raw_os_error() == Some(97) => BusError::NoKernelSupport(n),
+                    _ => BusError::NoSuchInterface(n),
+                }
+            }
             other => other,
         })?;
         if !ids.is_empty() {
-            let filters: Vec<CanFilter> = ids.iter().map(|&id| CanFilter::new(id as u32, 0x7FF | 0x4000_0000 | 0x8000_0000)).collect();
-            socket.set_filters(&filters).map_err(|e| classify(name, e))?;
+            let filters: Vec<CanFilter> = ids
+                .iter()
+                .map(|&id| CanFilter::new(id as u32, 0x7FF | 0x4000_0000 | 0x8000_0000))
+                .collect();
+            socket
+                .set_filters(&filters)
+                .map_err(|e| classify(name, e))?;
         }
-        socket.set_error_filter_accept_all().map_err(|e| classify(name, e))?;
-        Ok(Self { socket, name: name.to_string() })
+        socket
+            .set_error_filter_accept_all()
+            .map_err(|e| classify(name, e))?;
+        Ok(Self {
+            socket,
+            name: name.to_string(),
+        })
     }
 
     fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
@@ -59,19 +74,32 @@ impl CanBus for SocketCanBus {
             interface: self.name.clone(),
             source: io::Error::new(io::ErrorKind::InvalidInput, "frame not representable"),
         })?;
-        self.socket.write_frame(f).await.map_err(|e| classify(&self.name, e))
+        self.socket
+            .write_frame(f)
+            .await
+            .map_err(|e| classify(&self.name, e))
     }
 
     async fn recv(&mut self) -> Result<CanFrame, BusError> {
-        let f = self.socket.read_frame().await.map_err(|e| classify(&self.name, e))?;
+        let f = self
+            .socket
+            .read_frame()
+            .await
+            .map_err(|e| classify(&self.name, e))?;
         match f {
             socketcan::CanFrame::Data(d) => CanFrame::new(d.id(), d.data()),
             socketcan::CanFrame::Remote(r) => CanFrame::new_remote(r.id(), r.dlc()),
             socketcan::CanFrame::Error(e) => {
-                return Err(BusError::ErrorFrame { interface: self.name.clone(), description: format!("{}", e.into_error()) })
+                return Err(BusError::ErrorFrame {
+                    interface: self.name.clone(),
+                    description: format!("{}", e.into_error()),
+                })
             }
         }
-        .ok_or_else(|| BusError::Io { interface: self.name.clone(), source: io::Error::new(io::ErrorKind::InvalidData, "bad frame from kernel") })
+        .ok_or_else(|| BusError::Io {
+            interface: self.name.clone(),
+            source: io::Error::new(io::ErrorKind::InvalidData, "bad frame from kernel"),
+        })
     }
 
     fn interface(&self) -> &str {

@@ -32,12 +32,20 @@ impl VirtualBus {
         m.0 += 1;
         let id = m.0;
         m.1.push(Member { id, tx });
-        Node { id, bus: self.clone(), rx }
+        Node {
+            id,
+            bus: self.clone(),
+            rx,
+        }
     }
 
     /// Number of connected nodes.
     pub fn nodes(&self) -> usize {
-        self.members.lock().unwrap_or_else(|p| p.into_inner()).1.len()
+        self.members
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .1
+            .len()
     }
 
     fn broadcast(&self, from: u64, frame: &CanFrame) -> Result<(), BusError> {
@@ -51,7 +59,11 @@ impl VirtualBus {
     }
 
     fn leave(&self, id: u64) {
-        self.members.lock().unwrap_or_else(|p| p.into_inner()).1.retain(|x| x.id != id);
+        self.members
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .1
+            .retain(|x| x.id != id);
     }
 }
 
@@ -107,7 +119,9 @@ mod tests {
         let mut b = bus.connect();
         let mut c = bus.connect();
         for i in 0..100u16 {
-            a.send(&CanFrame::standard(i, &[i as u8]).unwrap()).await.unwrap();
+            a.send(&CanFrame::standard(i, &[i as u8]).unwrap())
+                .await
+                .unwrap();
         }
         for n in [&mut b, &mut c] {
             for i in 0..100u16 {

@@ -16,7 +16,11 @@ fn both_parsers_agree() {
     ];
     let mut log = String::new();
     for (i, f) in frames.iter().enumerate() {
-        log.push_str(&format_record(Duration::new(1_700_000_000 + i as u64, 123_456_000 * i as u32), "vcan0", f));
+        log.push_str(&format_record(
+            Duration::new(1_700_000_000 + i as u64, 123_456_000 * i as u32),
+            "vcan0",
+            f,
+        ));
         log.push('\n');
     }
     let ours: Vec<_> = Reader::new(log.as_bytes()).map(|r| r.unwrap()).collect();
@@ -26,7 +30,9 @@ fn both_parsers_agree() {
         assert_eq!(o.time.as_micros() as u64, t.t_us);
         assert_eq!(o.interface, t.device);
         assert_eq!(o.frame, *f);
-        let socketcan::CanAnyFrame::Normal(tf) = t.frame else { panic!("not a data frame") };
+        let socketcan::CanAnyFrame::Normal(tf) = t.frame else {
+            panic!("not a data frame")
+        };
         assert_eq!(tf.data(), f.data());
         assert_eq!(embedded_can::Frame::id(&tf), f.id());
     }

@@ -139,20 +139,36 @@ impl Default for FlightConfig {
 
 fn positive(key: &'static str, v: Option<f64>) -> Result<Option<f64>, ConfigError> {
     match v {
-        Some(x) if !(x.is_finite() && x > 0.0) => Err(ConfigError::Value { key, why: format!("must be a finite number > 0, got {x}") }),
+        Some(x) if !(x.is_finite() && x > 0.0) => Err(ConfigError::Value {
+            key,
+            why: format!("must be a finite number > 0, got {x}"),
+        }),
         other => Ok(other),
     }
 }
 
 fn non_negative(key: &'static str, v: Option<f64>) -> Result<Option<f64>, ConfigError> {
     match v {
-        Some(x) if !(x.is_finite() && x >= 0.0) => Err(ConfigError::Value { key, why: format!("must be a finite number >= 0, got {x}") }),
+        Some(x) if !(x.is_finite() && x >= 0.0) => Err(ConfigError::Value {
+            key,
+            why: format!("must be a finite number >= 0, got {x}"),
+        }),
         other => Ok(other),
     }
 }
 
 /// Supported (N, k_max) pairs: each is a separate compiled size (static memory).
-pub const SIZES: [(usize, usize); 9] = [(5, 3), (5, 5), (10, 3), (10, 5), (10, 10), (20, 5), (20, 10), (50, 5), (50, 10)];
+pub const SIZES: [(usize, usize); 9] = [
+    (5, 3),
+    (5, 5),
+    (10, 3),
+    (10, 5),
+    (10, 10),
+    (20, 5),
+    (20, 10),
+    (50, 5),
+    (50, 10),
+];
 
 impl FlightConfig {
     /// Parses a `[flight]` table's contents (the table itself, not the whole scenario).
@@ -163,7 +179,10 @@ impl FlightConfig {
 
     /// Reads a settings file holding the `[flight]` keys at its top level.
     pub fn from_path(path: &std::path::Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::from_toml_str(&text)
     }
 
@@ -181,12 +200,18 @@ impl FlightConfig {
         }
         if let Some(b) = t.bdot {
             if let Some(l) = b.law {
-                c.bdot.law = match l.as_str() {
-                    "paper" => BdotLaw::Paper,
-                    "sign" => BdotLaw::Sign,
-                    "proportional" => BdotLaw::Proportional,
-                    other => return Err(ConfigError::Value { key: "flight.bdot.law", why: format!("must be \"paper\", \"sign\" or \"proportional\", got {other:?}") }),
-                };
+                c.bdot.law =
+                    match l.as_str() {
+                        "paper" => BdotLaw::Paper,
+                        "sign" => BdotLaw::Sign,
+                        "proportional" => BdotLaw::Proportional,
+                        other => return Err(ConfigError::Value {
+                            key: "flight.bdot.law",
+                            why: format!(
+                                "must be \"paper\", \"sign\" or \"proportional\", got {other:?}"
+                            ),
+                        }),
+                    };
             }
             if let Some(x) = positive("flight.bdot.m_max_am2", b.m_max_am2)? {
                 c.bdot.m_max = x;
@@ -207,7 +232,13 @@ impl FlightConfig {
                 s.k_max = k;
             }
             if !SIZES.contains(&(s.n, s.k_max)) {
-                return Err(ConfigError::Value { key: "flight.mpc.n", why: format!("(n, k_max) = ({}, {}) is not a compiled size; choose one of {SIZES:?}", s.n, s.k_max) });
+                return Err(ConfigError::Value {
+                    key: "flight.mpc.n",
+                    why: format!(
+                        "(n, k_max) = ({}, {}) is not a compiled size; choose one of {SIZES:?}",
+                        s.n, s.k_max
+                    ),
+                });
             }
             macro_rules! set_pos {
                 ($field:ident, $key:literal) => {
@@ -222,15 +253,24 @@ impl FlightConfig {
             set_pos!(h, "flight.mpc.h");
             set_pos!(r1, "flight.mpc.r1");
             set_pos!(r2, "flight.mpc.r2");
-            for (key, v, dst) in [("flight.mpc.q1", m.q1, &mut s.q1), ("flight.mpc.q2", m.q2, &mut s.q2)] {
+            for (key, v, dst) in [
+                ("flight.mpc.q1", m.q1, &mut s.q1),
+                ("flight.mpc.q2", m.q2, &mut s.q2),
+            ] {
                 if let Some(q) = v {
                     if q.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-                        return Err(ConfigError::Value { key, why: format!("weights must be finite and >= 0, got {q:?}") });
+                        return Err(ConfigError::Value {
+                            key,
+                            why: format!("weights must be finite and >= 0, got {q:?}"),
+                        });
                     }
                     *dst = q;
                 }
             }
-            if let Some(x) = positive("flight.mpc.switch_threshold_deg_s", m.switch_threshold_deg_s)? {
+            if let Some(x) = positive(
+                "flight.mpc.switch_threshold_deg_s",
+                m.switch_threshold_deg_s,
+            )? {
                 s.switch_threshold_rad_s = x.to_radians();
             }
             if let Some(x) = non_negative("flight.mpc.hysteresis_deg_s", m.hysteresis_deg_s)? {
@@ -240,7 +280,12 @@ impl FlightConfig {
                 s.field_model = match f.as_str() {
                     "hold" => FieldModel::Hold,
                     "predict" => FieldModel::Predict,
-                    other => return Err(ConfigError::Value { key: "flight.mpc.field_model", why: format!("must be \"hold\" or \"predict\", got {other:?}") }),
+                    other => {
+                        return Err(ConfigError::Value {
+                            key: "flight.mpc.field_model",
+                            why: format!("must be \"hold\" or \"predict\", got {other:?}"),
+                        })
+                    }
                 };
             }
             if let Some(x) = positive("flight.mpc.m_max_am2", m.m_max_am2)? {
@@ -248,7 +293,10 @@ impl FlightConfig {
             }
             if let Some(j) = m.inertia_kg_m2 {
                 if j.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
-                    return Err(ConfigError::Value { key: "flight.mpc.inertia_kg_m2", why: format!("must be finite and > 0, got {j:?}") });
+                    return Err(ConfigError::Value {
+                        key: "flight.mpc.inertia_kg_m2",
+                        why: format!("must be finite and > 0, got {j:?}"),
+                    });
                 }
                 s.inertia = j;
             }
@@ -292,7 +340,10 @@ mod tests {
         let c = FlightConfig::from_toml_str("controller = \"bdot\"\n[bdot]\nlaw = \"sign\"\n[mpc]\nn = 20\ntf_s = 12.5\nfield_model = \"predict\"").unwrap();
         assert_eq!(c.controller, ControllerChoice::Bdot);
         assert_eq!(c.bdot.law, BdotLaw::Sign);
-        assert_eq!((c.mpc.n, c.mpc.tf_s, c.mpc.field_model), (20, 12.5, FieldModel::Predict));
+        assert_eq!(
+            (c.mpc.n, c.mpc.tf_s, c.mpc.field_model),
+            (20, 12.5, FieldModel::Predict)
+        );
     }
 
     #[test]
@@ -307,7 +358,9 @@ mod tests {
             let e = FlightConfig::from_toml_str(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");
         }
-        let e = FlightConfig::from_toml_str("[mpc]\nhorizon = 3").unwrap_err().to_string();
+        let e = FlightConfig::from_toml_str("[mpc]\nhorizon = 3")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("unknown field `horizon`"), "{e}");
     }
 }

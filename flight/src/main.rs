@@ -43,7 +43,10 @@ fn run(args: Args) -> Result<(), String> {
     if args.bus == "virtual" {
         return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
     }
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| format!("cannot start the runtime: {e}"))?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the runtime: {e}"))?;
     rt.block_on(async {
         let mut bus = bus::AnyBus::open_socketcan(&args.bus, &[]).map_err(|e| e.to_string())?;
         let mut node = FlightNode::new(cfg).quiet(args.quiet).report_compute_time(!args.reproducible);

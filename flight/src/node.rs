@@ -11,7 +11,8 @@ use bus::{BusError, CanBus, CanFrame};
 use flight_core::{Controller, Measurement, Output};
 use protocol::checker::Checker;
 use protocol::{
-    encode, fault, ControllerKind, DipoleCommand, FlightHeartbeat, FlightMode, FlightStatus, Gyro, Heartbeat, Mag, Message, MpcStatus, NodeState, Sync,
+    encode, fault, ControllerKind, DipoleCommand, FlightHeartbeat, FlightMode, FlightStatus, Gyro,
+    Heartbeat, Mag, Message, MpcStatus, NodeState, Sync,
 };
 use std::io::Write;
 use std::time::{Duration, Instant};
@@ -110,7 +111,8 @@ struct OpenStep {
 
 impl OpenStep {
     fn complete(&self) -> bool {
-        (!self.sync.gyro_follows || self.gyro.is_some()) && (!self.sync.mag_follows || self.mag.is_some())
+        (!self.sync.gyro_follows || self.gyro.is_some())
+            && (!self.sync.mag_follows || self.mag.is_some())
     }
 }
 
@@ -149,7 +151,10 @@ impl FlightNode {
             hb_counter: 0,
             next_heartbeat_s: 0.0,
             last_switch_tick: None,
-            report: FlightReport { min_v: f64::INFINITY, ..Default::default() },
+            report: FlightReport {
+                min_v: f64::INFINITY,
+                ..Default::default()
+            },
             rejected_since_report: false,
             quiet: false,
         }
@@ -197,7 +202,8 @@ impl FlightNode {
         loop {
             let received = match &open {
                 Some(step) => {
-                    let deadline = Duration::from_secs_f64(self.cfg.step_deadline_s).saturating_sub(step.opened.elapsed());
+                    let deadline = Duration::from_secs_f64(self.cfg.step_deadline_s)
+                        .saturating_sub(step.opened.elapsed());
                     match tokio::time::timeout(deadline, bus.recv()).await {
                         Ok(r) => r,
                         Err(_) => {
@@ -236,7 +242,12 @@ impl FlightNode {
                             return Ok(self.report());
                         }
                     }
-                    let step = OpenStep { sync: s, gyro: None, mag: None, opened: Instant::now() };
+                    let step = OpenStep {
+                        sync: s,
+                        gyro: None,
+                        mag: None,
+                        opened: Instant::now(),
+                    };
                     open = Some(step);
                 }
                 Message::Gyro(g) => match open.as_mut() {
@@ -266,7 +277,11 @@ impl FlightNode {
     }
 
     /// Computes and sends the answer of one step. Returns whether the run ends here.
-    async fn finish_step<B: CanBus>(&mut self, bus: &mut B, step: OpenStep) -> Result<bool, FlightError> {
+    async fn finish_step<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        step: OpenStep,
+    ) -> Result<bool, FlightError> {
         let t = step.sync.time_s;
         let tick = step.sync.tick;
         if let Some(g) = step.gyro {
@@ -280,7 +295,8 @@ impl FlightNode {
             }
         }
         let mut faults = 0u8;
-        let age_ok = |s: Option<f64>| s.is_some_and(|ts| t - ts <= self.cfg.max_sample_age_s + 1e-9);
+        let age_ok =
+            |s: Option<f64>| s.is_some_and(|ts| t - ts <= self.cfg.max_sample_age_s + 1e-9);
         let needs_gyro = self.cfg.controller == ControllerChoice::Mpc;
         if needs_gyro && !age_ok(self.last_gyro.map(|x| x.0)) {
             faults |= fault::GYRO_STALE;
@@ -288,7 +304,12 @@ impl FlightNode {
         if !age_ok(self.last_mag.map(|x| x.0)) {
             faults |= fault::MAG_STALE;
         }
-        let sat = self.last_gyro.is_some_and(|g| g.1.saturated.iter().any(|&s| s)) || self.last_mag.is_some_and(|m| m.1.saturated.iter().any(|&s| s));
+        let sat = self
+            .last_gyro
+            .is_some_and(|g| g.1.saturated.iter().any(|&s| s))
+            || self
+                .last_mag
+                .is_some_and(|m| m.1.saturated.iter().any(|&s| s));
         if sat {
             // Clipped values are still used (the sign is right), but reported.
             faults |= fault::SENSOR_INVALID;
@@ -307,7 +328,8 @@ impl FlightNode {
                 omega_rad_s: self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]),
                 b_body_t: self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]),
             };
-            let bdot_held = self.cfg.controller == ControllerChoice::Bdot && step.mag.is_some_and(|m| !m.fresh);
+            let bdot_held =
+                self.cfg.controller == ControllerChoice::Bdot && step.mag.is_some_and(|m| !m.fresh);
             if !bdot_held {
                 let start = Instant::now();
                 output = self.controller.update(&meas);
@@ -321,10 +343,14 @@ impl FlightNode {
         }
         if valid == self.safe {
             if valid {
-                self.log(&format!("t={t:.1} s: sensor data good again, leaving safe mode"));
+                self.log(&format!(
+                    "t={t:.1} s: sensor data good again, leaving safe mode"
+                ));
             } else {
                 self.report.safe_entries += 1;
-                self.log(&format!("t={t:.1} s: entering safe mode (torquer off): faults 0x{faults:02X}"));
+                self.log(&format!(
+                    "t={t:.1} s: entering safe mode (torquer off): faults 0x{faults:02X}"
+                ));
             }
             self.safe = !valid;
         }
@@ -343,14 +369,29 @@ impl FlightNode {
         };
         let m_x = if valid { output.m_x_am2 } else { 0.0 };
         let counter = (tick & 0x0F) as u8;
-        let reported_compute = if self.report_compute_time { compute } else { 0.0 };
+        let reported_compute = if self.report_compute_time {
+            compute
+        } else {
+            0.0
+        };
         let controller = match self.cfg.controller {
             ControllerChoice::Bdot => ControllerKind::Bdot,
             ControllerChoice::Mpc => ControllerKind::Mpc,
         };
         let mut msgs = vec![
-            Message::DipoleCommand(DipoleCommand { tick, m_x_am2: m_x, enable: valid, saturated: false }),
-            Message::FlightStatus(FlightStatus { tick, mode, controller, faults, compute_time_s: reported_compute }),
+            Message::DipoleCommand(DipoleCommand {
+                tick,
+                m_x_am2: m_x,
+                enable: valid,
+                saturated: false,
+            }),
+            Message::FlightStatus(FlightStatus {
+                tick,
+                mode,
+                controller,
+                faults,
+                compute_time_s: reported_compute,
+            }),
         ];
         if self.cfg.controller == ControllerChoice::Mpc {
             msgs.push(Message::MpcStatus(MpcStatus {
@@ -366,11 +407,21 @@ impl FlightNode {
         }
         if t + 1e-9 >= self.next_heartbeat_s {
             self.next_heartbeat_s = t + 1.0;
-            let state = if self.safe { NodeState::Safe } else { NodeState::Running };
-            let hb = Heartbeat { state, faults, rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16, tick };
+            let state = if self.safe {
+                NodeState::Safe
+            } else {
+                NodeState::Running
+            };
+            let hb = Heartbeat {
+                state,
+                faults,
+                rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16,
+                tick,
+            };
             let c = self.hb_counter;
             self.hb_counter = (self.hb_counter + 1) & 0x0F;
-            self.send(bus, &Message::FlightHeartbeat(FlightHeartbeat(hb)), c).await?;
+            self.send(bus, &Message::FlightHeartbeat(FlightHeartbeat(hb)), c)
+                .await?;
         }
         // Statistics.
         self.report.steps += 1;
@@ -390,14 +441,27 @@ impl FlightNode {
             self.report.min_v = self.report.min_v.min(output.v);
         }
         self.report.max_abs_m_x = self.report.max_abs_m_x.max(m_x.abs());
-        let rec = StepRecord { tick, t_s: t, m_x_am2: m_x, output, mode, faults, compute_time_s: compute };
+        let rec = StepRecord {
+            tick,
+            t_s: t,
+            m_x_am2: m_x,
+            output,
+            mode,
+            faults,
+            compute_time_s: compute,
+        };
         if let Some(out) = self.step_log.as_mut() {
             writeln!(out, "{}", rec.csv_row())?;
         }
         Ok(step.sync.last)
     }
 
-    async fn send<B: CanBus>(&mut self, bus: &mut B, m: &Message, counter: u8) -> Result<(), FlightError> {
+    async fn send<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        m: &Message,
+        counter: u8,
+    ) -> Result<(), FlightError> {
         let frame: CanFrame = match encode(m, counter) {
             Ok(f) => f,
             Err(e) => {

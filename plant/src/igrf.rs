@@ -46,9 +46,12 @@ pub struct Coefficients {
 }
 
 impl Igrf {
-    /// The shipped IGRF-14 model (degree 13, 1900.0-2030.0).
+    /// The shipped IGRF-14 model (degree 13, 1900.0-2030.0); parsed once per process.
     pub fn igrf14() -> Igrf {
-        Igrf::parse_shc(IGRF14_SHC).expect("shipped IGRF-14 file parses")
+        static MODEL: std::sync::OnceLock<Igrf> = std::sync::OnceLock::new();
+        MODEL
+            .get_or_init(|| Igrf::parse_shc(IGRF14_SHC).expect("shipped IGRF-14 file parses"))
+            .clone()
     }
 
     /// Parse a `.shc` file (header line `nmin nmax ntimes order steps [start end]`, a line of

@@ -11,6 +11,8 @@
 //!   [`sample_clock`]: the sensors;
 //! - [`scenario`]: settings; [`truth_log`]: truth CSV; [`simulation`]: the whole plant.
 
+#![warn(missing_docs)]
+
 pub mod actuator;
 pub mod attitude;
 pub mod disturbances;
@@ -20,6 +22,7 @@ pub mod field;
 pub mod gyro;
 pub mod igrf;
 pub mod magnetometer;
+pub mod node;
 pub mod orbit;
 pub mod quantise;
 pub mod sample_clock;

@@ -10,7 +10,7 @@ pub fn quantise3(x: [f64; 3], range: f64, lsb: f64) -> ([f64; 3], [bool; 3]) {
     let mut sat = [false; 3];
     for i in 0..3 {
         let v = x[i];
-        let over = !(v.abs() <= range);
+        let over = v.is_nan() || v.abs() > range;
         let v = if v.is_nan() {
             0.0
         } else {

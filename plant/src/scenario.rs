@@ -125,7 +125,7 @@ impl Default for OrbitSettings {
             arg_perigee_deg: 119.70,
             mean_anomaly_deg: 240.49,
             j2_secular: false,
-            mu_km3_s2: 398_600.4418,
+            mu_km3_s2: 398_600.441_8,
             j2: 1.082_626_68e-3,
             j2_radius_km: 6378.137,
         }
@@ -149,7 +149,7 @@ pub struct FieldSettings {
     /// Model: `"igrf14"` or `"dipole"`.
     pub model: FieldModel,
     /// Spacing of the exact field evaluations, s; in between the ECI field (and position) is
-    /// interpolated linearly. At 1 s the interpolation error is ~0.03 nT (field direction
+    /// interpolated linearly. At 1 s the interpolation error is < 0.05 nT (field direction
     /// turns ~2 rev/orbit), far below the 2 nT bus LSB, and the cost is negligible.
     pub eval_interval_s: f64,
 }

@@ -41,9 +41,10 @@ pub struct TruthRow {
     pub w_deg_s: [f64; 3],
     /// Attitude quaternion [w, x, y, z], body -> ECI.
     pub q_wxyz: [f64; 4],
-    /// ECI position, km.
+    /// ECI position, km (exact Kepler solution at `t_s`).
     pub r_eci_km: [f64; 3],
-    /// Field in ECI, nT (as used by the dynamics).
+    /// Field in ECI, nT, exactly as the dynamics use it (interpolated between the
+    /// `field.eval_interval_s` evaluations).
     pub b_eci_nt: [f64; 3],
     /// Field in body axes, nT (no sensor errors).
     pub b_body_nt: [f64; 3],

@@ -93,3 +93,44 @@ fn axisymmetric_precession_matches_closed_form() {
         assert!((w[i] - want[i]).abs() < 1e-10, "{w:?} vs {want:?}");
     }
 }
+
+/// The paper's Fig. 1 qualitatively: single-axis B-dot (m_x = -m_max sign(dBx/dt) on the
+/// measured field) removes energy and reduces the transverse rates but does not converge in
+/// 250 min, and leaves the x rate, which m_x cannot torque, largely in place. (With 10 A m^2
+/// the torque quickly drives w nearly parallel to B, the LaSalle set the paper mentions, where
+/// dBx/dt ~ 0; further progress then rides on the slow orbital turning of B.)
+#[test]
+fn single_axis_bdot_damps_transverse_rates_over_250_min() {
+    let s = Scenario::default();
+    let j = Vector3::from(s.spacecraft.inertia_kg_m2);
+    let mut sim = Simulation::new(&s).unwrap();
+    let dt = s.sim.control_period_s;
+    let w0 = sim.omega_rad_s();
+    let e0 = kinetic_energy(&j, &Vector3::from(w0));
+    let mut prev = sim.sample_mag().field_t[0];
+    let n = (s.sim.duration_s / dt).round() as usize;
+    for _ in 0..n {
+        sim.advance(dt).unwrap();
+        let bx = sim.sample_mag().field_t[0];
+        let d = bx - prev;
+        prev = bx;
+        sim.command_dipole(if d > 0.0 {
+            -10.0
+        } else if d < 0.0 {
+            10.0
+        } else {
+            0.0
+        });
+    }
+    let w = sim.omega_rad_s();
+    let e = kinetic_energy(&j, &Vector3::from(w));
+    let wt0 = (w0[1] * w0[1] + w0[2] * w0[2]).sqrt();
+    let wt = (w[1] * w[1] + w[2] * w[2]).sqrt();
+    println!(
+        "B-dot 250 min: energy {e0:e} -> {e:e} J, |w_yz| {wt0} -> {wt} rad/s, w_x {} -> {}",
+        w0[0], w[0]
+    );
+    assert!(e < 0.95 * e0 && e > 0.2 * e0);
+    assert!(wt < wt0);
+    assert!((w[0] - w0[0]).abs() < 0.02);
+}

@@ -122,3 +122,25 @@ fn centred_dipole_roughly_agrees_with_igrf_along_the_paper_orbit() {
     );
     assert!((mean_ratio - 1.0).abs() < 0.20 && rms_rel < 0.30 && median < 15.0);
 }
+
+#[test]
+fn coarse_field_interpolation_error_is_far_below_the_bus_lsb() {
+    // Default 1 s grid against a 0.02 s grid (effectively exact) over 600 s: the documented
+    // interpolation error (measured < 0.05 nT) must stay far below the 2 nT field LSB.
+    let s = plant::Scenario::default();
+    let mut fine_s = s.clone();
+    fine_s.field.eval_interval_s = 0.02;
+    let mut coarse = plant::Simulation::new(&s).unwrap();
+    let mut fine = plant::Simulation::new(&fine_s).unwrap();
+    let mut worst: f64 = 0.0;
+    for _ in 0..6000 {
+        coarse.advance(0.1).unwrap();
+        fine.advance(0.1).unwrap();
+        let (a, b) = (coarse.truth().b_eci_nt, fine.truth().b_eci_nt);
+        for i in 0..3 {
+            worst = worst.max((a[i] - b[i]).abs());
+        }
+    }
+    println!("1 s field grid vs 0.02 s: max ECI component difference {worst:e} nT");
+    assert!(worst < 0.2);
+}

@@ -2,7 +2,7 @@
 
 use plant::orbit::{Elements, Orbit, J2};
 
-const MU: f64 = 398_600.4418;
+const MU: f64 = 398_600.441_8;
 
 fn paper_elements() -> Elements {
     Elements {

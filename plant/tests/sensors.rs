@@ -1,6 +1,9 @@
 //! Sensor models: exact protocol quantisation in ideal mode, noise statistics in realistic
 //! mode, sampling/hold/fresh semantics.
 
+// Per-axis index loops read closer to the maths here.
+#![allow(clippy::needless_range_loop)]
+
 use nalgebra::Vector3;
 use plant::gyro::Gyro;
 use plant::magnetometer::Magnetometer;
@@ -76,7 +79,6 @@ fn gyro_bias_random_walk_increments_match_settings() {
         bias_walk_rad_s_per_sqrt_s: 1e-2,
         sample_period_s: 0.1,
         range_rad_s: 1e9,
-        ..GyroSettings::default()
     };
     let mut g = Gyro::new(&cfg, 7, 0.02);
     let mut d = Vec::new();

@@ -36,9 +36,15 @@ fn main() {
         let (msg, signals) = match i % 8 {
             0 => {
                 let rate = [0, 1, 2].map(|_| r.uniform(-1.2, 1.2));
-                let g = Gyro { rate_rad_s: rate, saturated: [false; 3], fresh: r.bit() };
+                let g = Gyro {
+                    rate_rad_s: rate,
+                    saturated: [false; 3],
+                    fresh: r.bit(),
+                };
                 let d = decode_raw(id::GYRO, &encode_bytes(&Message::Gyro(g), 0).unwrap()).unwrap();
-                let Message::Gyro(q) = d.message else { unreachable!() };
+                let Message::Gyro(q) = d.message else {
+                    unreachable!()
+                };
                 let s = format!(
                     r#""RateX":{},"RateY":{},"RateZ":{},"SatX":{},"SatY":{},"SatZ":{},"Fresh":{}"#,
                     q.rate_rad_s[0].to_degrees(),
@@ -53,9 +59,15 @@ fn main() {
             }
             1 => {
                 let f = [0, 1, 2].map(|_| r.uniform(-7e-5, 7e-5));
-                let m = Mag { field_t: f, saturated: [false; 3], fresh: r.bit() };
+                let m = Mag {
+                    field_t: f,
+                    saturated: [false; 3],
+                    fresh: r.bit(),
+                };
                 let d = decode_raw(id::MAG, &encode_bytes(&Message::Mag(m), 0).unwrap()).unwrap();
-                let Message::Mag(q) = d.message else { unreachable!() };
+                let Message::Mag(q) = d.message else {
+                    unreachable!()
+                };
                 let s = format!(
                     r#""FieldX":{},"FieldY":{},"FieldZ":{},"SatX":{},"SatY":{},"SatZ":{},"Fresh":{}"#,
                     q.field_t[0] * 1e9,
@@ -70,8 +82,17 @@ fn main() {
             }
             2 => {
                 let en = r.bit();
-                let c = DipoleCommand { tick: r.next() as u16, m_x_am2: r.uniform(-12.0, 12.0), enable: en, saturated: r.bit() };
-                let mx = if en { (c.m_x_am2 / scale::DIPOLE_LSB_AM2).round() * scale::DIPOLE_LSB_AM2 } else { 0.0 };
+                let c = DipoleCommand {
+                    tick: r.next() as u16,
+                    m_x_am2: r.uniform(-12.0, 12.0),
+                    enable: en,
+                    saturated: r.bit(),
+                };
+                let mx = if en {
+                    (c.m_x_am2 / scale::DIPOLE_LSB_AM2).round() * scale::DIPOLE_LSB_AM2
+                } else {
+                    0.0
+                };
                 let s = format!(
                     r#""Tick":{},"MxCmd":{},"Enable":{},"Saturated":{}"#,
                     c.tick,
@@ -82,7 +103,13 @@ fn main() {
                 (Message::DipoleCommand(c), s)
             }
             3 => {
-                let sy = Sync { tick: r.next() as u16, time_s: r.uniform(0.0, 400_000.0), gyro_follows: r.bit(), mag_follows: r.bit(), last: r.bit() };
+                let sy = Sync {
+                    tick: r.next() as u16,
+                    time_s: r.uniform(0.0, 400_000.0),
+                    gyro_follows: r.bit(),
+                    mag_follows: r.bit(),
+                    last: r.bit(),
+                };
                 let t = (sy.time_s / scale::TIME_LSB_S).round() * scale::TIME_LSB_S;
                 let s = format!(
                     r#""Tick":{},"Time":{},"GyroFollows":{},"MagFollows":{},"Last":{}"#,
@@ -97,8 +124,19 @@ fn main() {
             4 => {
                 let fs = FlightStatus {
                     tick: r.next() as u16,
-                    mode: [FlightMode::Init, FlightMode::Safe, FlightMode::Detumble, FlightMode::MpcCondition1, FlightMode::MpcCondition2][(r.next() % 5) as usize],
-                    controller: [ControllerKind::None, ControllerKind::Bdot, ControllerKind::Mpc, ControllerKind::Other][(r.next() % 4) as usize],
+                    mode: [
+                        FlightMode::Init,
+                        FlightMode::Safe,
+                        FlightMode::Detumble,
+                        FlightMode::MpcCondition1,
+                        FlightMode::MpcCondition2,
+                    ][(r.next() % 5) as usize],
+                    controller: [
+                        ControllerKind::None,
+                        ControllerKind::Bdot,
+                        ControllerKind::Mpc,
+                        ControllerKind::Other,
+                    ][(r.next() % 4) as usize],
                     faults: r.next() as u8,
                     compute_time_s: r.uniform(0.0, 0.07),
                 };
@@ -115,7 +153,13 @@ fn main() {
                 (Message::FlightStatus(fs), s)
             }
             5 => {
-                let ms = MpcStatus { f_norm: r.uniform(0.0, 100.0) as f32, v_am2: r.uniform(-10.0, 10.0), switched: r.bit(), recovered: r.bit(), v_saturated: false };
+                let ms = MpcStatus {
+                    f_norm: r.uniform(0.0, 100.0) as f32,
+                    v_am2: r.uniform(-10.0, 10.0),
+                    switched: r.bit(),
+                    recovered: r.bit(),
+                    v_saturated: false,
+                };
                 let v = (ms.v_am2 / scale::DUMMY_LSB_AM2).round() * scale::DUMMY_LSB_AM2;
                 let s = format!(
                     r#""FNorm":{},"V":{},"Switched":{},"Recovered":{},"VSaturated":0"#,
@@ -128,13 +172,27 @@ fn main() {
             }
             k => {
                 let hb = Heartbeat {
-                    state: [NodeState::Init, NodeState::Running, NodeState::Waiting, NodeState::Finished, NodeState::Fault, NodeState::Safe][(r.next() % 6) as usize],
+                    state: [
+                        NodeState::Init,
+                        NodeState::Running,
+                        NodeState::Waiting,
+                        NodeState::Finished,
+                        NodeState::Fault,
+                        NodeState::Safe,
+                    ][(r.next() % 6) as usize],
                     faults: r.next() as u8,
                     rejected: r.next() as u16,
                     tick: r.next() as u16,
                 };
-                let s = format!(r#""State":{},"Faults":{},"Rejected":{},"Tick":{}"#, hb.state as u8, hb.faults, hb.rejected, hb.tick);
-                let m = if k == 6 { Message::PlantHeartbeat(PlantHeartbeat(hb)) } else { Message::FlightHeartbeat(FlightHeartbeat(hb)) };
+                let s = format!(
+                    r#""State":{},"Faults":{},"Rejected":{},"Tick":{}"#,
+                    hb.state as u8, hb.faults, hb.rejected, hb.tick
+                );
+                let m = if k == 6 {
+                    Message::PlantHeartbeat(PlantHeartbeat(hb))
+                } else {
+                    Message::FlightHeartbeat(FlightHeartbeat(hb))
+                };
                 (m, s)
             }
         };

@@ -1,1 +1,11 @@
-//! stub
+//! The closed loop as one command: the plant and the flight software on one bus.
+//!
+//! This harness lives beside the integration tests because it is what they drive: a thin
+//! layer over the `plant` and `flight` libraries that wires both to a bus (in-process by
+//! default, or two processes on SocketCAN), collects their reports and writes the output
+//! folder (truth log, bus log, flight status, summary.json, figures).
+
+pub mod ensemble;
+pub mod run;
+
+pub use run::{run_in_process, RunOptions, Summary};

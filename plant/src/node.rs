@@ -1,0 +1,446 @@
+//! The plant as a bus node: opens each control step with a sync frame, publishes the gyro and
+//! magnetometer frames, applies the dipole command it receives, and advances the simulation.
+//!
+//! It assumes nothing about the flight software beyond the protocol: any node that answers a
+//! sync with a [`DipoleCommand`] of the same tick drives it (ours, or a real OBC on can0).
+//!
+//! Timing modes:
+//! * lockstep: after publishing step k the plant waits for the command of tick k (or a
+//!   wall-clock timeout), then advances. Deterministic, as fast as the loop allows.
+//! * real time: steps follow the wall clock (period / speed); the newest command received
+//!   during a period is applied for the next one, and a step without its own answer counts as
+//!   missed.
+
+use crate::simulation::Simulation;
+use crate::truth_log::{TruthLog, TruthRow};
+use bus::candump;
+use bus::{BusError, CanBus, CanFrame};
+use protocol::checker::{Checker, Counts};
+use protocol::{encode, fault, Gyro, Heartbeat, Mag, Message, NodeState, PlantHeartbeat, Sync};
+use std::io::Write;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// How the plant paces its steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Timing {
+    /// Wait for each step's command, up to `command_timeout` of wall time.
+    Lockstep {
+        /// Longest wait for a command.
+        command_timeout: Duration,
+    },
+    /// Steps on the wall clock, `speed` times faster than real time.
+    Realtime {
+        /// Speed factor (1 = real time).
+        speed: f64,
+    },
+}
+
+/// When the angular rates first fell, and stayed, below a threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DetumbleStats {
+    /// Threshold, rad/s.
+    pub threshold_rad_s: f64,
+    /// Start of the current stretch with |w_x| below the threshold, s.
+    pub x_below_since_s: Option<f64>,
+    /// Start of the current stretch with all |w_i| below the threshold, s.
+    pub all_below_since_s: Option<f64>,
+    /// Largest |w_i| seen per axis, rad/s.
+    pub peak_rad_s: [f64; 3],
+    /// Rates at the end, rad/s.
+    pub final_rad_s: [f64; 3],
+}
+
+impl DetumbleStats {
+    fn update(&mut self, t: f64, w: [f64; 3]) {
+        for (p, x) in self.peak_rad_s.iter_mut().zip(w) {
+            *p = p.max(x.abs());
+        }
+        self.final_rad_s = w;
+        let thr = self.threshold_rad_s;
+        self.x_below_since_s = if w[0].abs() < thr {
+            self.x_below_since_s.or(Some(t))
+        } else {
+            None
+        };
+        self.all_below_since_s = if w.iter().all(|x| x.abs() < thr) {
+            self.all_below_since_s.or(Some(t))
+        } else {
+            None
+        };
+    }
+}
+
+/// What the plant did over a run.
+#[derive(Debug, Clone, Default)]
+pub struct PlantReport {
+    /// Control steps simulated.
+    pub steps: u64,
+    /// Simulated time at the end, s.
+    pub sim_time_s: f64,
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// Frames received (all, before checking).
+    pub frames_received: u64,
+    /// Verdict counts of the E2E checker.
+    pub checker: Counts,
+    /// Commands applied in their own step.
+    pub commands_on_time: u64,
+    /// Commands that arrived for an older tick (real time: applied; lockstep: ignored).
+    pub commands_late: u64,
+    /// Steps with no command of their own.
+    pub commands_missed: u64,
+    /// Steps in which the actuator's watchdog had zeroed the dipole.
+    pub actuator_timeout_steps: u64,
+    /// Transient bus errors survived.
+    pub bus_errors: u64,
+    /// Detumble statistics from the true rates.
+    pub detumble: DetumbleStats,
+    /// Wall time of the run, s.
+    pub wall_time_s: f64,
+}
+
+/// Where the plant's outputs go.
+#[derive(Default)]
+pub struct Outputs {
+    /// Truth CSV.
+    pub truth: Option<TruthLog<Box<dyn Write + Send>>>,
+    /// Bus log (candump -l format) of every frame the plant sends and receives.
+    pub bus_log: Option<candump::Writer<Box<dyn Write + Send>>>,
+}
+
+/// Why the plant stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum PlantError {
+    /// The bus failed for good.
+    #[error("bus: {0}")]
+    Bus(#[from] BusError),
+    /// A log could not be written.
+    #[error("writing a log: {0}")]
+    Log(#[from] std::io::Error),
+    /// The simulation refused a step.
+    #[error("simulation: {0}")]
+    Sim(#[from] crate::Error),
+}
+
+/// Progress callback: simulated time and true rates, called about once per simulated minute.
+pub type Progress = Box<dyn FnMut(f64, [f64; 3]) + Send>;
+
+/// The plant node.
+pub struct PlantNode {
+    sim: Simulation,
+    timing: Timing,
+    outputs: Outputs,
+    checker: Checker,
+    epoch_unix_s: f64,
+    report: PlantReport,
+    hb_counter: u8,
+    rejected_flag: bool,
+    progress: Option<Progress>,
+    quiet: bool,
+}
+
+impl PlantNode {
+    /// A node over `sim`, pacing as `timing`.
+    pub fn new(sim: Simulation, timing: Timing, outputs: Outputs) -> Self {
+        let epoch_unix_s = sim.scenario().epoch_unix_s().unwrap_or(0.0);
+        Self {
+            sim,
+            timing,
+            outputs,
+            checker: Checker::default(),
+            epoch_unix_s,
+            report: PlantReport {
+                detumble: DetumbleStats {
+                    threshold_rad_s: 0.1f64.to_radians(),
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            hb_counter: 0,
+            rejected_flag: false,
+            progress: None,
+            quiet: false,
+        }
+    }
+
+    /// Calls `p` about once per simulated minute.
+    pub fn with_progress(mut self, p: Progress) -> Self {
+        self.progress = Some(p);
+        self
+    }
+
+    /// No log lines on stderr.
+    pub fn quiet(mut self, q: bool) -> Self {
+        self.quiet = q;
+        self
+    }
+
+    /// The simulation (for inspection after a run).
+    pub fn simulation(&self) -> &Simulation {
+        &self.sim
+    }
+
+    fn log(&self, msg: &str) {
+        if !self.quiet {
+            eprintln!("plant: {msg}");
+        }
+    }
+
+    fn stamp(&self) -> Duration {
+        match self.timing {
+            // Simulated time on the scenario's epoch: bus logs repeat bit for bit.
+            Timing::Lockstep { .. } => {
+                Duration::from_secs_f64((self.epoch_unix_s + self.sim.time_s()).max(0.0))
+            }
+            Timing::Realtime { .. } => SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .unwrap_or_default(),
+        }
+    }
+
+    async fn send<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        m: &Message,
+        counter: u8,
+    ) -> Result<(), PlantError> {
+        let frame: CanFrame = match encode(m, counter) {
+            Ok(f) => f,
+            Err(e) => {
+                self.log(&format!("not sending {}: {e}", m.name()));
+                return Ok(());
+            }
+        };
+        let stamp = self.stamp();
+        if let Some(w) = self.outputs.bus_log.as_mut() {
+            w.write(stamp, &frame)?;
+        }
+        match bus.send(&frame).await {
+            Ok(()) => self.report.frames_sent += 1,
+            Err(e) if e.is_transient() => {
+                self.report.bus_errors += 1;
+                self.log(&format!("send {}: {e} (frame dropped)", m.name()));
+            }
+            Err(e) => return Err(e.into()),
+        }
+        Ok(())
+    }
+
+    /// Handles one received frame; returns the dipole command's (tick, m_x) if it is one.
+    fn receive(&mut self, frame: &CanFrame) -> Result<Option<(u16, f64)>, PlantError> {
+        self.report.frames_received += 1;
+        let stamp = self.stamp();
+        if let Some(w) = self.outputs.bus_log.as_mut() {
+            w.write(stamp, frame)?;
+        }
+        let checked = self.checker.check(frame);
+        match checked.accepted() {
+            Some(d) => match d.message {
+                Message::DipoleCommand(c) => {
+                    Ok(Some((c.tick, if c.enable { c.m_x_am2 } else { 0.0 })))
+                }
+                _ => Ok(None),
+            },
+            None => {
+                self.rejected_flag = true;
+                Ok(None)
+            }
+        }
+    }
+
+    async fn publish<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        tick: u16,
+        last: bool,
+    ) -> Result<(), PlantError> {
+        let t = self.sim.time_s();
+        let g = self.sim.sample_gyro();
+        let m = self.sim.sample_mag();
+        let counter = (tick & 0x0F) as u8;
+        let sync = Sync {
+            tick,
+            time_s: t,
+            gyro_follows: true,
+            mag_follows: true,
+            last,
+        };
+        self.send(bus, &Message::Sync(sync), counter).await?;
+        self.send(
+            bus,
+            &Message::Gyro(Gyro {
+                rate_rad_s: g.rate_rad_s,
+                saturated: g.saturated,
+                fresh: g.fresh,
+            }),
+            counter,
+        )
+        .await?;
+        self.send(
+            bus,
+            &Message::Mag(Mag {
+                field_t: m.field_t,
+                saturated: m.saturated,
+                fresh: m.fresh,
+            }),
+            counter,
+        )
+        .await?;
+        Ok(())
+    }
+
+    async fn heartbeat<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        state: NodeState,
+        tick: u16,
+    ) -> Result<(), PlantError> {
+        let mut faults = 0;
+        if self.sim.actuator_timed_out() {
+            faults |= fault::COMMAND_TIMEOUT;
+        }
+        if std::mem::take(&mut self.rejected_flag) {
+            faults |= fault::FRAMES_REJECTED;
+        }
+        let hb = Heartbeat {
+            state,
+            faults,
+            rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16,
+            tick,
+        };
+        let c = self.hb_counter;
+        self.hb_counter = (c + 1) & 0x0F;
+        self.send(bus, &Message::PlantHeartbeat(PlantHeartbeat(hb)), c)
+            .await
+    }
+
+    async fn recv_until<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        deadline: Instant,
+    ) -> Result<Option<CanFrame>, PlantError> {
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            match tokio::time::timeout(left, bus.recv()).await {
+                Err(_) => return Ok(None),
+                Ok(Ok(f)) => return Ok(Some(f)),
+                Ok(Err(e)) if e.is_transient() => {
+                    self.report.bus_errors += 1;
+                    self.log(&format!("{e} (continuing)"));
+                    tokio::time::sleep(Duration::from_millis(50).min(left)).await;
+                }
+                Ok(Err(e)) => return Err(e.into()),
+            }
+        }
+    }
+
+    fn log_truth(&mut self, force: bool) -> Result<TruthRow, PlantError> {
+        let row = self.sim.truth();
+        if let Some(t) = self.outputs.truth.as_mut() {
+            if force {
+                t.write_row(&row)?;
+            } else {
+                t.log_if_due(&row)?;
+            }
+        }
+        Ok(row)
+    }
+
+    /// Runs the scenario to its end on `bus`.
+    pub async fn run<B: CanBus>(&mut self, bus: &mut B) -> Result<PlantReport, PlantError> {
+        let wall = Instant::now();
+        let sc = self.sim.scenario().clone();
+        let dt = sc.sim.control_period_s;
+        let steps = (sc.sim.duration_s / dt + 1e-9).round() as u64;
+        let hb_every = (1.0 / dt).round().max(1.0) as u64;
+        let progress_every = (60.0 / dt).round().max(1.0) as u64;
+        let mut next_tick_at = Instant::now();
+        self.heartbeat(bus, NodeState::Running, 0).await?;
+        for k in 0..steps {
+            let tick = (k & 0xFFFF) as u16;
+            let last = k + 1 == steps;
+            let row = self.log_truth(false)?;
+            self.report.detumble.update(row.t_s, row.w_rad_s);
+            if k % progress_every == 0 {
+                if let Some(p) = self.progress.as_mut() {
+                    p(row.t_s, row.w_rad_s);
+                }
+            }
+            self.publish(bus, tick, last).await?;
+            if k % hb_every == 0 && k > 0 {
+                self.heartbeat(bus, NodeState::Running, tick).await?;
+            }
+            match self.timing {
+                Timing::Lockstep { command_timeout } => {
+                    let deadline = Instant::now() + command_timeout;
+                    let mut answered = false;
+                    while let Some(f) = self.recv_until(bus, deadline).await? {
+                        if let Some((t, m)) = self.receive(&f)? {
+                            if t == tick {
+                                self.sim.command_dipole(m);
+                                self.report.commands_on_time += 1;
+                                answered = true;
+                                break;
+                            }
+                            self.report.commands_late += 1;
+                        }
+                    }
+                    if !answered {
+                        self.report.commands_missed += 1;
+                    }
+                }
+                Timing::Realtime { speed } => {
+                    next_tick_at += Duration::from_secs_f64(dt / speed.max(1e-6));
+                    let mut answered = false;
+                    while let Some(f) = self.recv_until(bus, next_tick_at).await? {
+                        if let Some((t, m)) = self.receive(&f)? {
+                            self.sim.command_dipole(m);
+                            if t == tick {
+                                self.report.commands_on_time += 1;
+                                answered = true;
+                            } else {
+                                self.report.commands_late += 1;
+                            }
+                        }
+                    }
+                    if !answered {
+                        self.report.commands_missed += 1;
+                    }
+                    if Instant::now() > next_tick_at + Duration::from_secs_f64(dt / speed.max(1e-6))
+                    {
+                        // Fell more than a period behind (machine too slow for this speed): do
+                        // not try to catch up in a burst.
+                        next_tick_at = Instant::now();
+                    }
+                }
+            }
+            if self.sim.actuator_timed_out() {
+                self.report.actuator_timeout_steps += 1;
+            }
+            self.sim.advance(dt)?;
+            self.report.steps += 1;
+        }
+        let row = self.log_truth(true)?;
+        self.report.detumble.update(row.t_s, row.w_rad_s);
+        self.heartbeat(bus, NodeState::Finished, (steps & 0xFFFF) as u16)
+            .await?;
+        // Collect what the flight software still says after the last step (its status frames).
+        let drain_until = Instant::now() + Duration::from_millis(20);
+        while let Some(f) = self.recv_until(bus, drain_until).await? {
+            self.receive(&f)?;
+        }
+        if let Some(t) = self.outputs.truth.as_mut() {
+            t.flush()?;
+        }
+        if let Some(w) = self.outputs.bus_log.as_mut() {
+            w.flush()?;
+        }
+        self.report.sim_time_s = self.sim.time_s();
+        self.report.checker = *self.checker.counts();
+        self.report.wall_time_s = wall.elapsed().as_secs_f64();
+        Ok(self.report.clone())
+    }
+}

@@ -1,0 +1,372 @@
+//! `hil`: the closed loop as one command.
+use clap::{Parser, Subcommand, ValueEnum};
+use flight::{ControllerChoice, FlightConfig};
+use hil::ensemble::{self, MemberResult, Perturbation};
+use hil::run::{run_in_process, RunOptions};
+use plant::scenario::Scenario;
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Hardware-in-the-loop detumbling bench for the Q-Li CubeSat (one x-axis magnetorquer).
+///
+/// `hil run` runs the plant and the flight software together: by default both in this
+/// process on the in-process virtual bus (real encoded frames, any machine); with `--bus vcan0`
+/// as two processes on SocketCAN; with `--flight external` only the plant, waiting for an
+/// outside node (a real OBC) to answer.
+#[derive(Parser)]
+#[command(version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum FlightWhere {
+    /// Our flight software (in-process, or the `flight` binary on SocketCAN).
+    Internal,
+    /// Only the plant runs; another node on the bus must answer.
+    External,
+}
+
+#[derive(clap::Args, Clone)]
+struct Common {
+    /// Scenario file (TOML); default: the paper's case (scenarios/paper.toml).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Control law (overrides the scenario's [flight] table).
+    #[arg(long, value_enum)]
+    controller: Option<ControllerChoice>,
+    /// Flight settings file (TOML, the [flight] keys at top level); overrides the scenario's.
+    #[arg(long)]
+    flight_settings: Option<PathBuf>,
+    /// Simulated duration in minutes (overrides sim.duration_s).
+    #[arg(long)]
+    minutes: Option<f64>,
+    /// Seed of the sensor noise (overrides sim.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// One closed-loop run; writes truth.csv, bus.log, flight_status.csv, summary.json, figures.
+    Run {
+        #[command(flatten)]
+        common: Common,
+        /// Output folder.
+        #[arg(long, default_value = "out/run")]
+        out: PathBuf,
+        /// `virtual` (in-process) or a SocketCAN interface (vcan0, can0).
+        #[arg(long, default_value = "virtual")]
+        bus: String,
+        /// Who answers the plant.
+        #[arg(long, value_enum, default_value = "internal")]
+        flight: FlightWhere,
+        /// Pace on the wall clock instead of lockstep.
+        #[arg(long)]
+        realtime: bool,
+        /// Speed factor of --realtime.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Lockstep: longest wait for a command in a step, ms.
+        #[arg(long, default_value_t = 2000)]
+        command_timeout_ms: u64,
+        /// Do not draw the figures.
+        #[arg(long)]
+        no_plots: bool,
+        /// Print only errors.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// A seeded ensemble: N runs with perturbed initial rates, in parallel; one JSON line each.
+    Ensemble {
+        #[command(flatten)]
+        common: Common,
+        /// Members.
+        #[arg(long, default_value_t = 8)]
+        runs: usize,
+        /// Standard deviation of the initial-rate perturbation per axis, rad/s.
+        #[arg(long, default_value_t = 1e-3)]
+        sigma_rad_s: f64,
+        /// Also vary the noise seed per member.
+        #[arg(long)]
+        vary_seed: bool,
+        /// Run only shard i of n (members with index = i mod n).
+        #[arg(long)]
+        shard: Option<String>,
+        /// Parallel runs (default: all cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// JSON-lines output file (default: stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Merges ensemble JSON-lines files (shards) and prints the statistics as JSON.
+    Merge {
+        /// Files written by `hil ensemble`.
+        files: Vec<PathBuf>,
+    },
+}
+
+fn load(common: &Common) -> Result<RunOptions, String> {
+    let scenario = match &common.scenario {
+        Some(p) => Scenario::from_path(p).map_err(|e| format!("{}: {e}", p.display()))?,
+        None => Scenario::default(),
+    };
+    let mut flight = match (&common.flight_settings, &scenario.flight) {
+        (Some(p), _) => FlightConfig::from_path(p).map_err(|e| e.to_string())?,
+        (None, Some(t)) => {
+            FlightConfig::from_toml_str(&toml::to_string(t).map_err(|e| e.to_string())?)
+                .map_err(|e| e.to_string())?
+        }
+        (None, None) => FlightConfig::default(),
+    };
+    if let Some(c) = common.controller {
+        flight.controller = c;
+    }
+    let mut scenario = scenario;
+    if let Some(m) = common.minutes {
+        if !(m.is_finite() && m > 0.0) {
+            return Err(format!("--minutes must be > 0, got {m}"));
+        }
+        scenario.sim.duration_s = m * 60.0;
+    }
+    if let Some(s) = common.seed {
+        scenario.sim.seed = s;
+    }
+    scenario.validate().map_err(|e| e.to_string())?;
+    // The flight software's model takes the plant's inertia and m_max unless set explicitly.
+    Ok(RunOptions {
+        scenario,
+        flight,
+        ..RunOptions::paper(ControllerChoice::Mpc)
+    })
+}
+
+fn sibling(name: &str) -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.join(name)))
+        .filter(|p| p.exists())
+        .unwrap_or_else(|| PathBuf::from(name))
+}
+
+/// Two processes on SocketCAN: the `plant` and `flight` binaries, started from beside this one.
+fn run_two_processes(
+    opts: &RunOptions,
+    common: &Common,
+    out: &Path,
+    bus: &str,
+    with_flight: bool,
+    realtime: Option<f64>,
+    timeout_ms: u64,
+    quiet: bool,
+) -> Result<(), String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let scenario_file = out.join("scenario.toml");
+    std::fs::write(&scenario_file, opts.scenario.to_toml_string()).map_err(|e| e.to_string())?;
+    let mut flight_child = None;
+    if with_flight {
+        let mut c = std::process::Command::new(sibling("flight"));
+        c.arg("--bus")
+            .arg(bus)
+            .arg("--status-log")
+            .arg(out.join("flight_status.csv"));
+        c.arg("--controller").arg(match opts.flight.controller {
+            ControllerChoice::Bdot => "bdot",
+            ControllerChoice::Mpc => "mpc",
+        });
+        if let Some(p) = &common.flight_settings {
+            c.arg("--settings").arg(p);
+        }
+        if realtime.is_none() {
+            c.arg("--reproducible");
+        }
+        if quiet {
+            c.arg("--quiet");
+        }
+        flight_child = Some(c.spawn().map_err(|e| format!("cannot start flight: {e}"))?);
+    }
+    let mut p = std::process::Command::new(sibling("plant"));
+    p.arg("--scenario")
+        .arg(&scenario_file)
+        .arg("--bus")
+        .arg(bus)
+        .arg("--out")
+        .arg(out);
+    p.arg("--command-timeout-ms").arg(timeout_ms.to_string());
+    if let Some(s) = realtime {
+        p.arg("--realtime").arg("--speed").arg(s.to_string());
+    }
+    if quiet {
+        p.arg("--quiet");
+    }
+    let status = p.status().map_err(|e| format!("cannot start plant: {e}"))?;
+    if let Some(mut f) = flight_child {
+        // The flight process exits on the plant's last sync; give it a moment, then stop it.
+        for _ in 0..50 {
+            if f.try_wait().map_err(|e| e.to_string())?.is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        if f.try_wait().map_err(|e| e.to_string())?.is_none() {
+            let _ = f.kill();
+            let _ = f.wait();
+        }
+    }
+    if !status.success() {
+        return Err(format!("plant exited with {status}"));
+    }
+    Ok(())
+}
+
+fn run_cmd(cmd: Cmd) -> Result<(), String> {
+    match cmd {
+        Cmd::Run {
+            common,
+            out,
+            bus,
+            flight,
+            realtime,
+            speed,
+            command_timeout_ms,
+            no_plots,
+            quiet,
+        } => {
+            if realtime && !(speed.is_finite() && speed > 0.0) {
+                return Err(format!("--speed must be > 0, got {speed}"));
+            }
+            let mut opts = load(&common)?;
+            opts.out_dir = Some(out.clone());
+            opts.realtime_speed = realtime.then_some(speed);
+            opts.command_timeout = Duration::from_millis(command_timeout_ms);
+            opts.quiet = quiet;
+            opts.progress = !quiet;
+            if bus == "virtual" {
+                if flight == FlightWhere::External {
+                    return Err("--flight external needs a real bus: an outside node cannot reach the in-process bus (use --bus vcan0 or can0)".into());
+                }
+                let s = run_in_process(&opts)?;
+                if !quiet {
+                    print!("{}", s.table());
+                }
+            } else {
+                run_two_processes(
+                    &opts,
+                    &common,
+                    &out,
+                    &bus,
+                    flight == FlightWhere::Internal,
+                    opts.realtime_speed,
+                    command_timeout_ms,
+                    quiet,
+                )?;
+            }
+            if !no_plots && out.join("truth.csv").exists() {
+                match plot::plot_run(&out, &format!("{}", out.display())) {
+                    Ok(files) if !quiet => println!(
+                        "figures: {}",
+                        files
+                            .iter()
+                            .map(|f| f.display().to_string())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                    Ok(_) => {}
+                    Err(e) => eprintln!("hil: warning: figures not drawn: {e}"),
+                }
+            }
+            if !quiet {
+                println!("output: {}", out.display());
+            }
+            Ok(())
+        }
+        Cmd::Ensemble {
+            common,
+            runs,
+            sigma_rad_s,
+            vary_seed,
+            shard,
+            jobs,
+            out,
+        } => {
+            let base = load(&common)?;
+            if !(sigma_rad_s.is_finite() && sigma_rad_s >= 0.0) {
+                return Err(format!("--sigma-rad-s must be >= 0, got {sigma_rad_s}"));
+            }
+            let (i, n) = match &shard {
+                Some(s) => ensemble::parse_shard(s)?,
+                None => (0, 1),
+            };
+            let indices: Vec<usize> = (0..runs).filter(|k| k % n == i).collect();
+            let jobs = jobs.unwrap_or_else(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+            });
+            let p = Perturbation {
+                omega_sigma_rad_s: sigma_rad_s,
+                vary_seed,
+            };
+            let mut sink: Box<dyn Write + Send> = match &out {
+                Some(path) => Box::new(
+                    std::fs::File::create(path)
+                        .map_err(|e| format!("cannot create {}: {e}", path.display()))?,
+                ),
+                None => Box::new(std::io::stdout()),
+            };
+            let results = ensemble::run_members(&base, &p, &indices, jobs, |r| {
+                if let Ok(line) = serde_json::to_string(r) {
+                    let _ = writeln!(sink, "{line}");
+                    let _ = sink.flush();
+                }
+            })?;
+            let st = ensemble::stats(&results);
+            eprintln!(
+                "{}",
+                serde_json::to_string_pretty(&st).map_err(|e| e.to_string())?
+            );
+            Ok(())
+        }
+        Cmd::Merge { files } => {
+            if files.is_empty() {
+                return Err("merge: give the JSON-lines files of the shards".into());
+            }
+            let mut all: Vec<MemberResult> = Vec::new();
+            for f in &files {
+                let file = std::fs::File::open(f)
+                    .map_err(|e| format!("cannot open {}: {e}", f.display()))?;
+                for (k, line) in std::io::BufReader::new(file).lines().enumerate() {
+                    let line = line.map_err(|e| format!("{}:{}: {e}", f.display(), k + 1))?;
+                    if line.trim().is_empty() {
+                        continue;
+                    }
+                    all.push(serde_json::from_str(&line).map_err(|e| {
+                        format!("{}:{}: not an ensemble result: {e}", f.display(), k + 1)
+                    })?);
+                }
+            }
+            all.sort_by_key(|m| m.index);
+            all.dedup_by_key(|m| m.index);
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&ensemble::stats(&all)).map_err(|e| e.to_string())?
+            );
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run_cmd(cli.cmd) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("hil: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,290 @@
+//! One closed-loop run and its summary.
+
+use bus::candump;
+use bus::virtual_bus::VirtualBus;
+use flight::{ControllerChoice, FlightConfig, FlightNode, FlightReport};
+use plant::node::{Outputs, PlantNode, PlantReport, Progress, Timing};
+use plant::scenario::Scenario;
+use plant::simulation::Simulation;
+use plant::truth_log::TruthLog;
+use serde::Serialize;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// How to run the loop.
+#[derive(Clone)]
+pub struct RunOptions {
+    /// The scenario (plant side).
+    pub scenario: Scenario,
+    /// The flight settings.
+    pub flight: FlightConfig,
+    /// Output folder (created); `None`: no files, summary only.
+    pub out_dir: Option<PathBuf>,
+    /// Real-time pacing with this speed factor; `None` = lockstep.
+    pub realtime_speed: Option<f64>,
+    /// Lockstep: longest wall-clock wait for a command.
+    pub command_timeout: Duration,
+    /// Print nothing.
+    pub quiet: bool,
+    /// Show a progress bar (hidden anyway when stderr is not a terminal).
+    pub progress: bool,
+}
+
+impl RunOptions {
+    /// The paper's case with `controller`, no output files.
+    pub fn paper(controller: ControllerChoice) -> Self {
+        let mut flight = FlightConfig::default();
+        flight.controller = controller;
+        Self {
+            scenario: Scenario::default(),
+            flight,
+            out_dir: None,
+            realtime_speed: None,
+            command_timeout: Duration::from_secs(2),
+            quiet: true,
+            progress: false,
+        }
+    }
+}
+
+/// Rates in deg/s, per axis.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Rates {
+    /// About x.
+    pub x: f64,
+    /// About y.
+    pub y: f64,
+    /// About z.
+    pub z: f64,
+}
+
+impl From<[f64; 3]> for Rates {
+    fn from(w: [f64; 3]) -> Self {
+        Self {
+            x: w[0].to_degrees(),
+            y: w[1].to_degrees(),
+            z: w[2].to_degrees(),
+        }
+    }
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// "bdot" or "mpc".
+    pub controller: String,
+    /// Scenario seed.
+    pub seed: u64,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Detumble threshold, deg/s.
+    pub threshold_deg_s: f64,
+    /// Time at which |w_x| fell and stayed below the threshold, s (null: never).
+    pub detumble_x_s: Option<f64>,
+    /// Time at which all |w_i| fell and stayed below the threshold, s (null: never).
+    pub detumble_all_s: Option<f64>,
+    /// Rates at the end, deg/s.
+    pub final_rates_deg_s: Rates,
+    /// Peak |w_i|, deg/s.
+    pub peak_rates_deg_s: Rates,
+    /// Largest ||F||.
+    pub max_f_norm: f64,
+    /// Largest ||F|| away from weight-switch instants.
+    pub max_f_norm_no_switch: f64,
+    /// Smallest v (MPC).
+    pub min_v_am2: f64,
+    /// Largest |m_x| commanded.
+    pub max_abs_m_x_am2: f64,
+    /// MPC recoveries.
+    pub recoveries: u64,
+    /// Steps in safe mode.
+    pub safe_steps: u64,
+    /// Frames sent by the plant and the flight software.
+    pub frames_sent: u64,
+    /// Frames rejected by either receiver.
+    pub frames_rejected: u64,
+    /// Commands missing in their step (plant's view).
+    pub commands_missed: u64,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+    /// Simulated seconds per wall second.
+    pub realtime_factor: f64,
+    /// The scenario in full.
+    pub scenario: serde_json::Value,
+    /// The flight settings (Rust debug form of the core's settings).
+    pub settings: String,
+}
+
+impl Summary {
+    /// Builds the summary from the two reports.
+    pub fn from_reports(opts: &RunOptions, p: &PlantReport, f: &FlightReport) -> Self {
+        let d = &p.detumble;
+        let settings = match opts.flight.controller {
+            ControllerChoice::Bdot => format!("{:?}", opts.flight.bdot),
+            ControllerChoice::Mpc => format!("{:?}", opts.flight.mpc),
+        };
+        Self {
+            controller: match opts.flight.controller {
+                ControllerChoice::Bdot => "bdot".into(),
+                ControllerChoice::Mpc => "mpc".into(),
+            },
+            seed: opts.scenario.sim.seed,
+            duration_s: p.sim_time_s,
+            threshold_deg_s: d.threshold_rad_s.to_degrees(),
+            detumble_x_s: d.x_below_since_s,
+            detumble_all_s: d.all_below_since_s,
+            final_rates_deg_s: d.final_rad_s.into(),
+            peak_rates_deg_s: d.peak_rad_s.into(),
+            max_f_norm: f.max_f_norm,
+            max_f_norm_no_switch: f.max_f_norm_no_switch,
+            min_v_am2: f.min_v,
+            max_abs_m_x_am2: f.max_abs_m_x,
+            recoveries: f.recoveries,
+            safe_steps: f.safe_steps,
+            frames_sent: p.frames_sent + f.frames_sent,
+            frames_rejected: (p.checker.rejected() + f.checker.rejected()) as u64,
+            commands_missed: p.commands_missed,
+            wall_time_s: p.wall_time_s,
+            realtime_factor: if p.wall_time_s > 0.0 {
+                p.sim_time_s / p.wall_time_s
+            } else {
+                0.0
+            },
+            scenario: serde_json::to_value(&opts.scenario).unwrap_or(serde_json::Value::Null),
+            settings,
+        }
+    }
+
+    /// The short table printed at the end of a run.
+    pub fn table(&self) -> String {
+        let t = |x: Option<f64>| {
+            x.map(|s| format!("{:.1} min", s / 60.0))
+                .unwrap_or_else(|| "not reached".into())
+        };
+        let r = |r: &Rates| format!("{:+.4} {:+.4} {:+.4}", r.x, r.y, r.z);
+        let mut s = String::new();
+        s += &format!("controller           {}\n", self.controller);
+        s += &format!(
+            "simulated            {:.1} min (seed {})\n",
+            self.duration_s / 60.0,
+            self.seed
+        );
+        s += &format!(
+            "|w_x| < {} deg/s     {}\n",
+            self.threshold_deg_s,
+            t(self.detumble_x_s)
+        );
+        s += &format!(
+            "all |w| < {} deg/s   {}\n",
+            self.threshold_deg_s,
+            t(self.detumble_all_s)
+        );
+        s += &format!("final rates deg/s    {}\n", r(&self.final_rates_deg_s));
+        s += &format!("peak |w| deg/s       {}\n", r(&self.peak_rates_deg_s));
+        if self.controller == "mpc" {
+            s += &format!(
+                "max ||F||            {:.3} ({:.3} away from switches)\n",
+                self.max_f_norm, self.max_f_norm_no_switch
+            );
+            s += &format!("min v                {:.4} A m^2\n", self.min_v_am2);
+            s += &format!("recoveries           {}\n", self.recoveries);
+        }
+        s += &format!("max |m_x|            {:.3} A m^2\n", self.max_abs_m_x_am2);
+        s += &format!(
+            "frames sent/rejected {} / {}\n",
+            self.frames_sent, self.frames_rejected
+        );
+        s += &format!(
+            "wall time            {:.2} s ({:.0}x real time)\n",
+            self.wall_time_s, self.realtime_factor
+        );
+        s
+    }
+}
+
+fn create(dir: &Path, name: &str) -> Result<Box<dyn Write + Send>, String> {
+    let p = dir.join(name);
+    let f = File::create(&p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
+    Ok(Box::new(BufWriter::with_capacity(1 << 16, f)))
+}
+
+fn progress_bar(opts: &RunOptions) -> Option<Progress> {
+    if !opts.progress || opts.quiet {
+        return None;
+    }
+    let total = opts.scenario.sim.duration_s / 60.0;
+    let pb = indicatif::ProgressBar::with_draw_target(
+        Some(total.ceil() as u64),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} sim min  {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    Some(Box::new(move |t, w| {
+        pb.set_position((t / 60.0) as u64);
+        let d = w.map(f64::to_degrees);
+        pb.set_message(format!(
+            "w = [{:+.3} {:+.3} {:+.3}] deg/s",
+            d[0], d[1], d[2]
+        ));
+        if t / 60.0 >= total - 1.0 {
+            pb.finish_and_clear();
+        }
+    }))
+}
+
+/// Runs plant and flight in this process on the virtual bus and writes the output folder.
+pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
+    let sim = Simulation::new(&opts.scenario).map_err(|e| e.to_string())?;
+    let mut outputs = Outputs::default();
+    let mut flight = FlightNode::new(opts.flight.clone())
+        .quiet(opts.quiet)
+        .report_compute_time(opts.realtime_speed.is_some());
+    if let Some(dir) = &opts.out_dir {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        outputs.truth = Some(
+            TruthLog::new(create(dir, "truth.csv")?, opts.scenario.log.interval_s)
+                .map_err(|e| e.to_string())?,
+        );
+        outputs.bus_log = Some(candump::Writer::new(create(dir, "bus.log")?, "vcan0"));
+        flight = flight
+            .with_step_log(create(dir, "flight_status.csv")?)
+            .map_err(|e| e.to_string())?;
+    }
+    let timing = match opts.realtime_speed {
+        Some(speed) => Timing::Realtime { speed },
+        None => Timing::Lockstep {
+            command_timeout: opts.command_timeout,
+        },
+    };
+    let mut plant = PlantNode::new(sim, timing, outputs).quiet(opts.quiet);
+    if let Some(p) = progress_bar(opts) {
+        plant = plant.with_progress(p);
+    }
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    let wall = Instant::now();
+    let (p, f) = rt.block_on(async {
+        let bus = VirtualBus::new();
+        let mut pb = bus.connect();
+        let mut fb = bus.connect();
+        let (p, f) = tokio::join!(plant.run(&mut pb), flight.run(&mut fb));
+        (p.map_err(|e| e.to_string()), f.map_err(|e| e.to_string()))
+    });
+    let mut p = p?;
+    let f = f?;
+    p.wall_time_s = wall.elapsed().as_secs_f64();
+    let summary = Summary::from_reports(opts, &p, &f);
+    if let Some(dir) = &opts.out_dir {
+        drop(flight); // flushes flight_status.csv
+        let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+        std::fs::write(dir.join("summary.json"), json + "\n").map_err(|e| e.to_string())?;
+    }
+    Ok(summary)
+}

@@ -1,0 +1,77 @@
+//! The paper's qualitative results, on the full closed loop (plant + flight on the virtual bus,
+//! real encoded frames), on shortened runs so CI stays fast; the 250-minute figures come from
+//! `scripts/reproduce`. Each bound states why it is what it is.
+use flight::ControllerChoice;
+use hil::run::{run_in_process, RunOptions, Summary};
+
+fn run(controller: ControllerChoice, minutes: f64) -> Summary {
+    let mut o = RunOptions::paper(controller);
+    o.scenario.sim.duration_s = minutes * 60.0;
+    run_in_process(&o).expect("run")
+}
+
+/// Paper Fig. 1 and eq. 13-14: B-dot with one x torquer cannot touch w_x (no torque on x and
+/// the y-z coupling is weak), so after 30 min w_x is still within a few % of 5.73 deg/s.
+#[test]
+fn bdot_leaves_w_x_undamped() {
+    let s = run(ControllerChoice::Bdot, 30.0);
+    assert!(
+        s.detumble_x_s.is_none() && s.detumble_all_s.is_none(),
+        "{}",
+        s.table()
+    );
+    assert!(s.final_rates_deg_s.x.abs() > 5.0, "{}", s.table());
+    assert!(
+        s.max_abs_m_x_am2 > 9.9,
+        "B-dot must have been commanding: {}",
+        s.table()
+    );
+    assert_eq!(s.frames_rejected, 0);
+    assert_eq!(s.commands_missed, 0);
+}
+
+/// Paper Fig. 2-3: MPC drains w_x first, spinning y and z up above their initial 5.73 deg/s
+/// (the paper's "intriguing" rise), while v stays > 0 and |m_x| <= m_max.
+#[test]
+fn mpc_drains_w_x_while_y_z_rise() {
+    let s = run(ControllerChoice::Mpc, 30.0);
+    let p = s.peak_rates_deg_s;
+    assert!(p.y.max(p.z) > 5.73 * 1.2, "y/z did not rise: {}", s.table());
+    assert!(
+        s.detumble_x_s.is_some(),
+        "w_x not below 0.1 deg/s in 30 min: {}",
+        s.table()
+    );
+    assert!(s.min_v_am2 > 0.0, "v must stay > 0: {}", s.table());
+    assert!(s.max_abs_m_x_am2 <= 10.0 + 1e-6, "{}", s.table());
+    assert_eq!(s.frames_rejected, 0);
+    assert_eq!(s.commands_missed, 0);
+}
+
+/// Same scenario and seed: the same truth log and bus log, bit for bit.
+#[test]
+fn runs_are_deterministic() {
+    let dir = std::env::temp_dir().join(format!("hil-det-{}", std::process::id()));
+    let mut logs = Vec::new();
+    for k in 0..2 {
+        let mut o = RunOptions::paper(ControllerChoice::Mpc);
+        o.scenario.sim.duration_s = 120.0;
+        o.out_dir = Some(dir.join(k.to_string()));
+        run_in_process(&o).unwrap();
+        let d = dir.join(k.to_string());
+        logs.push((
+            std::fs::read(d.join("truth.csv")).unwrap(),
+            std::fs::read(d.join("bus.log")).unwrap(),
+        ));
+    }
+    assert!(logs[0].1.len() > 1000);
+    assert!(logs[0] == logs[1], "two identical runs differ");
+    // And a changed initial rate changes them (the test can fail).
+    let mut o = RunOptions::paper(ControllerChoice::Mpc);
+    o.scenario.sim.duration_s = 120.0;
+    o.scenario.initial.omega0_rad_s[0] += 1e-6;
+    o.out_dir = Some(dir.join("2"));
+    run_in_process(&o).unwrap();
+    assert_ne!(std::fs::read(dir.join("2/truth.csv")).unwrap(), logs[0].0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
