@@ -200,18 +200,19 @@ impl FlightConfig {
         }
         if let Some(b) = t.bdot {
             if let Some(l) = b.law {
-                c.bdot.law =
-                    match l.as_str() {
-                        "paper" => BdotLaw::Paper,
-                        "sign" => BdotLaw::Sign,
-                        "proportional" => BdotLaw::Proportional,
-                        other => return Err(ConfigError::Value {
+                c.bdot.law = match l.as_str() {
+                    "paper" => BdotLaw::Paper,
+                    "sign" => BdotLaw::Sign,
+                    "proportional" => BdotLaw::Proportional,
+                    other => {
+                        return Err(ConfigError::Value {
                             key: "flight.bdot.law",
                             why: format!(
                                 "must be \"paper\", \"sign\" or \"proportional\", got {other:?}"
                             ),
-                        }),
-                    };
+                        })
+                    }
+                };
             }
             if let Some(x) = positive("flight.bdot.m_max_am2", b.m_max_am2)? {
                 c.bdot.m_max = x;

@@ -142,7 +142,12 @@ impl FlightNode {
         Self {
             cfg,
             controller,
-            checker: Checker::default(),
+            checker: Checker::default().with_own_ids(&[
+                protocol::id::DIPOLE_COMMAND,
+                protocol::id::FLIGHT_STATUS,
+                protocol::id::MPC_STATUS,
+                protocol::id::FLIGHT_HEARTBEAT,
+            ]),
             step_log: None,
             report_compute_time: true,
             last_gyro: None,

@@ -147,7 +147,12 @@ impl PlantNode {
             sim,
             timing,
             outputs,
-            checker: Checker::default(),
+            checker: Checker::default().with_own_ids(&[
+                protocol::id::SYNC,
+                protocol::id::GYRO,
+                protocol::id::MAG,
+                protocol::id::PLANT_HEARTBEAT,
+            ]),
             epoch_unix_s,
             report: PlantReport {
                 detumble: DetumbleStats {

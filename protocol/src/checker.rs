@@ -101,6 +101,7 @@ impl Checked {
 #[derive(Debug, Clone)]
 pub struct Checker {
     last: [Option<u8>; id::ALL.len()],
+    own: [bool; id::ALL.len()],
     max_delta: u8,
     counts: Counts,
 }
@@ -119,9 +120,19 @@ impl Checker {
     pub fn new(max_delta: u8) -> Self {
         Self {
             last: [None; id::ALL.len()],
+            own: [false; id::ALL.len()],
             max_delta: max_delta.clamp(1, 14),
             counts: Counts::default(),
         }
+    }
+
+    /// Declares the ids this node itself sends: receiving one of them means another node is
+    /// impersonating this one (or replaying its frames), so such frames are `Invalid`.
+    pub fn with_own_ids(mut self, ids: &[u16]) -> Self {
+        for (slot, i) in id::ALL.iter().enumerate() {
+            self.own[slot] = ids.contains(i);
+        }
+        self
     }
 
     /// The counts so far.

@@ -98,11 +98,13 @@ mod tests {
         assert_eq!(quantize_unsigned(-3.0, 1.0, 10.0), Ok((0, true)));
     }
 
-    #[test]
-    fn ranges_meet_the_requirements() {
-        assert!(RATE_MAX_RAD_S.to_degrees() >= 50.0);
+    // The requirements on range and resolution, checked at compile time.
+    const _: () = {
+        assert!(RATE_MAX_RAD_S * 180.0 / core::f64::consts::PI >= 50.0);
+        assert!(RATE_LSB_DEG_S <= 0.002);
         assert!(FIELD_MAX_T * 1e9 >= 65_000.0);
+        assert!(FIELD_LSB_NT <= 5.0);
         assert!(i32::MAX as f64 * DIPOLE_LSB_AM2 >= 10.0);
         assert!(DIPOLE_LSB_AM2 <= 1e-3 * 10.0);
-    }
+    };
 }

@@ -289,3 +289,20 @@ fn checker_counts_every_rejection_kind() {
     );
     assert_eq!(n.rejected(), 4);
 }
+
+#[test]
+fn own_ids_from_the_bus_are_rejected() {
+    let mut c = Checker::default().with_own_ids(&[id::GYRO]);
+    assert_eq!(c.check(&gyro_frame(0)).verdict, Verdict::Invalid);
+    let mag: TestFrame = encode(
+        &Message::Mag(Mag {
+            field_t: [0.0; 3],
+            saturated: [false; 3],
+            fresh: true,
+        }),
+        0,
+    )
+    .unwrap();
+    assert_eq!(c.check(&mag).verdict, Verdict::Ok);
+    assert_eq!(c.counts().invalid, 1);
+}

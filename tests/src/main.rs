@@ -160,10 +160,9 @@ fn run_two_processes(
     out: &Path,
     bus: &str,
     with_flight: bool,
-    realtime: Option<f64>,
-    timeout_ms: u64,
-    quiet: bool,
 ) -> Result<(), String> {
+    let (realtime, quiet) = (opts.realtime_speed, opts.quiet);
+    let timeout_ms = opts.command_timeout.as_millis();
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let scenario_file = out.join("scenario.toml");
     std::fs::write(&scenario_file, opts.scenario.to_toml_string()).map_err(|e| e.to_string())?;
@@ -254,16 +253,7 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
                     print!("{}", s.table());
                 }
             } else {
-                run_two_processes(
-                    &opts,
-                    &common,
-                    &out,
-                    &bus,
-                    flight == FlightWhere::Internal,
-                    opts.realtime_speed,
-                    command_timeout_ms,
-                    quiet,
-                )?;
+                run_two_processes(&opts, &common, &out, &bus, flight == FlightWhere::Internal)?;
             }
             if !no_plots && out.join("truth.csv").exists() {
                 match plot::plot_run(&out, &format!("{}", out.display())) {

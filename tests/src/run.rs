@@ -35,8 +35,10 @@ pub struct RunOptions {
 impl RunOptions {
     /// The paper's case with `controller`, no output files.
     pub fn paper(controller: ControllerChoice) -> Self {
-        let mut flight = FlightConfig::default();
-        flight.controller = controller;
+        let flight = FlightConfig {
+            controller,
+            ..FlightConfig::default()
+        };
         Self {
             scenario: Scenario::default(),
             flight,

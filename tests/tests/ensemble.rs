@@ -1,0 +1,48 @@
+//! Seeded ensembles on the paper's case, 250 simulated minutes each (the loop is chaotic:
+//! a 1e-9 rad/s change grows to 0.1 deg/s within ~40 min, so one run proves little).
+use flight::ControllerChoice;
+use hil::ensemble::{run_members, stats, Perturbation};
+use hil::run::RunOptions;
+
+fn jobs() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+/// Paper Fig. 2: MPC detumbles all three axes within 250 min. Required: at least 7 of 8
+/// perturbed members (sigma 1e-3 rad/s per axis), v > 0 throughout.
+#[test]
+fn mpc_ensemble_detumbles_within_250_min() {
+    let base = RunOptions::paper(ControllerChoice::Mpc);
+    let p = Perturbation {
+        omega_sigma_rad_s: 1e-3,
+        vary_seed: false,
+    };
+    let idx: Vec<usize> = (0..8).collect();
+    let r = run_members(&base, &p, &idx, jobs(), |_| {}).unwrap();
+    let s = stats(&r);
+    eprintln!("MPC ensemble: {s:?}");
+    assert!(s.detumbled >= 7, "{s:?}");
+    assert!(r.iter().all(|m| m.min_v_am2 > 0.0), "v must stay > 0");
+    assert!(r.iter().all(|m| m.frames_rejected == 0));
+    // Members differ: the perturbation is real.
+    assert!(r.windows(2).all(|w| w[0].omega0_rad_s != w[1].omega0_rad_s));
+}
+
+/// Paper Fig. 1: B-dot never detumbles w_x in 250 min (no member of 4).
+#[test]
+fn bdot_ensemble_never_detumbles_x() {
+    let base = RunOptions::paper(ControllerChoice::Bdot);
+    let p = Perturbation {
+        omega_sigma_rad_s: 1e-3,
+        vary_seed: false,
+    };
+    let r = run_members(&base, &p, &[0, 1, 2, 3], jobs(), |_| {}).unwrap();
+    let s = stats(&r);
+    assert_eq!((s.detumbled, s.x_detumbled), (0, 0), "{s:?}");
+    assert!(
+        r.iter().all(|m| m.final_rates_deg_s[0].abs() > 4.0),
+        "{r:?}"
+    );
+}
