@@ -103,6 +103,16 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Draws the B-dot versus MPC comparison figure from two run folders.
+    Compare {
+        /// Output folder of a B-dot run.
+        bdot: PathBuf,
+        /// Output folder of an MPC run.
+        mpc: PathBuf,
+        /// Where to write comparison.png/.svg.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
     /// Merges ensemble JSON-lines files (shards) and prints the statistics as JSON.
     Merge {
         /// Files written by `hil ensemble`.
@@ -318,6 +328,18 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
             eprintln!(
                 "{}",
                 serde_json::to_string_pretty(&st).map_err(|e| e.to_string())?
+            );
+            Ok(())
+        }
+        Cmd::Compare { bdot, mpc, out } => {
+            let files = plot::plot_comparison(&bdot, &mpc, &out).map_err(|e| e.to_string())?;
+            println!(
+                "figures: {}",
+                files
+                    .iter()
+                    .map(|f| f.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             );
             Ok(())
         }

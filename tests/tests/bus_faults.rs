@@ -82,7 +82,7 @@ fn run(inject: bool) -> Outcome {
         let injector = async {
             let mut n = 0u64;
             let mut injected = [0u32; 9];
-            while inject {
+            while inject && n < u64::MAX {
                 let Ok(Ok(frame)) =
                     tokio::time::timeout(Duration::from_millis(300), xb.recv()).await
                 else {
