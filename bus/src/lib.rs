@@ -10,6 +10,7 @@
 //! `thiserror` (error types), `socketcan` on Linux only.
 
 pub mod candump;
+pub mod faults;
 mod frame;
 #[cfg(target_os = "linux")]
 pub mod socketcan_bus;
@@ -75,6 +76,18 @@ pub trait CanBus: Send {
     fn send(&mut self, frame: &CanFrame) -> impl Future<Output = Result<(), BusError>> + Send;
     /// Waits for the next frame from another node.
     fn recv(&mut self) -> impl Future<Output = Result<CanFrame, BusError>> + Send;
+    /// Waits for the next frame at most `timeout`; `Ok(None)` when it ran out.
+    fn recv_timeout(
+        &mut self,
+        timeout: std::time::Duration,
+    ) -> impl Future<Output = Result<Option<CanFrame>, BusError>> + Send {
+        async move {
+            match tokio::time::timeout(timeout, self.recv()).await {
+                Ok(r) => r.map(Some),
+                Err(_) => Ok(None),
+            }
+        }
+    }
     /// The interface name, for logs ("virtual" for the in-process bus).
     fn interface(&self) -> &str;
 }
@@ -118,6 +131,17 @@ impl CanBus for AnyBus {
             AnyBus::Virtual(n) => n.recv().await,
             #[cfg(target_os = "linux")]
             AnyBus::SocketCan(s) => s.recv().await,
+        }
+    }
+
+    async fn recv_timeout(
+        &mut self,
+        timeout: std::time::Duration,
+    ) -> Result<Option<CanFrame>, BusError> {
+        match self {
+            AnyBus::Virtual(n) => n.recv_timeout(timeout).await,
+            #[cfg(target_os = "linux")]
+            AnyBus::SocketCan(s) => s.recv_timeout(timeout).await,
         }
     }
 

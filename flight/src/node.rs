@@ -209,9 +209,10 @@ impl FlightNode {
                 Some(step) => {
                     let deadline = Duration::from_secs_f64(self.cfg.step_deadline_s)
                         .saturating_sub(step.opened.elapsed());
-                    match tokio::time::timeout(deadline, bus.recv()).await {
-                        Ok(r) => r,
-                        Err(_) => {
+                    match bus.recv_timeout(deadline).await {
+                        Ok(Some(f)) => Ok(f),
+                        Err(e) => Err(e),
+                        Ok(None) => {
                             // Deadline: answer with what arrived.
                             let step = open.take().expect("open step");
                             if self.finish_step(bus, step).await? {

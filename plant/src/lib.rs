@@ -18,6 +18,7 @@ pub mod attitude;
 pub mod disturbances;
 pub mod earth_rotation;
 pub mod error;
+pub mod faults;
 pub mod field;
 pub mod gyro;
 pub mod igrf;

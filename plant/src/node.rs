@@ -137,6 +137,31 @@ pub struct PlantNode {
     rejected_flag: bool,
     progress: Option<Progress>,
     quiet: bool,
+    stuck_gyro: Option<[f64; 3]>,
+    stuck_mag: Option<[f64; 3]>,
+}
+
+/// Stuck (hold the value at the window's start), spikes and bias steps, re-quantised as the
+/// protocol would encode them.
+fn apply_sensor_fault(
+    f: &crate::faults::SensorFaults,
+    t: f64,
+    dt: f64,
+    v: &mut [f64; 3],
+    stuck: &mut Option<[f64; 3]>,
+    lsb: f64,
+) {
+    if f.stuck(t) {
+        *v = *stuck.get_or_insert(*v);
+    } else {
+        *stuck = None;
+    }
+    let o = f.offset(t, dt);
+    if o != [0.0; 3] {
+        for (x, d) in v.iter_mut().zip(o) {
+            *x = protocol::scale::roundtrip_i16(*x + d, lsb);
+        }
+    }
 }
 
 impl PlantNode {
@@ -165,6 +190,8 @@ impl PlantNode {
             rejected_flag: false,
             progress: None,
             quiet: false,
+            stuck_gyro: None,
+            stuck_mag: None,
         }
     }
 
@@ -260,38 +287,72 @@ impl PlantNode {
         last: bool,
     ) -> Result<(), PlantError> {
         let t = self.sim.time_s();
-        let g = self.sim.sample_gyro();
-        let m = self.sim.sample_mag();
+        let dt = self.sim.scenario().sim.control_period_s;
+        let f = self.sim.scenario().faults.clone();
+        let mut g = self.sim.sample_gyro();
+        let mut m = self.sim.sample_mag();
+        // Sensor faults act on what the sensor reports, before it is encoded.
+        apply_sensor_fault(
+            &f.gyro,
+            t,
+            dt,
+            &mut g.rate_rad_s,
+            &mut self.stuck_gyro,
+            protocol::scale::RATE_LSB_RAD_S,
+        );
+        apply_sensor_fault(
+            &f.magnetometer,
+            t,
+            dt,
+            &mut m.field_t,
+            &mut self.stuck_mag,
+            protocol::scale::FIELD_LSB_T,
+        );
+        let (gyro_on, mag_on) = (!f.gyro.dead(t), !f.magnetometer.dead(t));
         let counter = (tick & 0x0F) as u8;
         let sync = Sync {
             tick,
             time_s: t,
-            gyro_follows: true,
-            mag_follows: true,
+            gyro_follows: gyro_on,
+            mag_follows: mag_on,
             last,
         };
         self.send(bus, &Message::Sync(sync), counter).await?;
-        self.send(
-            bus,
-            &Message::Gyro(Gyro {
-                rate_rad_s: g.rate_rad_s,
-                saturated: g.saturated,
-                fresh: g.fresh,
-            }),
-            counter,
-        )
-        .await?;
-        self.send(
-            bus,
-            &Message::Mag(Mag {
-                field_t: m.field_t,
-                saturated: m.saturated,
-                fresh: m.fresh,
-            }),
-            counter,
-        )
-        .await?;
+        if gyro_on {
+            self.send(
+                bus,
+                &Message::Gyro(Gyro {
+                    rate_rad_s: g.rate_rad_s,
+                    saturated: g.saturated,
+                    fresh: g.fresh,
+                }),
+                counter,
+            )
+            .await?;
+        }
+        if mag_on {
+            self.send(
+                bus,
+                &Message::Mag(Mag {
+                    field_t: m.field_t,
+                    saturated: m.saturated,
+                    fresh: m.fresh,
+                }),
+                counter,
+            )
+            .await?;
+        }
         Ok(())
+    }
+
+    /// Applies the command through the actuator faults, then to the simulation.
+    fn command(&mut self, m: f64) {
+        let sc = self.sim.scenario();
+        let applied = sc
+            .faults
+            .actuator
+            .apply(self.sim.time_s(), m, sc.actuator.m_max_am2);
+        self.sim.command_dipole(applied);
     }
 
     async fn heartbeat<B: CanBus>(
@@ -329,15 +390,15 @@ impl PlantNode {
             if left.is_zero() {
                 return Ok(None);
             }
-            match tokio::time::timeout(left, bus.recv()).await {
-                Err(_) => return Ok(None),
-                Ok(Ok(f)) => return Ok(Some(f)),
-                Ok(Err(e)) if e.is_transient() => {
+            match bus.recv_timeout(left).await {
+                Ok(None) => return Ok(None),
+                Ok(Some(f)) => return Ok(Some(f)),
+                Err(e) if e.is_transient() => {
                     self.report.bus_errors += 1;
                     self.log(&format!("{e} (continuing)"));
                     tokio::time::sleep(Duration::from_millis(50).min(left)).await;
                 }
-                Ok(Err(e)) => return Err(e.into()),
+                Err(e) => return Err(e.into()),
             }
         }
     }
@@ -385,7 +446,7 @@ impl PlantNode {
                     while let Some(f) = self.recv_until(bus, deadline).await? {
                         if let Some((t, m)) = self.receive(&f)? {
                             if t == tick {
-                                self.sim.command_dipole(m);
+                                self.command(m);
                                 self.report.commands_on_time += 1;
                                 answered = true;
                                 break;
@@ -402,7 +463,7 @@ impl PlantNode {
                     let mut answered = false;
                     while let Some(f) = self.recv_until(bus, next_tick_at).await? {
                         if let Some((t, m)) = self.receive(&f)? {
-                            self.sim.command_dipole(m);
+                            self.command(m);
                             if t == tick {
                                 self.report.commands_on_time += 1;
                                 answered = true;

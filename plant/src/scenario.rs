@@ -37,6 +37,8 @@ pub struct Scenario {
     pub sim: SimSettings,
     /// Truth log.
     pub log: LogSettings,
+    /// Injected faults (all off by default).
+    pub faults: crate::faults::FaultSettings,
     /// Flight-software settings: carried, not interpreted, by the plant.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub flight: Option<toml::Table>,
@@ -444,6 +446,15 @@ impl Scenario {
                     a * (1.0 - e)
                 ),
             ));
+        }
+
+        if let Err(message) = self.faults.validate() {
+            let key = message.split(':').next().unwrap_or("faults").to_string();
+            let message = message
+                .split_once(": ")
+                .map(|x| x.1.to_string())
+                .unwrap_or(message);
+            return Err(Error::Invalid { key, message });
         }
 
         let sim = &self.sim;

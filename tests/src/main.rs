@@ -47,6 +47,27 @@ struct Common {
     /// Seed of the sensor noise (overrides sim.seed).
     #[arg(long)]
     seed: Option<u64>,
+    /// Bus fault: probability of dropping each frame (both nodes' transmit paths).
+    #[arg(long)]
+    drop: Option<f64>,
+    /// Bus fault: probability of sending a frame twice.
+    #[arg(long)]
+    duplicate: Option<f64>,
+    /// Bus fault: probability of flipping one bit of a frame.
+    #[arg(long)]
+    corrupt: Option<f64>,
+    /// Bus fault: probability of cutting a frame's DLC to 4.
+    #[arg(long)]
+    truncate: Option<f64>,
+    /// Bus fault: probability of delaying a frame behind --delay-frames later ones.
+    #[arg(long)]
+    delay: Option<f64>,
+    /// Frames that overtake a delayed one.
+    #[arg(long)]
+    delay_frames: Option<usize>,
+    /// Seed of the bus fault generators.
+    #[arg(long)]
+    fault_seed: Option<u64>,
 }
 
 #[derive(Subcommand)]
@@ -113,6 +134,9 @@ enum Cmd {
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+    /// Replays a recorded candump log's sensor frames into flight software and compares its
+    /// answers with the recorded commands (exit status 1 on a mismatch).
+    Replay(hil::replay::ReplayArgs),
     /// Merges ensemble JSON-lines files (shards) and prints the statistics as JSON.
     Merge {
         /// Files written by `hil ensemble`.
@@ -145,6 +169,24 @@ fn load(common: &Common) -> Result<RunOptions, String> {
     }
     if let Some(s) = common.seed {
         scenario.sim.seed = s;
+    }
+    let b = &mut scenario.faults.bus;
+    for (v, dst) in [
+        (common.drop, &mut b.drop),
+        (common.duplicate, &mut b.duplicate),
+        (common.corrupt, &mut b.corrupt),
+        (common.truncate, &mut b.truncate),
+        (common.delay, &mut b.delay),
+    ] {
+        if let Some(p) = v {
+            *dst = p;
+        }
+    }
+    if let Some(k) = common.delay_frames {
+        b.delay_frames = k;
+    }
+    if let Some(s) = common.fault_seed {
+        b.seed = s;
     }
     scenario.validate().map_err(|e| e.to_string())?;
     // The flight software's model takes the plant's inertia and m_max unless set explicitly.
@@ -343,6 +385,7 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
             );
             Ok(())
         }
+        Cmd::Replay(args) => hil::replay::run_replay(args),
         Cmd::Merge { files } => {
             if files.is_empty() {
                 return Err("merge: give the JSON-lines files of the shards".into());

@@ -1,6 +1,7 @@
 //! One closed-loop run and its summary.
 
 use bus::candump;
+use bus::faults::{FaultCounts, FaultyBus};
 use bus::virtual_bus::VirtualBus;
 use flight::{ControllerChoice, FlightConfig, FlightNode, FlightReport};
 use plant::node::{Outputs, PlantNode, PlantReport, Progress, Timing};
@@ -72,6 +73,87 @@ impl From<[f64; 3]> for Rates {
     }
 }
 
+/// Faults injected by the bus wrappers, per sender.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
+pub struct FaultsInjected {
+    /// On frames the plant sent.
+    pub plant: InjectedCounts,
+    /// On frames the flight software sent.
+    pub flight: InjectedCounts,
+}
+
+/// One sender's injected faults.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
+pub struct InjectedCounts {
+    /// Dropped (random and burst).
+    pub dropped: u64,
+    /// Duplicated.
+    pub duplicated: u64,
+    /// Corrupted (one bit).
+    pub corrupted: u64,
+    /// Truncated DLC.
+    pub truncated: u64,
+    /// Delayed (out of order).
+    pub delayed: u64,
+}
+
+impl From<FaultCounts> for InjectedCounts {
+    fn from(c: FaultCounts) -> Self {
+        Self {
+            dropped: c.dropped + c.burst_dropped,
+            duplicated: c.duplicated,
+            corrupted: c.corrupted,
+            truncated: c.truncated,
+            delayed: c.delayed,
+        }
+    }
+}
+
+impl From<(FaultCounts, FaultCounts)> for FaultsInjected {
+    fn from((p, f): (FaultCounts, FaultCounts)) -> Self {
+        Self {
+            plant: p.into(),
+            flight: f.into(),
+        }
+    }
+}
+
+/// A receiver's E2E verdict counts (see `protocol::checker`).
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
+pub struct VerdictCounts {
+    /// Accepted.
+    pub ok: u32,
+    /// Lost, from counter gaps.
+    pub lost: u32,
+    /// Rejected: repeated counter.
+    pub repeated: u32,
+    /// Rejected: out of sequence.
+    pub wrong_sequence: u32,
+    /// Rejected: CRC.
+    pub crc_error: u32,
+    /// Rejected: DLC.
+    pub wrong_length: u32,
+    /// Rejected: unknown id.
+    pub unknown_id: u32,
+    /// Rejected: invalid contents.
+    pub invalid: u32,
+}
+
+impl From<protocol::checker::Counts> for VerdictCounts {
+    fn from(c: protocol::checker::Counts) -> Self {
+        Self {
+            ok: c.ok,
+            lost: c.lost,
+            repeated: c.repeated,
+            wrong_sequence: c.wrong_sequence,
+            crc_error: c.crc_error,
+            wrong_length: c.wrong_length,
+            unknown_id: c.unknown_id,
+            invalid: c.invalid,
+        }
+    }
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
@@ -109,6 +191,16 @@ pub struct Summary {
     pub frames_rejected: u64,
     /// Commands missing in their step (plant's view).
     pub commands_missed: u64,
+    /// Bus faults injected on each node's transmit path.
+    pub faults_injected: FaultsInjected,
+    /// The plant's receiver verdicts.
+    pub plant_checker: VerdictCounts,
+    /// The flight software's receiver verdicts.
+    pub flight_checker: VerdictCounts,
+    /// Entries into safe mode.
+    pub safe_entries: u64,
+    /// Steps in which the plant's actuator watchdog had zeroed the dipole.
+    pub actuator_timeout_steps: u64,
     /// Wall time, s.
     pub wall_time_s: f64,
     /// Simulated seconds per wall second.
@@ -148,6 +240,11 @@ impl Summary {
             frames_sent: p.frames_sent + f.frames_sent,
             frames_rejected: (p.checker.rejected() + f.checker.rejected()) as u64,
             commands_missed: p.commands_missed,
+            faults_injected: FaultsInjected::default(),
+            plant_checker: p.checker.into(),
+            flight_checker: f.checker.into(),
+            safe_entries: f.safe_entries,
+            actuator_timeout_steps: p.actuator_timeout_steps,
             wall_time_s: p.wall_time_s,
             realtime_factor: if p.wall_time_s > 0.0 {
                 p.sim_time_s / p.wall_time_s
@@ -272,17 +369,32 @@ pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
         .build()
         .map_err(|e| e.to_string())?;
     let wall = Instant::now();
-    let (p, f) = rt.block_on(async {
-        let bus = VirtualBus::new();
-        let mut pb = bus.connect();
-        let mut fb = bus.connect();
+    let spec_p = opts.scenario.faults.bus_spec(0)?;
+    let spec_f = opts.scenario.faults.bus_spec(1)?;
+    let (p, f, injected) = rt.block_on(async {
+        // Lockstep runs on virtual time: a lost frame costs no wall time and the run does not
+        // depend on the machine's speed.
+        let bus = if opts.realtime_speed.is_some() {
+            VirtualBus::new()
+        } else {
+            VirtualBus::with_virtual_time()
+        };
+        // Bus faults on each node's transmit path, with separate seeded streams.
+        let mut pb = FaultyBus::new(bus.connect(), spec_p);
+        let mut fb = FaultyBus::new(bus.connect(), spec_f);
         let (p, f) = tokio::join!(plant.run(&mut pb), flight.run(&mut fb));
-        (p.map_err(|e| e.to_string()), f.map_err(|e| e.to_string()))
+        let injected = (pb.counts(), fb.counts());
+        (
+            p.map_err(|e| e.to_string()),
+            f.map_err(|e| e.to_string()),
+            injected,
+        )
     });
     let mut p = p?;
     let f = f?;
     p.wall_time_s = wall.elapsed().as_secs_f64();
-    let summary = Summary::from_reports(opts, &p, &f);
+    let mut summary = Summary::from_reports(opts, &p, &f);
+    summary.faults_injected = FaultsInjected::from(injected);
     if let Some(dir) = &opts.out_dir {
         drop(flight); // flushes flight_status.csv
         let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
