@@ -1,0 +1,373 @@
+//! Faults, bad input and recovery (issue 8): each required behaviour, shown on the closed loop.
+use bus::virtual_bus::VirtualBus;
+use bus::{BusError, CanBus, CanFrame};
+use flight::{ControllerChoice, FlightConfig, FlightNode};
+use hil::ensemble::{run_members, stats, Perturbation};
+use hil::run::{run_in_process, RunOptions};
+use plant::node::{Outputs, PlantNode, Timing};
+use plant::{Simulation, TruthLog};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+fn paper(controller: ControllerChoice, minutes: f64) -> RunOptions {
+    let mut o = RunOptions::paper(controller);
+    o.scenario.sim.duration_s = minutes * 60.0;
+    o
+}
+
+/// Every corrupted, repeated and wrongly sized frame is detected and counted by its receiver
+/// (100 % on a seeded run), and the counts match what was injected.
+#[test]
+fn injected_faults_are_all_detected() {
+    let mut o = paper(ControllerChoice::Mpc, 5.0);
+    let b = &mut o.scenario.faults.bus;
+    (b.corrupt, b.duplicate, b.truncate, b.seed) = (0.02, 0.02, 0.02, 11);
+    let s = run_in_process(&o).unwrap();
+    let (fp, ff) = (s.faults_injected.plant, s.faults_injected.flight);
+    assert!(
+        fp.corrupted > 50 && ff.corrupted > 50,
+        "{:?}",
+        s.faults_injected
+    );
+    // The plant reads the bus to the end: exact.
+    let pc = s.plant_checker;
+    assert_eq!(
+        (
+            pc.crc_error as u64,
+            pc.wrong_length as u64,
+            pc.repeated as u64
+        ),
+        (ff.corrupted, ff.truncated, ff.duplicated),
+        "plant vs flight's faults"
+    );
+    // The flight node stops after the last step; the plant's last frames (at most the final
+    // step's three and its last heartbeat) may go unread.
+    let fc = s.flight_checker;
+    for (got, want) in [
+        (fc.crc_error as u64, fp.corrupted),
+        (fc.wrong_length as u64, fp.truncated),
+        (fc.repeated as u64, fp.duplicated),
+    ] {
+        assert!(
+            got <= want && want - got <= 4,
+            "flight saw {got} of {want}: {:?} {:?}",
+            fc,
+            s.faults_injected
+        );
+    }
+}
+
+/// With 5 % random frame loss on all ids, MPC still detumbles the paper's case (ensemble of 8).
+#[test]
+fn mpc_detumbles_with_5_percent_frame_loss() {
+    let mut base = RunOptions::paper(ControllerChoice::Mpc);
+    base.scenario.faults.bus.drop = 0.05;
+    let idx: Vec<usize> = (0..8).collect();
+    let jobs = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let r = run_members(
+        &base,
+        &Perturbation {
+            omega_sigma_rad_s: 1e-3,
+            vary_seed: false,
+        },
+        &idx,
+        jobs,
+        |_| {},
+    )
+    .unwrap();
+    let st = stats(&r);
+    eprintln!("5% loss ensemble: {st:?}");
+    assert!(st.detumbled >= 6, "{st:?}");
+}
+
+/// The flight software goes to safe mode while the gyro is dead, and comes back after.
+#[test]
+fn safe_mode_while_a_sensor_is_dead() {
+    let mut o = paper(ControllerChoice::Mpc, 1.0);
+    o.scenario.faults.gyro.dead_s = Some([30.0, 40.0]);
+    let dir = std::env::temp_dir().join(format!("hil-safe-{}", std::process::id()));
+    o.out_dir = Some(dir.clone());
+    let s = run_in_process(&o).unwrap();
+    assert_eq!(s.safe_entries, 1, "{}", s.table());
+    let csv = std::fs::read_to_string(dir.join("flight_status.csv")).unwrap();
+    let rows: Vec<(f64, String, f64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (
+                c[1].parse().unwrap(),
+                c[5].to_string(),
+                c[2].parse().unwrap(),
+            )
+        })
+        .collect();
+    for (t, mode, mx) in &rows {
+        // The last good sample (t = 29.9 s) is used while younger than max_sample_age_s =
+        // 0.25 s, then the node is safe until the gyro is back at 40 s. The first frame back
+        // jumps the counter by more than max_delta, so the E2E checker rejects it and
+        // re-synchronises: the node leaves safe mode one step later, at 40.1 s.
+        let expect_safe = *t > 29.9 + 0.25 + 1e-9 && *t < 40.1 - 1e-9;
+        assert_eq!(mode == "Safe", expect_safe, "t = {t}: mode {mode}");
+        if expect_safe {
+            assert_eq!(*mx, 0.0, "t = {t}: torquer must be off in safe mode");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A bus that lets a node live only during [from_s, until_s) of simulated time: before, it
+/// hears nothing (not yet started); after, its bus fails (the process was killed).
+struct Lifetime<B> {
+    inner: B,
+    from_s: f64,
+    until_s: f64,
+}
+
+impl<B: CanBus> Lifetime<B> {
+    fn alive(&self, f: &CanFrame) -> Result<bool, BusError> {
+        if let Ok(d) = protocol::decode(f) {
+            if let protocol::Message::Sync(s) = d.message {
+                if s.time_s >= self.until_s {
+                    return Err(BusError::Closed);
+                }
+                return Ok(s.time_s >= self.from_s);
+            }
+        }
+        Ok(true)
+    }
+}
+
+impl<B: CanBus> CanBus for Lifetime<B> {
+    async fn send(&mut self, f: &CanFrame) -> Result<(), BusError> {
+        self.inner.send(f).await
+    }
+    async fn recv(&mut self) -> Result<CanFrame, BusError> {
+        loop {
+            let f = self.inner.recv().await?;
+            if self.alive(&f)? {
+                return Ok(f);
+            }
+        }
+    }
+    async fn recv_timeout(&mut self, t: Duration) -> Result<Option<CanFrame>, BusError> {
+        loop {
+            match self.inner.recv_timeout(t).await? {
+                Some(f) if self.alive(&f)? => return Ok(Some(f)),
+                Some(_) => continue,
+                None => return Ok(None),
+            }
+        }
+    }
+    fn interface(&self) -> &str {
+        "lifetime"
+    }
+}
+
+#[derive(Clone, Default)]
+struct Shared(Arc<Mutex<Vec<u8>>>);
+impl std::io::Write for Shared {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(b);
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// The flight process is killed at 60 s and restarted at 65 s: the plant keeps simulating
+/// (lockstep: each step waits out its timeout), zeroes the dipole once commands have stopped for
+/// the actuator timeout (1 s), reports it, and the detumbling carries on after the restart.
+#[test]
+fn flight_killed_and_restarted_mid_run() {
+    let mut sc = plant::Scenario::default();
+    sc.sim.duration_s = 30.0 * 60.0;
+    let truth = Shared::default();
+    let outputs = Outputs {
+        truth: Some(
+            TruthLog::new(
+                Box::new(truth.clone()) as Box<dyn std::io::Write + Send>,
+                0.1,
+            )
+            .unwrap(),
+        ),
+        bus_log: None,
+    };
+    let mut plant = PlantNode::new(
+        Simulation::new(&sc).unwrap(),
+        Timing::Lockstep {
+            command_timeout: Duration::from_secs(2),
+        },
+        outputs,
+    )
+    .quiet(true);
+    let cfg = FlightConfig {
+        controller: ControllerChoice::Mpc,
+        ..FlightConfig::default()
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let (p, first, second) = rt.block_on(async {
+        let bus = VirtualBus::with_virtual_time();
+        let mut pb = bus.connect();
+        let a = Lifetime {
+            inner: bus.connect(),
+            from_s: 0.0,
+            until_s: 60.0,
+        };
+        let b = Lifetime {
+            inner: bus.connect(),
+            from_s: 65.0,
+            until_s: f64::INFINITY,
+        };
+        let first = async move {
+            let mut a = a;
+            let r = FlightNode::new(cfg.clone()).quiet(true).run(&mut a).await;
+            drop(a); // the killed process leaves the bus
+            r.map(|r| r.steps).map_err(|e| e.to_string())
+        };
+        let second = async move {
+            let mut b = b;
+            FlightNode::new(FlightConfig {
+                controller: ControllerChoice::Mpc,
+                ..FlightConfig::default()
+            })
+            .quiet(true)
+            .run(&mut b)
+            .await
+            .map(|r| r.steps)
+        };
+        let (p, f1, f2) = tokio::join!(plant.run(&mut pb), first, second);
+        (p.unwrap(), f1, f2.unwrap())
+    });
+    assert!(
+        first.is_err(),
+        "the first flight node must have been killed: {first:?}"
+    );
+    assert_eq!(p.commands_missed, 50, "60..65 s at 10 Hz: {p:?}");
+    assert!(
+        second > 17_000,
+        "the restarted node answered {second} steps"
+    );
+    // Watchdog: dipole held for 1 s after the last command (ZOH), then forced to zero.
+    assert!(
+        (35..=45).contains(&p.actuator_timeout_steps),
+        "{}",
+        p.actuator_timeout_steps
+    );
+    let csv = String::from_utf8(truth.0.lock().unwrap().clone()).unwrap();
+    let mx_at = |t0: f64| -> f64 {
+        csv.lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .find(|c| (c[0].parse::<f64>().unwrap() - t0).abs() < 1e-6)
+            .map(|c| c[20].parse().unwrap())
+            .unwrap()
+    };
+    assert_eq!(mx_at(62.0), 0.0);
+    assert_eq!(mx_at(64.5), 0.0);
+    // Detumbling carries on: w_x drained by more than a factor 10 at 30 min.
+    assert!(
+        p.detumble.final_rad_s[0].to_degrees().abs() < 0.573,
+        "{:?}",
+        p.detumble
+    );
+}
+
+fn hil(args: &[&str]) -> (i32, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(args)
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
+    (out.status.code().unwrap_or(-1), text)
+}
+
+/// Bad configuration or CLI input: one clear message and a non-zero exit code, never a panic.
+#[test]
+fn bad_input_gives_one_clear_message() {
+    let dir = std::env::temp_dir().join(format!("hil-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad_key = dir.join("bad_key.toml");
+    std::fs::write(
+        &bad_key,
+        "[spacecraft]\ninertia_kg_m2 = [1.0, 1.0, 1.0]\nmass_kg = 4\n",
+    )
+    .unwrap();
+    let bad_value = dir.join("bad_value.toml");
+    std::fs::write(&bad_value, "[actuator]\nm_max_am2 = -1\n").unwrap();
+    let bad_fault = dir.join("bad_fault.toml");
+    std::fs::write(&bad_fault, "[faults.bus]\ndrop = 1.5\n").unwrap();
+    let broken = dir.join("broken.toml");
+    std::fs::write(&broken, "[sim\nduration_s = 1").unwrap();
+    let out = dir.join("o").display().to_string();
+    for (args, needle) in [
+        (
+            vec!["run", "--scenario", "/nonexistent/s.toml", "--out", &out],
+            "/nonexistent/s.toml",
+        ),
+        (
+            vec![
+                "run",
+                "--scenario",
+                bad_key.to_str().unwrap(),
+                "--out",
+                &out,
+            ],
+            "mass_kg",
+        ),
+        (
+            vec![
+                "run",
+                "--scenario",
+                bad_value.to_str().unwrap(),
+                "--out",
+                &out,
+            ],
+            "actuator.m_max_am2",
+        ),
+        (
+            vec![
+                "run",
+                "--scenario",
+                bad_fault.to_str().unwrap(),
+                "--out",
+                &out,
+            ],
+            "faults.bus.drop",
+        ),
+        (
+            vec!["run", "--scenario", broken.to_str().unwrap(), "--out", &out],
+            "line",
+        ),
+        (vec!["run", "--minutes=-3", "--out", &out], "--minutes"),
+        (
+            vec!["run", "--flight", "external", "--out", &out],
+            "external",
+        ),
+        (vec!["ensemble", "--shard", "3/2", "--runs", "1"], "--shard"),
+        (
+            vec!["merge", "/nonexistent/a.jsonl"],
+            "/nonexistent/a.jsonl",
+        ),
+        (vec!["run", "--out", "/proc/forbidden/x"], "/proc/forbidden"),
+    ] {
+        let (code, text) = hil(&args);
+        assert_ne!(code, 0, "{args:?} must fail");
+        assert!(
+            text.contains(needle),
+            "{args:?}: message should name {needle:?}: {text}"
+        );
+        assert!(
+            !text.contains("panicked") && !text.contains("RUST_BACKTRACE"),
+            "{args:?} panicked: {text}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
