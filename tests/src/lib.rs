@@ -6,6 +6,7 @@
 //! folder (truth log, bus log, flight status, summary.json, figures).
 
 pub mod ensemble;
+pub mod replay;
 pub mod run;
 
 pub use run::{run_in_process, RunOptions, Summary};
