@@ -175,6 +175,16 @@ impl Node {
             return Ok(Some(f));
         }
         self.bus.set_waiting(self.id, Some(deadline));
+        // Cleared however the wait ends, also when the future is dropped (a cancelled recv
+        // must not leave the node counted as waiting, or virtual time could fire too early).
+        struct Unwait(VirtualBus, u64);
+        impl Drop for Unwait {
+            fn drop(&mut self) {
+                self.0.set_waiting(self.1, None);
+                self.0.take_fired(self.1);
+            }
+        }
+        let _unwait = Unwait(self.bus.clone(), self.id);
         let wake = self.bus.wake.clone();
         let result = loop {
             let notified = wake.notified();
@@ -207,9 +217,8 @@ impl Node {
                 _ = sleep => break Ok(None),
             }
         };
-        self.bus.set_waiting(self.id, None);
-        // A fire aimed at this node that raced with a frame is void.
-        self.bus.take_fired(self.id);
+        // `_unwait` clears the waiting mark; a fire aimed at this node that raced with a frame
+        // is void.
         result
     }
 }
@@ -302,6 +311,22 @@ mod tests {
                 .map(|f| f.standard_id()),
             Some(Some(7))
         );
+    }
+
+    #[tokio::test]
+    async fn a_cancelled_wait_does_not_count_as_waiting() {
+        let bus = VirtualBus::with_virtual_time();
+        let mut a = bus.connect();
+        let mut b = bus.connect();
+        // a's recv is cancelled by an outer timeout; a is then busy, not waiting ...
+        let _ = tokio::time::timeout(Duration::from_millis(10), a.recv()).await;
+        // ... so b's timeout must run on the wall clock, not fire at once.
+        let start = Instant::now();
+        assert_eq!(
+            b.recv_timeout(Duration::from_millis(100)).await.unwrap(),
+            None
+        );
+        assert!(start.elapsed() >= Duration::from_millis(100));
     }
 
     #[tokio::test]
