@@ -397,6 +397,7 @@ impl FlightNode {
                 controller,
                 faults,
                 compute_time_s: reported_compute,
+                compute_time_saturated: false,
             }),
         ];
         if self.cfg.controller == ControllerChoice::Mpc {

@@ -139,6 +139,7 @@ fn main() {
                     ][(r.next() % 4) as usize],
                     faults: r.next() as u8,
                     compute_time_s: r.uniform(0.0, 0.07),
+                    compute_time_saturated: false,
                 };
                 let us = (fs.compute_time_s * 1e6).round().min(65535.0);
                 let s = format!(

@@ -171,6 +171,15 @@ impl Checker {
             .iter()
             .position(|&i| i == d.message.id())
             .unwrap_or(0);
+        if self.own[slot] {
+            // Another node sends under one of this node's ids: impersonation or a replay.
+            self.count(Verdict::Invalid);
+            return Checked {
+                verdict: Verdict::Invalid,
+                decoded: Some(d),
+                error: None,
+            };
+        }
         let verdict = match self.last[slot] {
             None => Verdict::Ok,
             Some(prev) => match counter_delta(prev, d.counter) {

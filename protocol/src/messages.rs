@@ -305,6 +305,8 @@ pub struct FlightStatus {
     pub faults: u8,
     /// Computation time of the step, s (1 us steps, saturates at 65.535 ms).
     pub compute_time_s: f64,
+    /// The sender clipped the compute time (it was longer than 65.535 ms).
+    pub compute_time_saturated: bool,
 }
 
 /// Fault bits of [`FlightStatus::faults`] and the heartbeats.
@@ -333,7 +335,7 @@ impl FlightStatus {
             .map_err(|NotFinite| EncodeError::NotFinite {
                 field: "compute_time_s",
             })?;
-        d[1] |= flag(sat, FLAG0);
+        d[1] |= flag(sat || self.compute_time_saturated, FLAG0);
         d[2] = (self.mode as u8) | ((self.controller as u8) << 4);
         d[3] = self.faults;
         put16(d, 4, self.tick.to_le_bytes());
@@ -352,6 +354,7 @@ impl FlightStatus {
             faults: d[3],
             tick: get_u16(d, 4),
             compute_time_s: get_u16(d, 6) as f64 * 1e-6,
+            compute_time_saturated: d[1] & FLAG0 != 0,
         })
     }
 }

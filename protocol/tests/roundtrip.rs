@@ -62,7 +62,7 @@ proptest! {
         let Message::MpcStatus(back) = roundtrip(Message::MpcStatus(s), 3) else { panic!() };
         prop_assert_eq!(back.f_norm, f);
         prop_assert!((back.v_am2 - v).abs() <= DUMMY_LSB_AM2 / 2.0 + 1e-12);
-        let fs = FlightStatus { tick: t, mode: FlightMode::MpcCondition2, controller: ControllerKind::Mpc, faults, compute_time_s: us };
+        let fs = FlightStatus { tick: t, mode: FlightMode::MpcCondition2, controller: ControllerKind::Mpc, faults, compute_time_s: us, compute_time_saturated: false };
         let Message::FlightStatus(back) = roundtrip(Message::FlightStatus(fs), 9) else { panic!() };
         prop_assert!((back.compute_time_s - us).abs() <= 0.5e-6 + 1e-12);
         prop_assert_eq!((back.tick, back.mode, back.controller, back.faults), (t, fs.mode, fs.controller, faults));
