@@ -2,26 +2,13 @@
 //! ids, wrong lengths, extended ids and remote frames. Every injected frame must be rejected
 //! and counted by both receivers (100 %, exactly), never acted on: the run's truth log is then
 //! bit-identical to the clean run's.
+mod common;
 use bus::virtual_bus::VirtualBus;
 use bus::{CanBus, CanFrame};
 use embedded_can::Frame;
 use flight::{ControllerChoice, FlightConfig, FlightNode};
-use plant::node::{Outputs, PlantNode, Timing};
-use plant::{Scenario, Simulation, TruthLog};
-use std::sync::{Arc, Mutex};
+use plant::Scenario;
 use std::time::Duration;
-
-#[derive(Clone, Default)]
-struct Shared(Arc<Mutex<Vec<u8>>>);
-impl std::io::Write for Shared {
-    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().extend_from_slice(b);
-        Ok(b.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
 
 /// The foreign node's mischief for the n-th frame it hears: `None` = leave it alone.
 fn mischief(n: u64, f: &CanFrame) -> Option<CanFrame> {
@@ -48,25 +35,7 @@ struct Outcome {
 fn run(inject: bool) -> Outcome {
     let mut sc = Scenario::default();
     sc.sim.duration_s = 60.0;
-    let truth = Shared::default();
-    let outputs = Outputs {
-        truth: Some(
-            TruthLog::new(
-                Box::new(truth.clone()) as Box<dyn std::io::Write + Send>,
-                1.0,
-            )
-            .unwrap(),
-        ),
-        bus_log: None,
-    };
-    let mut plant = PlantNode::new(
-        Simulation::new(&sc).unwrap(),
-        Timing::Lockstep {
-            command_timeout: Duration::from_secs(2),
-        },
-        outputs,
-    )
-    .quiet(true);
+    let (mut plant, truth) = common::plant_with_truth(&sc, 1.0);
     let mut flight = FlightNode::new(FlightConfig {
         controller: ControllerChoice::Mpc,
         ..FlightConfig::default()
@@ -106,7 +75,7 @@ fn run(inject: bool) -> Outcome {
         (p.unwrap(), f.unwrap(), i)
     });
     drop(plant);
-    let truth_bytes = truth.0.lock().unwrap().clone();
+    let truth_bytes = truth.bytes();
     Outcome {
         truth: truth_bytes,
         plant: p.checker,

@@ -1,12 +1,10 @@
 //! Faults, bad input and recovery (issue 8): each required behaviour, shown on the closed loop.
+mod common;
 use bus::virtual_bus::VirtualBus;
 use bus::{BusError, CanBus, CanFrame};
 use flight::{ControllerChoice, FlightConfig, FlightNode};
 use hil::ensemble::{run_members, stats, Perturbation};
 use hil::run::{run_in_process, RunOptions};
-use plant::node::{Outputs, PlantNode, Timing};
-use plant::{Simulation, TruthLog};
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 fn paper(controller: ControllerChoice, minutes: f64) -> RunOptions {
@@ -166,18 +164,6 @@ impl<B: CanBus> CanBus for Lifetime<B> {
     }
 }
 
-#[derive(Clone, Default)]
-struct Shared(Arc<Mutex<Vec<u8>>>);
-impl std::io::Write for Shared {
-    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().extend_from_slice(b);
-        Ok(b.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
 /// The flight process is killed at 60 s and restarted at 65 s: the plant keeps simulating
 /// (lockstep: each step waits out its timeout), zeroes the dipole once commands have stopped for
 /// the actuator timeout (1 s), reports it, and the detumbling carries on after the restart.
@@ -185,25 +171,7 @@ impl std::io::Write for Shared {
 fn flight_killed_and_restarted_mid_run() {
     let mut sc = plant::Scenario::default();
     sc.sim.duration_s = 30.0 * 60.0;
-    let truth = Shared::default();
-    let outputs = Outputs {
-        truth: Some(
-            TruthLog::new(
-                Box::new(truth.clone()) as Box<dyn std::io::Write + Send>,
-                0.1,
-            )
-            .unwrap(),
-        ),
-        bus_log: None,
-    };
-    let mut plant = PlantNode::new(
-        Simulation::new(&sc).unwrap(),
-        Timing::Lockstep {
-            command_timeout: Duration::from_secs(2),
-        },
-        outputs,
-    )
-    .quiet(true);
+    let (mut plant, truth) = common::plant_with_truth(&sc, 0.1);
     let cfg = FlightConfig {
         controller: ControllerChoice::Mpc,
         ..FlightConfig::default()
@@ -260,7 +228,7 @@ fn flight_killed_and_restarted_mid_run() {
         "{}",
         p.actuator_timeout_steps
     );
-    let csv = String::from_utf8(truth.0.lock().unwrap().clone()).unwrap();
+    let csv = String::from_utf8(truth.bytes()).unwrap();
     let mx_at = |t0: f64| -> f64 {
         csv.lines()
             .skip(1)

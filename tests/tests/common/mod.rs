@@ -1,0 +1,51 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+use plant::node::{Outputs, PlantNode, Timing};
+use plant::{Scenario, Simulation, TruthLog};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// An in-memory log file that the test can read after the node that wrote it is gone.
+#[derive(Clone, Default)]
+pub struct Shared(pub Arc<Mutex<Vec<u8>>>);
+
+impl std::io::Write for Shared {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(b);
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Shared {
+    /// Everything written so far.
+    pub fn bytes(&self) -> Vec<u8> {
+        self.0.lock().unwrap().clone()
+    }
+}
+
+/// A quiet lockstep plant for `sc` whose truth log (every `interval_s`) goes to the returned
+/// buffer.
+pub fn plant_with_truth(sc: &Scenario, interval_s: f64) -> (PlantNode, Shared) {
+    let truth = Shared::default();
+    let log = TruthLog::new(
+        Box::new(truth.clone()) as Box<dyn std::io::Write + Send>,
+        interval_s,
+    )
+    .unwrap();
+    let outputs = Outputs {
+        truth: Some(log),
+        bus_log: None,
+    };
+    let plant = PlantNode::new(
+        Simulation::new(sc).unwrap(),
+        Timing::Lockstep {
+            command_timeout: Duration::from_secs(2),
+        },
+        outputs,
+    )
+    .quiet(true);
+    (plant, truth)
+}
