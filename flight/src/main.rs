@@ -61,12 +61,14 @@ fn run(args: Args) -> Result<(), String> {
         drop(node);
         if !args.quiet {
             eprintln!(
-                "flight: {} steps ({} in safe mode), {} frames sent, {} received, {} rejected, {} recoveries",
+                "flight: {} steps ({} in safe mode), {} frames sent, {} received, {} rejected, {} unmatched, {} bus errors, {} recoveries",
                 report.steps,
                 report.safe_steps,
                 report.frames_sent,
                 report.frames_received,
                 report.checker.rejected(),
+                report.unmatched,
+                report.bus_errors,
                 report.recoveries
             );
         }

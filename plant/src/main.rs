@@ -93,7 +93,7 @@ fn run(a: Args) -> Result<(), String> {
     })?;
     let d = &report.detumble;
     let json = format!(
-        "{{\"steps\":{},\"sim_time_s\":{},\"frames_sent\":{},\"frames_received\":{},\"frames_rejected\":{},\"commands_on_time\":{},\"commands_late\":{},\"commands_missed\":{},\"actuator_timeout_steps\":{},\"detumble_x_s\":{},\"detumble_all_s\":{},\"wall_time_s\":{}}}\n",
+        "{{\"steps\":{},\"sim_time_s\":{},\"frames_sent\":{},\"frames_received\":{},\"frames_rejected\":{},\"commands_on_time\":{},\"commands_late\":{},\"commands_missed\":{},\"actuator_timeout_steps\":{},\"bus_errors\":{},\"detumble_x_s\":{},\"detumble_all_s\":{},\"wall_time_s\":{}}}\n",
         report.steps,
         report.sim_time_s,
         report.frames_sent,
@@ -103,6 +103,7 @@ fn run(a: Args) -> Result<(), String> {
         report.commands_late,
         report.commands_missed,
         report.actuator_timeout_steps,
+        report.bus_errors,
         d.x_below_since_s.map_or("null".into(), |x| x.to_string()),
         d.all_below_since_s.map_or("null".into(), |x| x.to_string()),
         report.wall_time_s
@@ -110,8 +111,14 @@ fn run(a: Args) -> Result<(), String> {
     std::fs::write(a.out.join("plant_report.json"), json).map_err(|e| e.to_string())?;
     if !a.quiet {
         eprintln!(
-            "plant: {} steps, {} commands on time, {} late, {} missed, {} frames rejected, {:.1} s wall",
-            report.steps, report.commands_on_time, report.commands_late, report.commands_missed, report.checker.rejected(), report.wall_time_s
+            "plant: {} steps, {} commands on time, {} late, {} missed, {} frames rejected, {} bus errors, {:.1} s wall",
+            report.steps,
+            report.commands_on_time,
+            report.commands_late,
+            report.commands_missed,
+            report.checker.rejected(),
+            report.bus_errors,
+            report.wall_time_s
         );
     }
     Ok(())
