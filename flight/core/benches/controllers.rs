@@ -1,0 +1,421 @@
+//! Per-update cost of the flight-core controllers, with a zero-allocation proof.
+//!
+//! `cargo bench -p flight-core --bench controllers` (quick); `BENCH_MODE=full` for more samples.
+//! Without `--bench` (as `cargo test --benches` runs it) it only smoke-runs a few updates.
+//!
+//! * C/GMRES MPC `Mpc<N, K>` with `MpcSettings::default()` for N = 10, 20, 50 and K = 5, 10,
+//!   fed the same recorded trajectory: a closed loop of the default controller (`Mpc<10, 10>`)
+//!   on an RK4 rigid body (paper inertia, w0 = 0.1 rad/s per axis) in a dipole field on a polar
+//!   orbit (20-40 uT), sensors quantised to the protocol's LSBs. Every update is timed on its
+//!   own; continuation updates and recoveries (re-solves) are reported separately, plus the cost
+//!   of a commanded recovery (`Mpc::recover`) at 200 points of the trajectory.
+//! * B-dot (`Bdot::default()`), timed in batches (one step is too short for the clock).
+//!
+//! A counting global allocator wraps the system one: the allocations made by all timed updates
+//! must be 0 (asserted, and printed). Machine-readable results are printed as
+//! `BENCH <key> <value>` lines for `scripts/bench`.
+#![allow(clippy::needless_range_loop)]
+
+use flight_core::bdot::Bdot;
+use flight_core::mpc::{Mpc, MpcSettings};
+use flight_core::{Controller, Measurement};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::hint::black_box;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+// ---------------------------------------------------------------- counting allocator
+
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards every call unchanged to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        System.alloc(l)
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        System.alloc_zeroed(l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        System.realloc(p, l, n)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> u64 {
+    ALLOCS.load(Ordering::Relaxed)
+}
+
+// ---------------------------------------------------------------- trajectory
+
+const J: [f64; 3] = [0.004_587_0, 0.031_420, 0.031_249];
+const ORBIT_S: f64 = 94.0 * 60.0;
+const DT: f64 = 0.1;
+/// Protocol LSBs (protocol::scale): 0.002 deg/s and 2 nT.
+const RATE_LSB: f64 = 0.002 * std::f64::consts::PI / 180.0;
+const FIELD_LSB: f64 = 2.0e-9;
+
+fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// Dipole-like inertial field on a polar orbit, 20-40 uT, period 94 min.
+fn field_inertial(t: f64) -> [f64; 3] {
+    let th = 2.0 * std::f64::consts::PI * t / ORBIT_S + 0.3;
+    let r = [th.cos(), 0.0, th.sin()];
+    let mr = -r[2];
+    let b0 = 2.0e-5;
+    [
+        b0 * 3.0 * mr * r[0],
+        b0 * 3.0 * mr * r[1],
+        b0 * (3.0 * mr * r[2] + 1.0),
+    ]
+}
+
+/// Inertial -> body with q = body->inertial (scalar first): R(q)^T v.
+fn to_body(q: &[f64; 4], v: &[f64; 3]) -> [f64; 3] {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    let r = [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ];
+    [
+        r[0][0] * v[0] + r[1][0] * v[1] + r[2][0] * v[2],
+        r[0][1] * v[0] + r[1][1] * v[1] + r[2][1] * v[2],
+        r[0][2] * v[0] + r[1][2] * v[1] + r[2][2] * v[2],
+    ]
+}
+
+fn deriv(s: &[f64; 7], t: f64, mx: f64) -> [f64; 7] {
+    let w = [s[0], s[1], s[2]];
+    let q = [s[3], s[4], s[5], s[6]];
+    let b = to_body(&q, &field_inertial(t));
+    let torque = cross(&[mx, 0.0, 0.0], &b);
+    let jw = [J[0] * w[0], J[1] * w[1], J[2] * w[2]];
+    let gyro = cross(&w, &jw);
+    let mut d = [0.0; 7];
+    for k in 0..3 {
+        d[k] = (torque[k] - gyro[k]) / J[k];
+    }
+    d[3] = -0.5 * (q[1] * w[0] + q[2] * w[1] + q[3] * w[2]);
+    d[4] = 0.5 * (q[0] * w[0] + q[2] * w[2] - q[3] * w[1]);
+    d[5] = 0.5 * (q[0] * w[1] + q[3] * w[0] - q[1] * w[2]);
+    d[6] = 0.5 * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0]);
+    d
+}
+
+fn rk4(s: &mut [f64; 7], t: f64, h: f64, mx: f64) {
+    let add = |a: &[f64; 7], b: &[f64; 7], c: f64| {
+        let mut r = *a;
+        for k in 0..7 {
+            r[k] += c * b[k];
+        }
+        r
+    };
+    let k1 = deriv(s, t, mx);
+    let k2 = deriv(&add(s, &k1, h / 2.0), t + h / 2.0, mx);
+    let k3 = deriv(&add(s, &k2, h / 2.0), t + h / 2.0, mx);
+    let k4 = deriv(&add(s, &k3, h), t + h, mx);
+    for k in 0..7 {
+        s[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
+    }
+    let n = (s[3] * s[3] + s[4] * s[4] + s[5] * s[5] + s[6] * s[6]).sqrt();
+    for k in 3..7 {
+        s[k] /= n;
+    }
+}
+
+fn quantise(x: f64, lsb: f64) -> f64 {
+    (x / lsb).round() * lsb
+}
+
+/// `steps` measurements of a closed loop driven by `ctrl`, 0.1 s apart.
+fn record<C: Controller>(ctrl: &mut C, steps: usize) -> Vec<Measurement> {
+    let mut s = [0.1, 0.1, 0.1, 1.0, 0.0, 0.0, 0.0];
+    let mut out = Vec::with_capacity(steps);
+    for k in 0..steps {
+        let t = k as f64 * DT;
+        let b = to_body(&[s[3], s[4], s[5], s[6]], &field_inertial(t));
+        let m = Measurement {
+            t_s: t,
+            omega_rad_s: [s[0], s[1], s[2]].map(|x| quantise(x, RATE_LSB)),
+            b_body_t: b.map(|x| quantise(x, FIELD_LSB)),
+        };
+        let mx = ctrl.update(&m).m_x_am2;
+        out.push(m);
+        for j in 0..5 {
+            rk4(&mut s, t + j as f64 * 0.02, 0.02, mx);
+        }
+    }
+    out
+}
+
+// ---------------------------------------------------------------- statistics
+
+fn pct(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
+    sorted[i]
+}
+
+fn sorted(mut v: Vec<f64>) -> Vec<f64> {
+    v.sort_by(f64::total_cmp);
+    v
+}
+
+struct MpcResult {
+    label: String,
+    /// Timed updates per replay (the first, initial solve, is not among them).
+    steps: usize,
+    reps: usize,
+    /// Continuation updates, every replay pooled (includes preemption by other processes).
+    cont_raw: Vec<f64>,
+    /// Continuation updates, per update the fastest of the replays (filters preemption:
+    /// every replay takes the same path, so update i does the same work each time).
+    cont: Vec<f64>,
+    /// Recoveries inside updates, per update the fastest of the replays.
+    rec: Vec<f64>,
+    recoveries: usize,
+    /// Commanded recoveries (`Mpc::recover`), per point the fastest of the replays.
+    commanded: Vec<f64>,
+    /// Median continuation update of each replay (the spread shows the noise).
+    rep_medians: Vec<f64>,
+    allocs: u64,
+}
+
+fn us(d: std::time::Duration) -> f64 {
+    d.as_secs_f64() * 1e6
+}
+
+fn bench_mpc<const N: usize, const K: usize>(traj: &[Measurement], reps: usize) -> MpcResult {
+    let n = traj.len() - 1;
+    let points = 200.min(n);
+    let stride = n / points;
+    let mut best = vec![f64::INFINITY; n];
+    let mut best_cmd = vec![f64::INFINITY; points];
+    let mut times = vec![0.0; n];
+    let mut cmd = vec![0.0; points];
+    let mut recovered = vec![false; n];
+    let mut cont_raw = Vec::with_capacity(n * reps);
+    let mut rep_medians = Vec::with_capacity(reps);
+    let mut alloc_total = 0;
+    let mut ctrl: Box<Mpc<N, K>> = Box::new(Mpc::new(MpcSettings::default()));
+    for rep in 0..reps {
+        // Replay: time every update on its own.
+        ctrl.reset();
+        let a0 = allocs();
+        // The first update is the initial solve (T = 0): not timed with the others.
+        black_box(ctrl.update(black_box(&traj[0])));
+        for (i, m) in traj[1..].iter().enumerate() {
+            let t0 = Instant::now();
+            let o = ctrl.update(black_box(m));
+            times[i] = us(t0.elapsed());
+            black_box(o);
+            // Deterministic: every replay must take the same path.
+            if rep == 0 {
+                recovered[i] = o.recovered;
+            } else {
+                assert_eq!(recovered[i], o.recovered, "replays diverged at update {i}");
+            }
+        }
+        // Commanded recoveries at `points` points spread over the trajectory.
+        ctrl.reset();
+        black_box(ctrl.update(&traj[0]));
+        for (i, m) in traj[1..].iter().enumerate() {
+            black_box(ctrl.update(black_box(m)));
+            if i % stride == 0 && i / stride < points {
+                let t = m.t_s - traj[0].t_s;
+                let t0 = Instant::now();
+                black_box(ctrl.recover(&m.omega_rad_s, &m.b_body_t, t));
+                cmd[i / stride] = us(t0.elapsed());
+            }
+        }
+        alloc_total += allocs() - a0;
+        for (b, t) in best.iter_mut().zip(&times) {
+            *b = b.min(*t);
+        }
+        for (b, t) in best_cmd.iter_mut().zip(&cmd) {
+            *b = b.min(*t);
+        }
+        let c: Vec<f64> = times
+            .iter()
+            .zip(&recovered)
+            .filter(|(_, r)| !**r)
+            .map(|(t, _)| *t)
+            .collect();
+        rep_medians.push(pct(&sorted(c.clone()), 0.5));
+        cont_raw.extend(c);
+    }
+    let split = |want: bool| -> Vec<f64> {
+        sorted(
+            best.iter()
+                .zip(&recovered)
+                .filter(|(_, r)| **r == want)
+                .map(|(t, _)| *t)
+                .collect(),
+        )
+    };
+    MpcResult {
+        label: format!("n{N}.k{K}"),
+        steps: n,
+        reps,
+        cont_raw: sorted(cont_raw),
+        cont: split(false),
+        rec: split(true),
+        recoveries: recovered.iter().filter(|r| **r).count(),
+        commanded: sorted(best_cmd),
+        rep_medians,
+        allocs: alloc_total,
+    }
+}
+
+fn bench_bdot(traj: &[Measurement], reps: usize) -> (f64, u64) {
+    let mut c = Bdot::default();
+    let mut batch_ns = Vec::with_capacity(reps);
+    let a0 = allocs();
+    for _ in 0..reps {
+        c.reset();
+        let t0 = Instant::now();
+        for m in traj {
+            black_box(c.update(black_box(m)));
+        }
+        batch_ns.push(t0.elapsed().as_secs_f64() * 1e9 / traj.len() as f64);
+    }
+    let a = allocs() - a0;
+    (pct(&sorted(batch_ns), 0.5), a)
+}
+
+fn main() {
+    let bench = std::env::args().any(|a| a == "--bench");
+    let full = std::env::var("BENCH_MODE").is_ok_and(|m| m == "full");
+    let (steps, reps, bdot_reps) = match (bench, full) {
+        (false, _) => (60, 1, 2),
+        (true, false) => (3000, 3, 200),
+        (true, true) => (18000, 7, 1000),
+    };
+    let mut rec = Mpc::<10, 10>::new(MpcSettings::default());
+    let traj = record(&mut rec, steps);
+    let w_end = traj[steps - 1].omega_rad_s.map(f64::to_degrees);
+    println!(
+        "trajectory: {steps} samples at 10 Hz ({:.1} min) recorded in closed loop with Mpc<10, 10> \
+         ({} recoveries); w at end = [{:+.3} {:+.3} {:+.3}] deg/s; {reps} replays per config",
+        steps as f64 * DT / 60.0,
+        rec.recovery_count(),
+        w_end[0],
+        w_end[1],
+        w_end[2]
+    );
+    let results = [
+        bench_mpc::<10, 5>(&traj, reps),
+        bench_mpc::<10, 10>(&traj, reps),
+        bench_mpc::<20, 5>(&traj, reps),
+        bench_mpc::<20, 10>(&traj, reps),
+        bench_mpc::<50, 5>(&traj, reps),
+        bench_mpc::<50, 10>(&traj, reps),
+    ];
+    println!(
+        "\nper update, us; continuation = no recovery, 'best' = fastest of the {reps} replays per \
+         update, 'raw' = all replays pooled"
+    );
+    println!(
+        "{:<8} {:>6} {:>8} {:>8} {:>9} {:>9} {:>9} {:>13} {:>6} {:>8} {:>8} {:>8} {:>8} {:>6}",
+        "MPC",
+        "steps",
+        "median",
+        "p99",
+        "max",
+        "raw p99",
+        "raw max",
+        "rep medians",
+        "recov",
+        "rec p50",
+        "rec p99",
+        "rec max",
+        "cmd p50",
+        "allocs"
+    );
+    for r in &results {
+        let spread = format!(
+            "{:.2}-{:.2}",
+            r.rep_medians.iter().cloned().fold(f64::INFINITY, f64::min),
+            r.rep_medians.iter().cloned().fold(0.0, f64::max)
+        );
+        println!(
+            "{:<8} {:>6} {:>8.2} {:>8.2} {:>9.2} {:>9.2} {:>9.1} {:>13} {:>6} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>6}",
+            r.label,
+            r.steps,
+            pct(&r.cont, 0.5),
+            pct(&r.cont, 0.99),
+            pct(&r.cont, 1.0),
+            pct(&r.cont_raw, 0.99),
+            pct(&r.cont_raw, 1.0),
+            spread,
+            r.recoveries,
+            pct(&r.rec, 0.5),
+            pct(&r.rec, 0.99),
+            pct(&r.rec, 1.0),
+            pct(&r.commanded, 0.5),
+            r.allocs
+        );
+        let k = format!("mpc.{}", r.label);
+        let kv = [
+            ("median_us", pct(&r.cont, 0.5)),
+            ("p99_us", pct(&r.cont, 0.99)),
+            ("max_us", pct(&r.cont, 1.0)),
+            ("raw_median_us", pct(&r.cont_raw, 0.5)),
+            ("raw_p99_us", pct(&r.cont_raw, 0.99)),
+            ("raw_max_us", pct(&r.cont_raw, 1.0)),
+            ("rec_median_us", pct(&r.rec, 0.5)),
+            ("rec_p99_us", pct(&r.rec, 0.99)),
+            ("rec_max_us", pct(&r.rec, 1.0)),
+            ("cmd_median_us", pct(&r.commanded, 0.5)),
+            ("cmd_p99_us", pct(&r.commanded, 0.99)),
+            ("cmd_max_us", pct(&r.commanded, 1.0)),
+        ];
+        for (name, v) in kv {
+            println!("BENCH {k}.{name} {v:.3}");
+        }
+        println!("BENCH {k}.steps {}", r.steps);
+        println!("BENCH {k}.reps {}", r.reps);
+        println!("BENCH {k}.recoveries {}", r.recoveries);
+        println!("BENCH {k}.allocs {}", r.allocs);
+    }
+    let (bdot_ns, bdot_allocs) = bench_bdot(&traj, bdot_reps);
+    println!(
+        "\nB-dot step: {bdot_ns:.1} ns (median of {bdot_reps} batches of {steps}); allocations: {bdot_allocs}"
+    );
+    println!("BENCH bdot.step_ns {bdot_ns:.2}");
+    println!("BENCH bdot.allocs {bdot_allocs}");
+    let total: u64 = results.iter().map(|r| r.allocs).sum::<u64>() + bdot_allocs;
+    println!("heap allocations during all timed updates and recoveries: {total} (must be 0)");
+    assert_eq!(total, 0, "a controller update allocated on the heap");
+}
