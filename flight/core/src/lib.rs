@@ -141,7 +141,9 @@ impl MeasurementLimits {
 pub fn sanitize_dipole(m_x: f64, m_max: f64) -> f64 {
     let lim = if m_max.is_finite() { m_max.abs() } else { 0.0 };
     if m_x.is_finite() {
-        m_x.clamp(-lim, lim)
+        // max/min rather than clamp: clamp can panic, and its message drags ~23 KB of float
+        // formatting into an MCU image.
+        m_x.max(-lim).min(lim)
     } else {
         0.0
     }

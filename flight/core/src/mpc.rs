@@ -723,7 +723,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             if !ui.iter().all(|v| v.is_finite()) {
                 *ui = [0.0, s.m_max, s.r2 / (2.0 * s.m_max)];
             }
-            ui[0] = ui[0].clamp(-s.m_max, s.m_max);
+            ui[0] = ui[0].max(-s.m_max).min(s.m_max);
         }
         for _ in 0..s.recovery_sweeps.max(1) {
             p.project_steps(&mut self.u, &x, t);

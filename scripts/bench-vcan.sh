@@ -1,0 +1,107 @@
+#!/usr/bin/env bash
+# SocketCAN benchmarks, to run where vcan0 is up: `scripts/vm-run scripts/bench-vcan.sh`
+# (a VM when this kernel has no vcan). Build first, on the host:
+#   cargo build --release -p plant -p flight && cargo build --release -p bus --example vcan_pingpong
+# Writes $VM_OUT/vcan.bench (BENCH lines; `scripts/bench --vcan $VM_OUT` adds them to the table)
+# and the candump logs it measured from.
+#   1. lockstep: plant + flight as two processes on vcan0 (MPC, VCAN_MINUTES, default 2), the
+#      round trip per control step from the candump time stamps (Sync to the step's
+#      DipoleCommand, and Sync to Sync), against a bare socket ping-pong of the same shape
+#      (3 frames out, 3 back, two processes: bus/examples/vcan_pingpong.rs) in the same run;
+#   2. real time (--realtime --speed 1): the jitter of the Sync period at 10 Hz and 100 Hz
+#      (VCAN_RT_SECONDS, default 30 s each).
+set -uo pipefail
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+cd "$ROOT"
+OUT="${VM_OUT:?run through scripts/vm-run (VM_OUT not set)}"
+BIN="${HIL_BIN:-${CARGO_TARGET_DIR:-$ROOT/target}/release}"
+PY="${VM_PYTHON:-python3}"
+IF=vcan0 MIN="${VCAN_MINUTES:-2}" RT="${VCAN_RT_SECONDS:-30}"
+for b in plant flight examples/vcan_pingpong; do
+  [ -x "$BIN/$b" ] || { echo "bench-vcan: $BIN/$b missing: build it first (see the header)" >&2; exit 3; }
+done
+command -v candump >/dev/null || { echo "bench-vcan: candump (can-utils) missing" >&2; exit 3; }
+B="$OUT/vcan.bench"; : >"$B"
+log() { echo "bench-vcan: $*" >&2; }
+wait_socket() {
+  local i; for i in $(seq 1 200); do
+    kill -0 "$1" 2>/dev/null || return 1
+    ls -l "/proc/$1/fd" 2>/dev/null | grep -q 'socket:' && { sleep 0.1; return 0; }
+    sleep 0.05
+  done; return 1
+}
+candump_start() { candump -L -r 8388608 "$IF" >"$1" & CD=$!; wait_socket $CD; }
+candump_stop() { sleep 0.3; kill -INT $CD 2>/dev/null; wait $CD 2>/dev/null; }
+
+# 1a. bare ping-pong (two processes), bursts of 3.
+log "ping-pong baseline"
+"$BIN/examples/vcan_pingpong" echo $IF & E=$!
+wait_socket $E
+"$BIN/examples/vcan_pingpong" ping $IF 5000 3 >>"$B" || log "ping-pong failed"
+wait $E 2>/dev/null
+# 1b. lockstep plant + flight.
+log "lockstep MPC, $MIN simulated minutes"
+candump_start "$OUT/lockstep.candump.log"
+"$BIN/flight" --bus $IF --controller mpc --quiet & F=$!
+wait_socket $F
+"$BIN/plant" --bus $IF --minutes "$MIN" --out "$OUT/lockstep" 2>"$OUT/lockstep.err"
+wait $F 2>/dev/null
+candump_stop
+# 1c. ping-pong again (same run, after the loop: a drift between the two shows noise).
+"$BIN/examples/vcan_pingpong" echo $IF & E=$!
+wait_socket $E
+"$BIN/examples/vcan_pingpong" ping $IF 5000 3 | sed 's/vcan.ping/vcan.ping_after/' >>"$B"
+wait $E 2>/dev/null
+
+# 2. real-time jitter at 10 Hz and 100 Hz.
+for hz in 10 100; do
+  sc="$OUT/rt$hz.toml"
+  sed "s/^control_period_s *=.*/control_period_s = $("$PY" -c "print(1/$hz)")/" scenarios/paper.toml >"$sc"
+  log "real time, $hz Hz, $RT s"
+  candump_start "$OUT/rt$hz.candump.log"
+  "$BIN/flight" --bus $IF --controller mpc --quiet & F=$!
+  wait_socket $F
+  "$BIN/plant" --bus $IF --scenario "$sc" --minutes "$("$PY" -c "print($RT/60)")" --realtime --speed 1 \
+    --out "$OUT/rt$hz" 2>"$OUT/rt$hz.err"
+  wait $F 2>/dev/null
+  candump_stop
+done
+
+"$PY" - "$OUT" >>"$B" <<'PY'
+import re, statistics, sys
+out = sys.argv[1]
+def frames(path):
+    for l in open(path):
+        m = re.match(r"\((\d+\.\d+)\) \S+ ([0-9A-Fa-f]+)#([0-9A-Fa-f]*)", l)
+        if m:
+            yield float(m.group(1)), int(m.group(2), 16), bytes.fromhex(m.group(3))
+def pct(v, q):
+    v = sorted(v)
+    return v[min(len(v) - 1, int(q * len(v)))]
+# Lockstep: Sync (0x020, tick in bytes 2-3) to the DipoleCommand (0x010) of the same tick.
+sync, cmd, syncs = {}, {}, []
+for t, i, d in frames(f"{out}/lockstep.candump.log"):
+    if i == 0x020:
+        tick = d[2] | d[3] << 8
+        sync.setdefault(tick, t)
+        syncs.append(t)
+    elif i == 0x010 and len(d) >= 4:
+        cmd.setdefault(d[2] | d[3] << 8, t)
+rtt = [(cmd[k] - sync[k]) * 1e6 for k in sync if k in cmd and cmd[k] >= sync[k]]
+per = [(b - a) * 1e6 for a, b in zip(syncs, syncs[1:])]
+if rtt:
+    print(f"BENCH vcan.step_rtt_us {pct(rtt, .5):.1}")
+    print(f"BENCH vcan.step_rtt_p99_us {pct(rtt, .99):.1}")
+    print(f"BENCH vcan.step_period_us {pct(per, .5):.1}")
+    print(f"BENCH vcan.step_period_p99_us {pct(per, .99):.1}")
+for hz in (10, 100):
+    ts = [t for t, i, _ in frames(f"{out}/rt{hz}.candump.log") if i == 0x020]
+    dev = [abs((b - a) - 1 / hz) * 1e6 for a, b in zip(ts, ts[1:])]
+    if dev:
+        print(f"BENCH vcan.jitter{hz}.median_us {pct(dev, .5):.1}")
+        print(f"BENCH vcan.jitter{hz}.p99_us {pct(dev, .99):.1}")
+        print(f"BENCH vcan.jitter{hz}.max_us {max(dev):.1}")
+        print(f"BENCH vcan.jitter{hz}.periods {len(dev)}")
+PY
+cat "$B"
+log "results in $B"
