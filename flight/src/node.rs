@@ -17,6 +17,9 @@ use protocol::{
 use std::io::Write;
 use std::time::{Duration, Instant};
 
+/// The paper's bound on ||F|| (Fig. 4: "less than 1.5"), for the statistics.
+pub const F_NORM_PAPER_BOUND: f64 = 1.5;
+
 /// One control step as the flight software saw it (a row of `flight_status.csv`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepRecord {
@@ -85,6 +88,10 @@ pub struct FlightReport {
     pub max_f_norm: f64,
     /// Largest ||F|| excluding switch instants (and the step right after).
     pub max_f_norm_no_switch: f64,
+    /// Steps (away from switches) with ||F|| above the paper's 1.5.
+    pub f_norm_over_bound_steps: u64,
+    /// The last time ||F|| was above 1.5 away from switches, s.
+    pub last_f_norm_over_bound_s: Option<f64>,
     /// Smallest v seen (MPC).
     pub min_v: f64,
     /// Largest |m_x| commanded.
@@ -443,6 +450,10 @@ impl FlightNode {
         // The spike of a switch decays over a few steps (zeta dt = 1 per step): exclude 10 steps.
         if self.last_switch_tick.is_none_or(|s| step_no >= s + 10) {
             self.report.max_f_norm_no_switch = self.report.max_f_norm_no_switch.max(output.f_norm);
+            if output.f_norm > F_NORM_PAPER_BOUND {
+                self.report.f_norm_over_bound_steps += 1;
+                self.report.last_f_norm_over_bound_s = Some(t);
+            }
         }
         if valid && self.cfg.controller == ControllerChoice::Mpc {
             self.report.min_v = self.report.min_v.min(output.v);

@@ -40,6 +40,9 @@ pub struct MemberResult {
     pub peak_rates_deg_s: [f64; 3],
     /// Largest ||F|| away from switches.
     pub max_f_norm_no_switch: f64,
+    /// The last time ||F|| was above 1.5 away from switches, s.
+    #[serde(default)]
+    pub last_f_norm_over_1_5_s: Option<f64>,
     /// Smallest v.
     pub min_v_am2: f64,
     /// Frames rejected.
@@ -116,6 +119,7 @@ pub fn run_members(
                                 sum.peak_rates_deg_s.z,
                             ],
                             max_f_norm_no_switch: sum.max_f_norm_no_switch,
+                            last_f_norm_over_1_5_s: sum.last_f_norm_over_1_5_s,
                             min_v_am2: sum.min_v_am2,
                             frames_rejected: sum.frames_rejected,
                             wall_time_s: sum.wall_time_s,
@@ -228,6 +232,7 @@ mod tests {
             final_rates_deg_s: [0.0; 3],
             peak_rates_deg_s: [0.0; 3],
             max_f_norm_no_switch: 0.0,
+            last_f_norm_over_1_5_s: None,
             min_v_am2: 0.0,
             frames_rejected: 0,
             wall_time_s: 0.0,

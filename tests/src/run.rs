@@ -177,6 +177,10 @@ pub struct Summary {
     pub max_f_norm: f64,
     /// Largest ||F|| away from weight-switch instants.
     pub max_f_norm_no_switch: f64,
+    /// Steps away from switches with ||F|| > 1.5 (the paper's bound).
+    pub f_norm_over_1_5_steps: u64,
+    /// The last time ||F|| was above 1.5 away from switches, s.
+    pub last_f_norm_over_1_5_s: Option<f64>,
     /// Smallest v (MPC).
     pub min_v_am2: f64,
     /// Largest |m_x| commanded.
@@ -233,6 +237,8 @@ impl Summary {
             peak_rates_deg_s: d.peak_rad_s.into(),
             max_f_norm: f.max_f_norm,
             max_f_norm_no_switch: f.max_f_norm_no_switch,
+            f_norm_over_1_5_steps: f.f_norm_over_bound_steps,
+            last_f_norm_over_1_5_s: f.last_f_norm_over_bound_s,
             min_v_am2: f.min_v,
             max_abs_m_x_am2: f.max_abs_m_x,
             recoveries: f.recoveries,
@@ -287,6 +293,13 @@ impl Summary {
                 "max ||F||            {:.3} ({:.3} away from switches)\n",
                 self.max_f_norm, self.max_f_norm_no_switch
             );
+            if let Some(t) = self.last_f_norm_over_1_5_s {
+                s += &format!(
+                    "||F|| > 1.5          {} steps, the last at {:.1} min\n",
+                    self.f_norm_over_1_5_steps,
+                    t / 60.0
+                );
+            }
             s += &format!("min v                {:.4} A m^2\n", self.min_v_am2);
             s += &format!("recoveries           {}\n", self.recoveries);
         }

@@ -25,6 +25,17 @@ fn mpc_ensemble_detumbles_within_250_min() {
     eprintln!("MPC ensemble: {s:?}");
     assert!(s.detumbled >= 7, "{s:?}");
     assert!(r.iter().all(|m| m.min_v_am2 > 0.0), "v must stay > 0");
+    // Paper Fig. 4: ||F|| < 1.5 apart from switch instants. Here it holds from the first
+    // 1.5 minutes on (the horizon grows, the torquer saturates and the solver recovers in that
+    // start-up); required from 2 minutes on, in every member.
+    for m in &r {
+        assert!(
+            m.last_f_norm_over_1_5_s.is_none_or(|t| t < 120.0),
+            "member {}: ||F|| > 1.5 at {:?} s",
+            m.index,
+            m.last_f_norm_over_1_5_s
+        );
+    }
     assert!(r.iter().all(|m| m.frames_rejected == 0));
     // Members differ: the perturbation is real.
     assert!(r.windows(2).all(|w| w[0].omega0_rad_s != w[1].omega0_rad_s));
