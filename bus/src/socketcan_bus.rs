@@ -3,17 +3,31 @@
 use crate::{BusError, CanBus, CanFrame};
 use socketcan::{tokio::CanSocket, CanFilter, EmbeddedFrame, SocketOptions};
 use std::io;
+use std::time::Duration;
+
+/// How often a receive that is waiting checks that its interface still exists.
+const VANISH_CHECK: Duration = Duration::from_millis(500);
 
 /// A raw CAN socket on one interface.
 pub struct SocketCanBus {
     socket: CanSocket,
     name: String,
+    /// The interface's index at open (from sysfs; `None` without sysfs).
+    ifindex: Option<String>,
+}
+
+fn sysfs_ifindex(name: &str) -> Option<String> {
+    std::fs::read_to_string(format!("/sys/class/net/{name}/ifindex"))
+        .ok()
+        .map(|s| s.trim().to_string())
 }
 
 /// Maps an OS error on `name` to a message that says what to do.
 fn classify(name: &str, e: io::Error) -> BusError {
     match e.raw_os_error() {
-        Some(19) => BusError::NoSuchInterface(name.to_string()),
+        // ENODEV at open; ENXIO when the interface is deleted under an open socket (a USB
+        // adapter unplugged): the socket's ifindex no longer resolves.
+        Some(19) | Some(6) => BusError::NoSuchInterface(name.to_string()),
         Some(97) => BusError::NoKernelSupport(name.to_string()), // EAFNOSUPPORT
         Some(100) => BusError::InterfaceDown(name.to_string()),  // ENETDOWN
         Some(105) => BusError::TxQueueFull(name.to_string()),    // ENOBUFS
@@ -56,7 +70,17 @@ impl SocketCanBus {
         Ok(Self {
             socket,
             name: name.to_string(),
+            ifindex: sysfs_ifindex(name),
         })
+    }
+
+    /// Whether the interface was deleted (or deleted and made again) since the socket opened.
+    /// The kernel then unbinds the socket: it would wait forever without an error.
+    fn vanished(&self) -> bool {
+        match &self.ifindex {
+            Some(i) => sysfs_ifindex(&self.name).as_ref() != Some(i),
+            None => false,
+        }
     }
 
     fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
@@ -81,11 +105,15 @@ impl CanBus for SocketCanBus {
     }
 
     async fn recv(&mut self) -> Result<CanFrame, BusError> {
-        let f = self
-            .socket
-            .read_frame()
-            .await
-            .map_err(|e| classify(&self.name, e))?;
+        let f = loop {
+            match tokio::time::timeout(VANISH_CHECK, self.socket.read_frame()).await {
+                Ok(r) => break r.map_err(|e| classify(&self.name, e))?,
+                Err(_) if self.vanished() => {
+                    return Err(BusError::NoSuchInterface(self.name.clone()))
+                }
+                Err(_) => continue,
+            }
+        };
         match f {
             socketcan::CanFrame::Data(d) => CanFrame::new(d.id(), d.data()),
             socketcan::CanFrame::Remote(r) => CanFrame::new_remote(r.id(), r.dlc()),
