@@ -84,6 +84,8 @@ pub struct FlightReport {
     pub recoveries: u64,
     /// Transient bus errors survived.
     pub bus_errors: u64,
+    /// Sync frames dropped because they did not fit the step sequence.
+    pub implausible_syncs: u64,
     /// Largest ||F|| over all steps, and over steps that were not a weight switch.
     pub max_f_norm: f64,
     /// Largest ||F|| excluding switch instants (and the step right after).
@@ -140,6 +142,48 @@ pub struct FlightNode {
     report: FlightReport,
     rejected_since_report: bool,
     quiet: bool,
+    syncs: SyncTrack,
+}
+
+/// Plausibility of the step sequence. The CRC-8 and the 4-bit counter let one forged or stray
+/// frame in 256 x 16 through; a Sync is also the frame that can end the run, so it must fit the
+/// sequence: tick 1..=16 ahead of the last one and simulated time advancing by the same period.
+/// A Sync that does not fit is dropped, unless the next one continues it (the plant restarted).
+#[derive(Default)]
+struct SyncTrack {
+    last: Option<(u16, f64)>,
+    period: Option<f64>,
+    candidate: Option<(u16, f64)>,
+}
+
+impl SyncTrack {
+    fn fits(&self, from: (u16, f64), s: &Sync) -> bool {
+        let d = s.tick.wrapping_sub(from.0);
+        let dt = s.time_s - from.1;
+        (1..=16).contains(&d)
+            && dt > 0.0
+            && self
+                .period
+                .is_none_or(|p| (dt - d as f64 * p).abs() <= 0.5 * p)
+    }
+
+    fn accept(&mut self, s: &Sync) -> bool {
+        let ok = match self.last {
+            None => true,
+            Some(last) => self.fits(last, s) || self.candidate.is_some_and(|c| self.fits(c, s)),
+        };
+        if ok {
+            if let Some(last) = self.last.filter(|l| self.fits(*l, s)) {
+                let d = s.tick.wrapping_sub(last.0) as f64;
+                self.period.get_or_insert((s.time_s - last.1) / d);
+            }
+            self.last = Some((s.tick, s.time_s));
+            self.candidate = None;
+        } else {
+            self.candidate = Some((s.tick, s.time_s));
+        }
+        ok
+    }
 }
 
 impl FlightNode {
@@ -169,6 +213,7 @@ impl FlightNode {
             },
             rejected_since_report: false,
             quiet: false,
+            syncs: SyncTrack::default(),
         }
     }
 
@@ -249,6 +294,13 @@ impl FlightNode {
             };
             let counter = d.counter;
             match d.message {
+                Message::Sync(s) if !self.syncs.accept(&s) => {
+                    self.report.unmatched += 1;
+                    self.report.implausible_syncs += 1;
+                    if self.report.implausible_syncs <= 3 {
+                        self.log(&format!("dropped a Sync that does not fit the step sequence (tick {}, t = {} s)", s.tick, s.time_s));
+                    }
+                }
                 Message::Sync(s) => {
                     if let Some(prev) = open.take() {
                         if self.finish_step(bus, prev).await? {
@@ -271,7 +323,15 @@ impl FlightNode {
                     Some(step) if counter == (step.sync.tick & 0x0F) as u8 => step.mag = Some(m),
                     _ => self.report.unmatched += 1,
                 },
-                Message::PlantHeartbeat(hb) if hb.0.state == NodeState::Finished => {
+                // The end of the run, but only from a heartbeat whose tick fits the steps seen.
+                Message::PlantHeartbeat(hb)
+                    if hb.0.state == NodeState::Finished
+                        && self
+                            .syncs
+                            .last
+                            .is_none_or(|(t, _)| hb.0.tick.wrapping_sub(t) <= 2) =>
+                {
+                    self.log("the plant finished the run");
                     if let Some(prev) = open.take() {
                         self.finish_step(bus, prev).await?;
                     }
@@ -500,5 +560,30 @@ impl FlightNode {
             }
             Err(e) => Err(e.into()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sync(tick: u16, time_s: f64) -> Sync {
+        Sync { tick, time_s, gyro_follows: true, mag_follows: true, last: false }
+    }
+
+    #[test]
+    fn a_stray_sync_is_dropped_and_a_restarted_plant_is_followed() {
+        let mut t = SyncTrack::default();
+        assert!(t.accept(&sync(10, 1.0)));
+        assert!(t.accept(&sync(11, 1.1)));
+        assert!(t.accept(&sync(13, 1.3)), "a lost sync in between is fine");
+        assert!(!t.accept(&sync(14, 184_806.0)), "time far off");
+        assert!(!t.accept(&sync(200, 1.4)), "tick far off");
+        assert!(t.accept(&sync(14, 1.4)), "the real sequence goes on");
+        assert!(!t.accept(&sync(15, 1.4)), "time does not advance");
+        // The plant restarts from tick 0: the first sync is dropped, the second continues it.
+        assert!(!t.accept(&sync(0, 0.0)));
+        assert!(t.accept(&sync(1, 0.1)));
+        assert!(t.accept(&sync(2, 0.2)));
     }
 }

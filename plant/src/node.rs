@@ -139,6 +139,7 @@ pub struct PlantNode {
     quiet: bool,
     stuck_gyro: Option<[f64; 3]>,
     stuck_mag: Option<[f64; 3]>,
+    missed_in_a_row: u64,
 }
 
 /// Stuck (hold the value at the window's start), spikes and bias steps, re-quantised as the
@@ -192,6 +193,7 @@ impl PlantNode {
             quiet: false,
             stuck_gyro: None,
             stuck_mag: None,
+            missed_in_a_row: 0,
         }
     }
 
@@ -251,7 +253,13 @@ impl PlantNode {
             Ok(()) => self.report.frames_sent += 1,
             Err(e) if e.is_transient() => {
                 self.report.bus_errors += 1;
-                self.log(&format!("send {}: {e} (frame dropped)", m.name()));
+                if self.report.bus_errors <= 3 || self.report.bus_errors.is_multiple_of(100) {
+                    self.log(&format!(
+                        "send {}: {e} (frame dropped; {} so far)",
+                        m.name(),
+                        self.report.bus_errors
+                    ));
+                }
             }
             Err(e) => return Err(e.into()),
         }
@@ -288,7 +296,12 @@ impl PlantNode {
     ) -> Result<(), PlantError> {
         let t = self.sim.time_s();
         let dt = self.sim.scenario().sim.control_period_s;
-        let f = self.sim.scenario().faults.clone();
+        // Sensor faults hold no heap data: cloning them per step is cheap.
+        let f = crate::faults::FaultSettings {
+            gyro: self.sim.scenario().faults.gyro.clone(),
+            magnetometer: self.sim.scenario().faults.magnetometer.clone(),
+            ..Default::default()
+        };
         let mut g = self.sim.sample_gyro();
         let mut m = self.sim.sample_mag();
         // Sensor faults act on what the sensor reports, before it is encoded.
@@ -343,6 +356,32 @@ impl PlantNode {
             .await?;
         }
         Ok(())
+    }
+
+    /// Counts a step's answer or its absence, and says so on the first miss, every 10th of a
+    /// run of misses, and when answers come back: a silent wait would look like a stall.
+    fn note_answer(&mut self, answered: bool, tick: u16, timeout: Option<Duration>) {
+        if answered {
+            if self.missed_in_a_row > 0 {
+                self.log(&format!(
+                    "commands back at tick {tick} after {} missed steps",
+                    self.missed_in_a_row
+                ));
+            }
+            self.missed_in_a_row = 0;
+            return;
+        }
+        self.report.commands_missed += 1;
+        self.missed_in_a_row += 1;
+        if self.missed_in_a_row == 1 || self.missed_in_a_row.is_multiple_of(10) {
+            let wait = timeout
+                .map(|t| format!(" within {} ms", t.as_millis()))
+                .unwrap_or_default();
+            self.log(&format!(
+                "no DipoleCommand for tick {tick}{wait} ({} in a row): is the flight software running?",
+                self.missed_in_a_row
+            ));
+        }
     }
 
     /// Applies the command through the actuator faults, then to the simulation.
@@ -454,9 +493,7 @@ impl PlantNode {
                             self.report.commands_late += 1;
                         }
                     }
-                    if !answered {
-                        self.report.commands_missed += 1;
-                    }
+                    self.note_answer(answered, tick, Some(command_timeout));
                 }
                 Timing::Realtime { speed } => {
                     next_tick_at += Duration::from_secs_f64(dt / speed.max(1e-6));
@@ -472,9 +509,7 @@ impl PlantNode {
                             }
                         }
                     }
-                    if !answered {
-                        self.report.commands_missed += 1;
-                    }
+                    self.note_answer(answered, tick, None);
                     if Instant::now() > next_tick_at + Duration::from_secs_f64(dt / speed.max(1e-6))
                     {
                         // Fell more than a period behind (machine too slow for this speed): do
