@@ -568,7 +568,13 @@ mod tests {
     use super::*;
 
     fn sync(tick: u16, time_s: f64) -> Sync {
-        Sync { tick, time_s, gyro_follows: true, mag_follows: true, last: false }
+        Sync {
+            tick,
+            time_s,
+            gyro_follows: true,
+            mag_follows: true,
+            last: false,
+        }
     }
 
     #[test]
