@@ -197,6 +197,13 @@ fn load(common: &Common) -> Result<RunOptions, String> {
     })
 }
 
+fn cannot_start(name: &str, e: &std::io::Error) -> String {
+    format!(
+        "cannot start the `{name}` binary ({}): {e}; build it with `cargo build --release -p {name}` (it is looked for beside `hil`, then on PATH)",
+        sibling(name).display()
+    )
+}
+
 fn sibling(name: &str) -> PathBuf {
     std::env::current_exe()
         .ok()
@@ -215,6 +222,13 @@ fn run_two_processes(
 ) -> Result<(), String> {
     let (realtime, quiet) = (opts.realtime_speed, opts.quiet);
     let timeout_ms = opts.command_timeout.as_millis();
+    // One clear message up front rather than one from each child process.
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?
+        .block_on(async { bus::AnyBus::open_socketcan(bus, &[]).map(drop) })
+        .map_err(|e| e.to_string())?;
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let scenario_file = out.join("scenario.toml");
     std::fs::write(&scenario_file, opts.scenario.to_toml_string()).map_err(|e| e.to_string())?;
@@ -238,7 +252,7 @@ fn run_two_processes(
         if quiet {
             c.arg("--quiet");
         }
-        flight_child = Some(c.spawn().map_err(|e| format!("cannot start flight: {e}"))?);
+        flight_child = Some(c.spawn().map_err(|e| cannot_start("flight", &e))?);
     }
     let mut p = std::process::Command::new(sibling("plant"));
     p.arg("--scenario")
@@ -254,7 +268,16 @@ fn run_two_processes(
     if quiet {
         p.arg("--quiet");
     }
-    let status = p.status().map_err(|e| format!("cannot start plant: {e}"))?;
+    let status = match p.status() {
+        Ok(s) => s,
+        Err(e) => {
+            if let Some(mut f) = flight_child {
+                let _ = f.kill();
+                let _ = f.wait();
+            }
+            return Err(cannot_start("plant", &e));
+        }
+    };
     if let Some(mut f) = flight_child {
         // The flight process exits on the plant's last sync; give it a moment, then stop it.
         for _ in 0..50 {
