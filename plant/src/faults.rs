@@ -185,6 +185,11 @@ impl ActuatorFaults {
 }
 
 impl FaultSettings {
+    /// No fault at all (the default).
+    pub fn is_none(&self) -> bool {
+        *self == Self::default()
+    }
+
     /// Checks every value; the message names the key.
     pub fn validate(&self) -> Result<(), String> {
         let b = &self.bus;

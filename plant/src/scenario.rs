@@ -37,7 +37,8 @@ pub struct Scenario {
     pub sim: SimSettings,
     /// Truth log.
     pub log: LogSettings,
-    /// Injected faults (all off by default).
+    /// Injected faults (all off by default; left out of a written scenario when none are set).
+    #[serde(skip_serializing_if = "crate::faults::FaultSettings::is_none")]
     pub faults: crate::faults::FaultSettings,
     /// Flight-software settings: carried, not interpreted, by the plant.
     #[serde(skip_serializing_if = "Option::is_none")]
