@@ -58,99 +58,15 @@ fn allocs() -> u64 {
 
 // ---------------------------------------------------------------- trajectory
 
-const J: [f64; 3] = [0.004_587_0, 0.031_420, 0.031_249];
-const ORBIT_S: f64 = 94.0 * 60.0;
+// The test plant of flight/core/tests (RK4 rigid body, dipole-like field on a polar orbit).
+#[path = "../tests/common/mod.rs"]
+mod common;
+use common::{field_orbit, Plant};
+
 const DT: f64 = 0.1;
 /// Protocol LSBs (protocol::scale): 0.002 deg/s and 2 nT.
 const RATE_LSB: f64 = 0.002 * std::f64::consts::PI / 180.0;
 const FIELD_LSB: f64 = 2.0e-9;
-
-fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-/// Dipole-like inertial field on a polar orbit, 20-40 uT, period 94 min.
-fn field_inertial(t: f64) -> [f64; 3] {
-    let th = 2.0 * std::f64::consts::PI * t / ORBIT_S + 0.3;
-    let r = [th.cos(), 0.0, th.sin()];
-    let mr = -r[2];
-    let b0 = 2.0e-5;
-    [
-        b0 * 3.0 * mr * r[0],
-        b0 * 3.0 * mr * r[1],
-        b0 * (3.0 * mr * r[2] + 1.0),
-    ]
-}
-
-/// Inertial -> body with q = body->inertial (scalar first): R(q)^T v.
-fn to_body(q: &[f64; 4], v: &[f64; 3]) -> [f64; 3] {
-    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
-    let r = [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ];
-    [
-        r[0][0] * v[0] + r[1][0] * v[1] + r[2][0] * v[2],
-        r[0][1] * v[0] + r[1][1] * v[1] + r[2][1] * v[2],
-        r[0][2] * v[0] + r[1][2] * v[1] + r[2][2] * v[2],
-    ]
-}
-
-fn deriv(s: &[f64; 7], t: f64, mx: f64) -> [f64; 7] {
-    let w = [s[0], s[1], s[2]];
-    let q = [s[3], s[4], s[5], s[6]];
-    let b = to_body(&q, &field_inertial(t));
-    let torque = cross(&[mx, 0.0, 0.0], &b);
-    let jw = [J[0] * w[0], J[1] * w[1], J[2] * w[2]];
-    let gyro = cross(&w, &jw);
-    let mut d = [0.0; 7];
-    for k in 0..3 {
-        d[k] = (torque[k] - gyro[k]) / J[k];
-    }
-    d[3] = -0.5 * (q[1] * w[0] + q[2] * w[1] + q[3] * w[2]);
-    d[4] = 0.5 * (q[0] * w[0] + q[2] * w[2] - q[3] * w[1]);
-    d[5] = 0.5 * (q[0] * w[1] + q[3] * w[0] - q[1] * w[2]);
-    d[6] = 0.5 * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0]);
-    d
-}
-
-fn rk4(s: &mut [f64; 7], t: f64, h: f64, mx: f64) {
-    let add = |a: &[f64; 7], b: &[f64; 7], c: f64| {
-        let mut r = *a;
-        for k in 0..7 {
-            r[k] += c * b[k];
-        }
-        r
-    };
-    let k1 = deriv(s, t, mx);
-    let k2 = deriv(&add(s, &k1, h / 2.0), t + h / 2.0, mx);
-    let k3 = deriv(&add(s, &k2, h / 2.0), t + h / 2.0, mx);
-    let k4 = deriv(&add(s, &k3, h), t + h, mx);
-    for k in 0..7 {
-        s[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
-    }
-    let n = (s[3] * s[3] + s[4] * s[4] + s[5] * s[5] + s[6] * s[6]).sqrt();
-    for k in 3..7 {
-        s[k] /= n;
-    }
-}
 
 fn quantise(x: f64, lsb: f64) -> f64 {
     (x / lsb).round() * lsb
@@ -158,20 +74,20 @@ fn quantise(x: f64, lsb: f64) -> f64 {
 
 /// `steps` measurements of a closed loop driven by `ctrl`, 0.1 s apart.
 fn record<C: Controller>(ctrl: &mut C, steps: usize) -> Vec<Measurement> {
-    let mut s = [0.1, 0.1, 0.1, 1.0, 0.0, 0.0, 0.0];
+    let mut p = Plant::paper();
     let mut out = Vec::with_capacity(steps);
     for k in 0..steps {
         let t = k as f64 * DT;
-        let b = to_body(&[s[3], s[4], s[5], s[6]], &field_inertial(t));
+        let b = p.b_body(&field_orbit);
         let m = Measurement {
             t_s: t,
-            omega_rad_s: [s[0], s[1], s[2]].map(|x| quantise(x, RATE_LSB)),
+            omega_rad_s: p.w.map(|x| quantise(x, RATE_LSB)),
             b_body_t: b.map(|x| quantise(x, FIELD_LSB)),
         };
         let mx = ctrl.update(&m).m_x_am2;
         out.push(m);
-        for j in 0..5 {
-            rk4(&mut s, t + j as f64 * 0.02, 0.02, mx);
+        for _ in 0..5 {
+            p.step(0.02, &field_orbit, &|_, _| [mx, 0.0, 0.0]);
         }
     }
     out
