@@ -8,6 +8,9 @@ use std::time::Duration;
 /// How often a receive that is waiting checks that its interface still exists.
 const VANISH_CHECK: Duration = Duration::from_millis(500);
 
+/// Requested socket receive buffer, bytes (about 4000 frames).
+const RECV_BUFFER_BYTES: usize = 4 << 20;
+
 /// A raw CAN socket on one interface.
 pub struct SocketCanBus {
     socket: CanSocket,
@@ -67,6 +70,14 @@ impl SocketCanBus {
         socket
             .set_error_filter_accept_all()
             .map_err(|e| classify(name, e))?;
+        // A deeper receive queue (the kernel's default holds a few hundred frames): a flood from
+        // a foreign node, or a pause of this process, otherwise makes the kernel drop frames
+        // silently. SOL_SOCKET = 1; SO_RCVBUFFORCE = 33 (root: past rmem_max), else SO_RCVBUF = 8
+        // (capped at rmem_max). Failure is harmless: the default queue stays.
+        let size = RECV_BUFFER_BYTES as i32;
+        if socket.set_socket_option(1, 33, &size).is_err() {
+            let _ = socket.set_socket_option(1, 8, &size);
+        }
         Ok(Self {
             socket,
             name: name.to_string(),

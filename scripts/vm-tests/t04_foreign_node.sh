@@ -51,11 +51,12 @@ if [ -f "$T/run/plant_report.json" ]; then
   rej=$(report "$T/run/plant_report.json" frames_rejected)
   want=$(awk -v m="$MIN" 'BEGIN { printf "%d", m * 600 + 0.5 }')
   [ "$steps" = "$want" ] || { echo "  plant ran $steps steps, expected $want"; ok=0; }
-  # A flood can overflow a socket's receive queue, so the kernel may drop a frame (a Sync):
-  # the flight node then cannot answer that step and the plant counts it missed. Allowed, as
-  # long as the books balance and it stays rare.
+  # A flood can overflow a socket's receive queue, so the kernel may drop a frame: a Sync (the
+  # flight node cannot answer that step) or a DipoleCommand (the plant never sees the answer).
+  # Either way the plant counts the step missed. Allowed while rare and accounted for.
   missed=$(report "$T/run/plant_report.json" commands_missed)
-  [ $(( ${fsteps:-0} + missed )) = "$want" ] || { echo "  flight answered ${fsteps:-?} steps + $missed missed != $want"; ok=0; }
+  [ "${fsteps:-0}" -le "$want" ] && [ $(( ${fsteps:-0} + missed )) -ge "$want" ] \
+    || { echo "  flight answered ${fsteps:-?} steps, plant missed $missed, of $want"; ok=0; }
   [ "$missed" -le 5 ] || { echo "  $missed commands missed under the flood (more than 5)"; ok=0; }
   [ "$rej" -ge "$sent" ] 2>/dev/null || { echo "  plant rejected $rej frames, fewer than the $sent malformed ones"; ok=0; }
   log "plant: $rej frames rejected, $(report "$T/run/plant_report.json" commands_missed) commands missed, $(report "$T/run/plant_report.json" commands_late) late"
