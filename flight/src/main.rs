@@ -30,6 +30,10 @@ struct Args {
     /// No log lines on stderr.
     #[arg(long, short)]
     quiet: bool,
+    /// Create this file once the CAN socket is open and listening, so a script or `hil run` can
+    /// start the plant only then (a sync sent before would go unanswered).
+    #[arg(long)]
+    ready_file: Option<PathBuf>,
 }
 
 fn run(args: Args) -> Result<(), String> {
@@ -53,6 +57,10 @@ fn run(args: Args) -> Result<(), String> {
         if let Some(p) = &args.status_log {
             let f = std::fs::File::create(p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
             node = node.with_step_log(Box::new(std::io::BufWriter::new(f))).map_err(|e| e.to_string())?;
+        }
+        if let Some(p) = &args.ready_file {
+            std::fs::write(p, format!("{}\n", std::process::id()))
+                .map_err(|e| format!("cannot create the ready file {}: {e}", p.display()))?;
         }
         let report = tokio::select! {
             r = node.run(&mut bus) => r.map_err(|e| e.to_string())?,

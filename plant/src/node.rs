@@ -139,7 +139,43 @@ pub struct PlantNode {
     quiet: bool,
     stuck_gyro: Option<[f64; 3]>,
     stuck_mag: Option<[f64; 3]>,
-    missed_in_a_row: u64,
+    gaps: GapLog,
+}
+
+/// Gaps in the dipole commands, for the log (the counts are in the report).
+#[derive(Debug, Default)]
+struct GapLog {
+    in_a_row: u64,
+    episodes: u64,
+    held_episodes: u64,
+    held_steps: u64,
+    since: Option<Instant>,
+}
+
+impl GapLog {
+    const VERBOSE_EPISODES: u64 = 10;
+    const SUMMARY_EVERY: Duration = Duration::from_secs(5);
+
+    /// The summary of the gaps not told one by one, when one is due (or `force`d).
+    fn summary(&mut self, tick: u16, force: bool) -> Option<String> {
+        if self.held_steps == 0 {
+            return None;
+        }
+        let since = *self.since.get_or_insert_with(Instant::now);
+        if !force && since.elapsed() < Self::SUMMARY_EVERY {
+            return None;
+        }
+        let m = format!(
+            "{} more gaps in the commands, {} steps without one, in the last {:.0} s (up to tick {tick}): is the flight software too slow for this control rate?",
+            self.held_episodes,
+            self.held_steps,
+            since.elapsed().as_secs_f64()
+        );
+        self.held_episodes = 0;
+        self.held_steps = 0;
+        self.since = Some(Instant::now());
+        Some(m)
+    }
 }
 
 /// Stuck (hold the value at the window's start), spikes and bias steps, re-quantised as the
@@ -193,7 +229,7 @@ impl PlantNode {
             quiet: false,
             stuck_gyro: None,
             stuck_mag: None,
-            missed_in_a_row: 0,
+            gaps: GapLog::default(),
         }
     }
 
@@ -361,26 +397,60 @@ impl PlantNode {
     /// Counts a step's answer or its absence, and says so on the first miss, every 10th of a
     /// run of misses, and when answers come back: a silent wait would look like a stall.
     fn note_answer(&mut self, answered: bool, tick: u16, timeout: Option<Duration>) {
+        let g = &mut self.gaps;
+        // The first gaps are told one by one; after that (a flight node too slow for the
+        // control rate misses every few steps) one summary every few seconds, so the log stays
+        // readable. Long outages are still told every 100 steps.
+        let verbose = g.episodes <= GapLog::VERBOSE_EPISODES;
+        let mut msgs = Vec::new();
         if answered {
-            if self.missed_in_a_row > 0 {
-                self.log(&format!(
+            if g.in_a_row > 0 && verbose {
+                msgs.push(format!(
                     "commands back at tick {tick} after {} missed steps",
-                    self.missed_in_a_row
+                    g.in_a_row
                 ));
             }
-            self.missed_in_a_row = 0;
-            return;
+            g.in_a_row = 0;
+        } else {
+            self.report.commands_missed += 1;
+            g.in_a_row += 1;
+            if g.in_a_row == 1 {
+                g.episodes += 1;
+            }
+            let verbose = g.episodes <= GapLog::VERBOSE_EPISODES;
+            if verbose && (g.in_a_row == 1 || g.in_a_row.is_multiple_of(10)) {
+                let wait = timeout
+                    .map(|t| format!(" within {} ms", t.as_millis()))
+                    .unwrap_or_default();
+                msgs.push(format!(
+                    "no DipoleCommand for tick {tick}{wait} ({} in a row): is the flight software running?",
+                    g.in_a_row
+                ));
+            } else if !verbose {
+                if g.in_a_row == 1 {
+                    g.held_episodes += 1;
+                    if g.episodes == GapLog::VERBOSE_EPISODES + 1 {
+                        msgs.push(format!(
+                            "more than {} gaps in the commands: further ones are summarised every {} s",
+                            GapLog::VERBOSE_EPISODES,
+                            GapLog::SUMMARY_EVERY.as_secs()
+                        ));
+                    }
+                }
+                g.held_steps += 1;
+                if g.in_a_row.is_multiple_of(100) {
+                    msgs.push(format!(
+                        "no DipoleCommand for tick {tick} ({} in a row): is the flight software running?",
+                        g.in_a_row
+                    ));
+                }
+            }
         }
-        self.report.commands_missed += 1;
-        self.missed_in_a_row += 1;
-        if self.missed_in_a_row == 1 || self.missed_in_a_row.is_multiple_of(10) {
-            let wait = timeout
-                .map(|t| format!(" within {} ms", t.as_millis()))
-                .unwrap_or_default();
-            self.log(&format!(
-                "no DipoleCommand for tick {tick}{wait} ({} in a row): is the flight software running?",
-                self.missed_in_a_row
-            ));
+        if let Some(m) = g.summary(tick, false) {
+            msgs.push(m);
+        }
+        for m in msgs {
+            self.log(&m);
         }
     }
 
@@ -524,6 +594,9 @@ impl PlantNode {
             self.sim.advance(dt)?;
             self.report.steps += 1;
         }
+        if let Some(m) = self.gaps.summary((steps & 0xFFFF) as u16, true) {
+            self.log(&m);
+        }
         let row = self.log_truth(true)?;
         self.report.detumble.update(row.t_s, row.w_rad_s);
         self.heartbeat(bus, NodeState::Finished, (steps & 0xFFFF) as u16)
@@ -543,5 +616,24 @@ impl PlantNode {
         self.report.checker = *self.checker.counts();
         self.report.wall_time_s = wall.elapsed().as_secs_f64();
         Ok(self.report.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::GapLog;
+
+    #[test]
+    fn gap_summary_tells_the_held_counts_once() {
+        let mut g = GapLog {
+            held_episodes: 3,
+            held_steps: 7,
+            ..Default::default()
+        };
+        // Not due yet: the first call only starts the period.
+        assert!(g.summary(5, false).is_none());
+        let m = g.summary(5, true).expect("forced summary");
+        assert!(m.contains("3 more gaps") && m.contains("7 steps"), "{m}");
+        assert!(g.summary(6, true).is_none(), "counts reset after a summary");
     }
 }

@@ -2,13 +2,21 @@
 log() { echo "  [$(date +%H:%M:%S)] $*" >&2; }
 fail() { echo "  FAIL: $*" >&2; exit 1; }
 
-# Starts the flight binary in the background and waits until its CAN socket is open, so the
-# plant's first sync is not sent before anyone listens. Sets FLIGHT_PID.
+# Starts the flight binary in the background and waits until its CAN socket is bound (it
+# creates its --ready-file then), so the plant's first sync is not sent before anyone listens.
+# Sets FLIGHT_PID.
 start_flight() {
   local errlog="$1"; shift
-  "$BIN/flight" "$@" 2>"$errlog" &
+  local ready="$errlog.ready" i
+  rm -f "$ready"
+  "$BIN/flight" --ready-file "$ready" "$@" 2>"$errlog" &
   FLIGHT_PID=$!
-  wait_socket "$FLIGHT_PID" || fail "flight did not open its socket (see $errlog)"
+  for i in $(seq 1 300); do
+    [ -e "$ready" ] && { rm -f "$ready"; return 0; }
+    kill -0 "$FLIGHT_PID" 2>/dev/null || fail "flight exited before its bus was open (see $errlog)"
+    sleep 0.05
+  done
+  fail "flight did not open its bus within 15 s (see $errlog)"
 }
 
 # Waits (up to 10 s) until process $1 has a socket open.

@@ -252,7 +252,31 @@ fn run_two_processes(
         if quiet {
             c.arg("--quiet");
         }
-        flight_child = Some(c.spawn().map_err(|e| cannot_start("flight", &e))?);
+        let ready = out.join("flight.ready");
+        let _ = std::fs::remove_file(&ready);
+        c.arg("--ready-file").arg(&ready);
+        let mut child = c.spawn().map_err(|e| cannot_start("flight", &e))?;
+        // Start the plant only once the flight socket listens: a first sync sent before that
+        // goes unanswered and the run is no longer the same as the in-process one.
+        let since = std::time::Instant::now();
+        while !ready.exists() {
+            if let Some(st) = child.try_wait().map_err(|e| e.to_string())? {
+                return Err(format!(
+                    "the flight process exited ({st}) before its bus was open"
+                ));
+            }
+            if since.elapsed() > Duration::from_secs(30) {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(format!(
+                    "the flight process did not open its bus within 30 s (no {})",
+                    ready.display()
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = std::fs::remove_file(&ready);
+        flight_child = Some(child);
     }
     let mut p = std::process::Command::new(sibling("plant"));
     p.arg("--scenario")
