@@ -11,7 +11,7 @@ use nalgebra::Vector3;
 
 use crate::earth_rotation::{ecef_to_eci, eci_to_ecef, gmst_rad};
 use crate::igrf::Igrf;
-use crate::orbit::Orbit;
+use crate::orbit::OrbitModel;
 use crate::scenario::FieldModel;
 
 /// A geomagnetic model evaluated in ECI.
@@ -62,7 +62,7 @@ struct Node {
 #[derive(Debug, Clone)]
 pub struct FieldTrack {
     field: EarthField,
-    orbit: Orbit,
+    orbit: OrbitModel,
     epoch_unix_s: f64,
     interval_s: f64,
     /// Index k of the cached segment [t_k, t_k+1].
@@ -73,10 +73,15 @@ pub struct FieldTrack {
 
 impl FieldTrack {
     /// Track for `orbit` starting at `epoch_unix_s`, evaluating every `interval_s`.
-    pub fn new(field: EarthField, orbit: Orbit, epoch_unix_s: f64, interval_s: f64) -> Self {
+    pub fn new(
+        field: EarthField,
+        orbit: impl Into<OrbitModel>,
+        epoch_unix_s: f64,
+        interval_s: f64,
+    ) -> Self {
         let mut f = FieldTrack {
             field,
-            orbit,
+            orbit: orbit.into(),
             epoch_unix_s,
             interval_s,
             k: 0,
@@ -141,7 +146,7 @@ impl FieldTrack {
     }
 
     /// The orbit being followed.
-    pub fn orbit(&self) -> &Orbit {
+    pub fn orbit(&self) -> &OrbitModel {
         &self.orbit
     }
 }

@@ -1,5 +1,6 @@
 //! Orbit: Keplerian two-body propagation from classical elements, with optional J2 secular
-//! drift of RAAN, argument of perigee and mean anomaly (no short-period J2 terms).
+//! drift of RAAN, argument of perigee and mean anomaly (no short-period J2 terms); or SGP4
+//! from a NORAD two-line element set ([`TleOrbit`]).
 
 use std::f64::consts::TAU;
 
@@ -151,6 +152,156 @@ impl Orbit {
             v_km_s: [0, 1, 2].map(|k| vxp * p[k] + vyp * q[k]),
             arg_latitude: (argp + nu).rem_euclid(TAU),
         }
+    }
+}
+
+/// An orbit from a NORAD two-line element set, propagated by SGP4 (the `sgp4` crate, a port
+/// of Vallado's reference code, so the same model the element sets are fitted with).
+///
+/// SGP4's output frame is TEME, which the plant takes as its ECI frame: the rotation to ECEF
+/// by GMST (IAU-82, [`crate::earth_rotation`]) is exactly TEME to pseudo-Earth-fixed, so the
+/// field is evaluated where the element set puts the satellite (polar motion aside, < 15 m).
+#[derive(Debug, Clone)]
+pub struct TleOrbit {
+    constants: sgp4::Constants,
+    /// Minutes from the element set's epoch to the run's t = 0.
+    offset_min: f64,
+    tle_epoch_unix_s: f64,
+    at_start: OrbitState,
+}
+
+impl TleOrbit {
+    /// Parses the two lines (checksums checked) and prepares SGP4 for a run that starts at
+    /// `epoch_unix_s` and lasts `duration_s`; propagates the whole span once (every minute) so
+    /// that a decaying or otherwise unpropagatable set fails here, with a message, and never
+    /// in the middle of a run.
+    pub fn new(
+        line1: &str,
+        line2: &str,
+        epoch_unix_s: f64,
+        duration_s: f64,
+    ) -> Result<TleOrbit, String> {
+        let el = sgp4::Elements::from_tle(None, line1.trim().as_bytes(), line2.trim().as_bytes())
+            .map_err(|e| format!("not a valid two-line element set: {e}"))?;
+        // WGS72: the constants element sets are fitted with (and Vallado's verification
+        // output uses); the crate's from_elements picks WGS84, ~20 m off at the epoch.
+        let deg = std::f64::consts::PI / 180.0;
+        let constants = sgp4::Orbit::from_kozai_elements(
+            &sgp4::WGS72,
+            el.inclination * deg,
+            el.right_ascension * deg,
+            el.eccentricity,
+            el.argument_of_perigee * deg,
+            el.mean_anomaly * deg,
+            el.mean_motion * (std::f64::consts::PI / 720.0),
+        )
+        .map_err(|e| format!("SGP4 cannot start from these elements: {e}"))?;
+        let constants = sgp4::Constants::new(
+            sgp4::WGS72,
+            sgp4::iau_epoch_to_sidereal_time,
+            el.epoch(),
+            el.drag_term,
+            constants,
+        )
+        .map_err(|e| format!("SGP4 cannot start from these elements: {e}"))?;
+        let dt = el.datetime.and_utc();
+        let tle_epoch_unix_s = dt.timestamp() as f64 + dt.timestamp_subsec_nanos() as f64 * 1e-9;
+        let offset_min = (epoch_unix_s - tle_epoch_unix_s) / 60.0;
+        let mut o = TleOrbit {
+            constants,
+            offset_min,
+            tle_epoch_unix_s,
+            at_start: OrbitState {
+                r_km: [0.0; 3],
+                v_km_s: [0.0; 3],
+                arg_latitude: 0.0,
+            },
+        };
+        let minutes = (duration_s.max(0.0) / 60.0).ceil() as u64;
+        for k in 0..=minutes {
+            let t = (k as f64 * 60.0).min(duration_s.max(0.0));
+            let st = o.try_state_at(t).map_err(|e| {
+                format!("SGP4 fails {t:.0} s into the run ({:.1} min after the element set's epoch): {e}", offset_min + t / 60.0)
+            })?;
+            if k == 0 {
+                o.at_start = st;
+            }
+        }
+        Ok(o)
+    }
+
+    /// The element set's epoch, Unix seconds (UTC).
+    pub fn tle_epoch_unix_s(&self) -> f64 {
+        self.tle_epoch_unix_s
+    }
+
+    fn try_state_at(&self, t_s: f64) -> Result<OrbitState, sgp4::Error> {
+        let p = self
+            .constants
+            .propagate(sgp4::MinutesSinceEpoch(self.offset_min + t_s / 60.0))?;
+        Ok(OrbitState {
+            r_km: p.position,
+            v_km_s: p.velocity,
+            arg_latitude: arg_latitude(p.position, p.velocity),
+        })
+    }
+
+    /// State `t_s` seconds after the run's t = 0.
+    pub fn state_at(&self, t_s: f64) -> OrbitState {
+        // `new` propagated the run's span minute by minute; SGP4's failure conditions (decay,
+        // eccentricity out of range) change slowly, so an error here is not expected. Should
+        // it happen, hold the start state rather than stop the simulation with a panic.
+        self.try_state_at(t_s).unwrap_or(self.at_start)
+    }
+}
+
+/// Argument of latitude from position and velocity: the angle from the ascending node to r
+/// in the direction of motion (from the x axis for an equatorial orbit).
+fn arg_latitude(r: [f64; 3], v: [f64; 3]) -> f64 {
+    let h = [
+        r[1] * v[2] - r[2] * v[1],
+        r[2] * v[0] - r[0] * v[2],
+        r[0] * v[1] - r[1] * v[0],
+    ];
+    let hn = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt();
+    let node = [-h[1], h[0], 0.0];
+    let nn = (node[0] * node[0] + node[1] * node[1]).sqrt();
+    if nn < 1e-12 * hn.max(1e-300) {
+        return r[1].atan2(r[0]).rem_euclid(TAU);
+    }
+    // sin u along h: (node x r) . h / (|node| |h|), cos u: node . r / |node|.
+    let nxr = [
+        node[1] * r[2] - node[2] * r[1],
+        node[2] * r[0] - node[0] * r[2],
+        node[0] * r[1] - node[1] * r[0],
+    ];
+    let s = (nxr[0] * h[0] + nxr[1] * h[1] + nxr[2] * h[2]) / hn;
+    let c = node[0] * r[0] + node[1] * r[1];
+    s.atan2(c).rem_euclid(TAU)
+}
+
+/// Which propagator the plant follows.
+#[derive(Debug, Clone)]
+pub enum OrbitModel {
+    /// Keplerian elements, optional J2 secular drift.
+    Kepler(Orbit),
+    /// A two-line element set through SGP4.
+    Tle(Box<TleOrbit>),
+}
+
+impl OrbitModel {
+    /// State `t_s` seconds after the run's t = 0.
+    pub fn state_at(&self, t_s: f64) -> OrbitState {
+        match self {
+            OrbitModel::Kepler(o) => o.state_at(t_s),
+            OrbitModel::Tle(o) => o.state_at(t_s),
+        }
+    }
+}
+
+impl From<Orbit> for OrbitModel {
+    fn from(o: Orbit) -> Self {
+        OrbitModel::Kepler(o)
     }
 }
 

@@ -11,7 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::Error;
 use crate::igrf::Igrf;
-use crate::time::parse_utc;
+use crate::orbit::TleOrbit;
+use crate::time::{format_utc, parse_utc};
 
 /// The whole scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -109,6 +110,13 @@ pub struct OrbitSettings {
     pub j2: f64,
     /// Equatorial radius the J2 value refers to, km.
     pub j2_radius_km: f64,
+    /// A NORAD two-line element set, `tle = ["1 ...", "2 ..."]`, propagated by SGP4 instead of
+    /// the elements above (which, with `j2_secular`, are then unused). t = 0 is still `epoch`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tle: Option<Vec<String>>,
+    /// Largest distance between `epoch` and the TLE's own epoch, days: SGP4's error grows by
+    /// roughly 1-3 km a day from the fit, so an old set is refused rather than silently used.
+    pub tle_max_age_days: f64,
 }
 
 /// Default epoch: the paper gives none. 2025-01-01T00:00:00Z is exactly IGRF-14's 2025.0
@@ -131,6 +139,8 @@ impl Default for OrbitSettings {
             mu_km3_s2: 398_600.441_8,
             j2: 1.082_626_68e-3,
             j2_radius_km: 6378.137,
+            tle: None,
+            tle_max_age_days: 30.0,
         }
     }
 }
@@ -400,6 +410,44 @@ impl Scenario {
         parse_utc(&self.orbit.epoch).map_err(|m| Error::invalid("orbit.epoch", m))
     }
 
+    /// The SGP4 orbit of `orbit.tle`, when one is given: parsed, within `tle_max_age_days` of
+    /// the epoch, and propagated without error over the whole run.
+    pub fn tle_orbit(&self) -> Result<Option<TleOrbit>, Error> {
+        let o = &self.orbit;
+        let Some(lines) = &o.tle else {
+            return Ok(None);
+        };
+        let [l1, l2] = lines.as_slice() else {
+            return Err(Error::invalid(
+                "orbit.tle",
+                format!(
+                    "must be the two lines of the element set, got {} strings",
+                    lines.len()
+                ),
+            ));
+        };
+        let t0 = self.epoch_unix_s()?;
+        let orbit = TleOrbit::new(l1, l2, t0, self.sim.duration_s)
+            .map_err(|m| Error::invalid("orbit.tle", m))?;
+        let age_days = (t0 - orbit.tle_epoch_unix_s()) / 86_400.0;
+        let span_days = age_days
+            .abs()
+            .max((age_days + self.sim.duration_s / 86_400.0).abs());
+        if span_days.is_nan() || span_days > o.tle_max_age_days {
+            return Err(Error::invalid(
+                "orbit.epoch",
+                format!(
+                    "the run ({} + {} s) lies up to {span_days:.1} days from the TLE's epoch ({}), more than orbit.tle_max_age_days = {}: set orbit.epoch near the TLE's epoch or raise the limit",
+                    o.epoch,
+                    self.sim.duration_s,
+                    format_utc(orbit.tle_epoch_unix_s()),
+                    o.tle_max_age_days
+                ),
+            ));
+        }
+        Ok(Some(orbit))
+    }
+
     /// Check every value; the first problem is returned, naming its key.
     pub fn validate(&self) -> Result<(), Error> {
         let sc = &self.spacecraft;
@@ -448,6 +496,9 @@ impl Scenario {
                 ),
             ));
         }
+
+        non_negative("orbit.tle_max_age_days", o.tle_max_age_days)?;
+        self.tle_orbit()?;
 
         if let Err(message) = self.faults.validate() {
             let key = message.split(':').next().unwrap_or("faults").to_string();

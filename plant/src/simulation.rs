@@ -10,7 +10,7 @@ use crate::error::Error;
 use crate::field::{EarthField, FieldTrack};
 use crate::gyro::{Gyro, GyroSample};
 use crate::magnetometer::{MagSample, Magnetometer};
-use crate::orbit::{Elements, Orbit, J2};
+use crate::orbit::{Elements, Orbit, OrbitModel, J2};
 use crate::scenario::Scenario;
 use crate::truth_log::TruthRow;
 
@@ -53,7 +53,10 @@ impl Simulation {
             j2: o.j2,
             radius_km: o.j2_radius_km,
         });
-        let orbit = Orbit::new(el, o.mu_km3_s2, j2);
+        let orbit = match s.tle_orbit()? {
+            Some(tle) => OrbitModel::Tle(Box::new(tle)),
+            None => OrbitModel::Kepler(Orbit::new(el, o.mu_km3_s2, j2)),
+        };
         let epoch = s.epoch_unix_s()?;
         let track = FieldTrack::new(
             EarthField::new(s.field.model),

@@ -102,6 +102,15 @@ pub fn parse_utc(text: &str) -> Result<f64, String> {
     Ok(unix_from_utc(y as i64, mo, d, h, mi, s))
 }
 
+/// Unix seconds as `YYYY-MM-DDTHH:MM:SS.ffffffZ` (the form [`parse_utc`] reads).
+pub fn format_utc(unix_s: f64) -> String {
+    let us = (unix_s * 1e6).round() as i64;
+    match sgp4::chrono::DateTime::from_timestamp_micros(us) {
+        Some(t) => t.format("%Y-%m-%dT%H:%M:%S%.6fZ").to_string(),
+        None => format!("{unix_s} s Unix time"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
