@@ -24,7 +24,12 @@ struct Args {
     /// Write every step (m_x, v, ||F||, mode, compute time) to this CSV file.
     #[arg(long)]
     status_log: Option<PathBuf>,
-    /// Report 0 as the compute time in status frames, so bus logs repeat bit for bit.
+    /// Write every frame this node reads (rejected ones too) and sends to this file, in
+    /// candump -l format: the OBC's-eye view of the bus, to compare with the plant's bus.log.
+    #[arg(long)]
+    bus_log: Option<PathBuf>,
+    /// Report 0 as the compute time in status frames, and stamp --bus-log with the simulated
+    /// time of the last Sync instead of the wall clock, so logs repeat bit for bit.
     #[arg(long)]
     reproducible: bool,
     /// No log lines on stderr.
@@ -58,6 +63,10 @@ fn run(args: Args) -> Result<(), String> {
             let f = std::fs::File::create(p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
             node = node.with_step_log(Box::new(std::io::BufWriter::new(f))).map_err(|e| e.to_string())?;
         }
+        if let Some(p) = &args.bus_log {
+            let f = std::fs::File::create(p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
+            node = node.with_bus_log(Box::new(std::io::BufWriter::new(f)), &args.bus, args.reproducible);
+        }
         if let Some(p) = &args.ready_file {
             std::fs::write(p, format!("{}\n", std::process::id()))
                 .map_err(|e| format!("cannot create the ready file {}: {e}", p.display()))?;
@@ -66,6 +75,7 @@ fn run(args: Args) -> Result<(), String> {
             r = node.run(&mut bus) => r.map_err(|e| e.to_string())?,
             _ = tokio::signal::ctrl_c() => { eprintln!("flight: interrupted"); node.report() }
         };
+        node.flush_logs().map_err(|e| format!("writing the flight's logs: {e}"))?;
         drop(node);
         if !args.quiet {
             eprintln!(

@@ -7,7 +7,7 @@
 //! (torquer off, `enable = false`), with a log line on entry and on exit.
 
 use crate::config::{ControllerChoice, FlightConfig};
-use bus::{BusError, CanBus, CanFrame};
+use bus::{candump, BusError, CanBus, CanFrame};
 use flight_core::{Controller, Measurement, Output};
 use protocol::checker::Checker;
 use protocol::{
@@ -106,8 +106,8 @@ pub enum FlightError {
     /// The bus failed for good.
     #[error("bus: {0}")]
     Bus(#[from] BusError),
-    /// The per-step log could not be written.
-    #[error("writing the flight status log: {0}")]
+    /// The per-step log or the bus log could not be written.
+    #[error("writing the flight's log: {0}")]
     Log(#[from] std::io::Error),
 }
 
@@ -131,6 +131,7 @@ pub struct FlightNode {
     controller: Box<dyn Controller + Send>,
     checker: Checker,
     step_log: Option<Box<dyn Write + Send>>,
+    bus_log: Option<BusLog>,
     /// Put the measured compute time in the status frames (off: 0, for bit-reproducible bus logs).
     report_compute_time: bool,
     last_gyro: Option<(f64, Gyro)>,
@@ -143,6 +144,13 @@ pub struct FlightNode {
     rejected_since_report: bool,
     quiet: bool,
     syncs: SyncTrack,
+}
+
+/// The flight node's own bus log: every frame it reads (before any check) and sends.
+struct BusLog {
+    writer: candump::Writer<Box<dyn Write + Send>>,
+    /// Stamp with the last Sync's simulated time (reproducible) instead of the wall clock.
+    sim_time: bool,
 }
 
 /// Plausibility of the step sequence. The CRC-8 and the 4-bit counter let one forged or stray
@@ -200,6 +208,7 @@ impl FlightNode {
                 protocol::id::FLIGHT_HEARTBEAT,
             ]),
             step_log: None,
+            bus_log: None,
             report_compute_time: true,
             last_gyro: None,
             last_mag: None,
@@ -222,6 +231,38 @@ impl FlightNode {
         writeln!(out, "{STEP_CSV_HEADER}")?;
         self.step_log = Some(out);
         Ok(self)
+    }
+
+    /// Writes every frame the node reads (before any check, so rejected ones too) and sends to
+    /// `out` in candump `-l` format, as `interface`. Stamps: the wall clock (Unix time, as
+    /// candump), or with `sim_time` the simulated time of the last Sync (seconds since the
+    /// scenario's epoch, which the flight node does not know), so that lockstep logs repeat.
+    pub fn with_bus_log(
+        mut self,
+        out: Box<dyn Write + Send>,
+        interface: &str,
+        sim_time: bool,
+    ) -> Self {
+        self.bus_log = Some(BusLog {
+            writer: candump::Writer::new(out, interface),
+            sim_time,
+        });
+        self
+    }
+
+    fn log_frame(&mut self, frame: &CanFrame) -> std::io::Result<()> {
+        let sim_s = self.syncs.last.map(|(_, t)| t).unwrap_or(0.0);
+        let Some(l) = self.bus_log.as_mut() else {
+            return Ok(());
+        };
+        let stamp = if l.sim_time {
+            Duration::from_secs_f64(sim_s.max(0.0))
+        } else {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap_or_default()
+        };
+        l.writer.write(stamp, frame)
     }
 
     /// Whether status frames carry the measured compute time (default) or 0 (reproducible logs).
@@ -255,6 +296,26 @@ impl FlightNode {
     /// Runs until the plant ends the run (a sync with `last`, or a `Finished` heartbeat) or
     /// the bus fails for good. Transient bus errors are logged, counted and survived.
     pub async fn run<B: CanBus>(&mut self, bus: &mut B) -> Result<FlightReport, FlightError> {
+        let r = self.run_steps(bus).await;
+        // Whatever ended the run, keep what the logs hold.
+        let flushed = self.flush_logs();
+        let report = r?;
+        flushed?;
+        Ok(report)
+    }
+
+    /// Flushes the step and bus logs (also done at the end of [`FlightNode::run`]).
+    pub fn flush_logs(&mut self) -> std::io::Result<()> {
+        if let Some(l) = self.step_log.as_mut() {
+            l.flush()?;
+        }
+        if let Some(l) = self.bus_log.as_mut() {
+            l.writer.flush()?;
+        }
+        Ok(())
+    }
+
+    async fn run_steps<B: CanBus>(&mut self, bus: &mut B) -> Result<FlightReport, FlightError> {
         let mut open: Option<OpenStep> = None;
         loop {
             let received = match &open {
@@ -287,6 +348,7 @@ impl FlightNode {
                 Err(e) => return Err(e.into()),
             };
             self.report.frames_received += 1;
+            self.log_frame(&frame)?;
             let checked = self.checker.check(&frame);
             let Some(d) = checked.accepted() else {
                 self.rejected_since_report = true;
@@ -548,6 +610,7 @@ impl FlightNode {
                 return Ok(());
             }
         };
+        self.log_frame(&frame)?;
         match bus.send(&frame).await {
             Ok(()) => {
                 self.report.frames_sent += 1;

@@ -97,6 +97,11 @@ enum Cmd {
         /// Do not draw the figures.
         #[arg(long)]
         no_plots: bool,
+        /// Also write flight_bus.log: every frame the flight node read and sent, as it saw
+        /// them (candump -l; stamps = simulated time of the last Sync in lockstep, wall clock
+        /// in real time).
+        #[arg(long)]
+        flight_bus_log: bool,
         /// Print only errors.
         #[arg(long, short)]
         quiet: bool,
@@ -249,6 +254,9 @@ fn run_two_processes(
         if realtime.is_none() {
             c.arg("--reproducible");
         }
+        if opts.flight_bus_log {
+            c.arg("--bus-log").arg(out.join("flight_bus.log"));
+        }
         if quiet {
             c.arg("--quiet");
         }
@@ -332,6 +340,7 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
             speed,
             command_timeout_ms,
             no_plots,
+            flight_bus_log,
             quiet,
         } => {
             if realtime && !(speed.is_finite() && speed > 0.0) {
@@ -343,6 +352,7 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
             opts.command_timeout = Duration::from_millis(command_timeout_ms);
             opts.quiet = quiet;
             opts.progress = !quiet;
+            opts.flight_bus_log = flight_bus_log;
             if bus == "virtual" {
                 if flight == FlightWhere::External {
                     return Err("--flight external needs a real bus: an outside node cannot reach the in-process bus (use --bus vcan0 or can0)".into());

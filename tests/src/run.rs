@@ -31,6 +31,8 @@ pub struct RunOptions {
     pub quiet: bool,
     /// Show a progress bar (hidden anyway when stderr is not a terminal).
     pub progress: bool,
+    /// Also write the flight node's own bus log, `flight_bus.log` (needs `out_dir`).
+    pub flight_bus_log: bool,
 }
 
 impl RunOptions {
@@ -48,6 +50,7 @@ impl RunOptions {
             command_timeout: Duration::from_secs(2),
             quiet: true,
             progress: false,
+            flight_bus_log: false,
         }
     }
 }
@@ -366,6 +369,10 @@ pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
         flight = flight
             .with_step_log(create(dir, "flight_status.csv")?)
             .map_err(|e| e.to_string())?;
+        if opts.flight_bus_log {
+            let lockstep = opts.realtime_speed.is_none();
+            flight = flight.with_bus_log(create(dir, "flight_bus.log")?, "vcan0", lockstep);
+        }
     }
     let timing = match opts.realtime_speed {
         Some(speed) => Timing::Realtime { speed },

@@ -60,14 +60,16 @@ fn runs_are_deterministic() {
         let mut o = RunOptions::paper(ControllerChoice::Mpc);
         o.scenario.sim.duration_s = 120.0;
         o.out_dir = Some(dir.join(k.to_string()));
+        o.flight_bus_log = true;
         run_in_process(&o).unwrap();
         let d = dir.join(k.to_string());
         logs.push((
             std::fs::read(d.join("truth.csv")).unwrap(),
             std::fs::read(d.join("bus.log")).unwrap(),
+            std::fs::read(d.join("flight_bus.log")).unwrap(),
         ));
     }
-    assert!(logs[0].1.len() > 1000);
+    assert!(logs[0].1.len() > 1000 && logs[0].2.len() > 1000);
     assert!(logs[0] == logs[1], "two identical runs differ");
     // And a changed initial rate changes them (the test can fail).
     let mut o = RunOptions::paper(ControllerChoice::Mpc);
@@ -76,5 +78,45 @@ fn runs_are_deterministic() {
     o.out_dir = Some(dir.join("2"));
     run_in_process(&o).unwrap();
     assert_ne!(std::fs::read(dir.join("2/truth.csv")).unwrap(), logs[0].0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The flight node's own bus log holds the same frames as the plant's: each frame is sent by
+/// one node and read by the other, and both log what they send and read.
+/// (Quadratic matching over ~3700 frames: a few ms.)
+#[test]
+fn flight_bus_log_sees_the_frames_the_plant_logged() {
+    use bus::candump::Reader;
+    let dir = std::env::temp_dir().join(format!("hil-fbl-{}", std::process::id()));
+    let mut o = RunOptions::paper(ControllerChoice::Mpc);
+    o.scenario.sim.duration_s = 60.0;
+    o.out_dir = Some(dir.clone());
+    o.flight_bus_log = true;
+    run_in_process(&o).unwrap();
+    let frames = |name: &str| {
+        let f = std::fs::File::open(dir.join(name)).unwrap();
+        let mut v: Vec<(u32, Vec<u8>)> = Reader::new(std::io::BufReader::new(f))
+            .map(|r| {
+                let r = r.unwrap();
+                (
+                    r.frame.raw_id(),
+                    embedded_can::Frame::data(&r.frame).to_vec(),
+                )
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let (plant, flight) = (frames("bus.log"), frames("flight_bus.log"));
+    // 600 steps x (Sync, Gyro, Mag, DipoleCommand, FlightStatus, MpcStatus) + heartbeats.
+    assert!(plant.len() > 3600, "{}", plant.len());
+    // All but the plant's closing heartbeat: the flight node stops at the last Sync.
+    let mut only_plant = plant.clone();
+    for f in &flight {
+        let i = only_plant.iter().position(|p| p == f);
+        only_plant.remove(i.expect("a frame the flight node logged that the plant did not"));
+    }
+    assert_eq!(only_plant.len(), 1, "{only_plant:x?}");
+    assert_eq!(only_plant[0].0, u32::from(protocol::id::PLANT_HEARTBEAT));
     let _ = std::fs::remove_dir_all(&dir);
 }
