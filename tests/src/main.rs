@@ -352,6 +352,9 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
             opts.command_timeout = Duration::from_millis(command_timeout_ms);
             opts.quiet = quiet;
             opts.progress = !quiet;
+            if flight_bus_log && flight == FlightWhere::External {
+                return Err("--flight-bus-log logs our flight node, which --flight external does not start: record the bus with candump instead".into());
+            }
             opts.flight_bus_log = flight_bus_log;
             if bus == "virtual" {
                 if flight == FlightWhere::External {

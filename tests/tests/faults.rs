@@ -319,6 +319,19 @@ fn bad_input_gives_one_clear_message() {
             vec!["run", "--flight", "external", "--out", &out],
             "external",
         ),
+        (
+            vec![
+                "run",
+                "--flight",
+                "external",
+                "--bus",
+                "vcan0",
+                "--flight-bus-log",
+                "--out",
+                &out,
+            ],
+            "--flight-bus-log",
+        ),
         (vec!["ensemble", "--shard", "3/2", "--runs", "1"], "--shard"),
         (
             vec!["merge", "/nonexistent/a.jsonl"],
