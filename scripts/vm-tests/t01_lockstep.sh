@@ -5,7 +5,7 @@ MIN=${VM_TEST_MINUTES:-3}
 ok=1
 for ctl in bdot mpc; do
   log "$ctl: in-process (virtual bus)"
-  "$BIN/hil" run --controller $ctl --minutes "$MIN" --out "$T/$ctl-virtual" --no-plots -q \
+  "$BIN/hil" run --controller $ctl --minutes "$MIN" --out "$T/$ctl-virtual" --no-plots -q --flight-bus-log \
     || { echo "  $ctl: hil run (virtual) failed"; ok=0; continue; }
   log "$ctl: plant + flight processes on vcan0 (candump recording)"
   start_candump vcan0 "$T/$ctl-vcan.candump.log"
@@ -19,7 +19,7 @@ for ctl in bdot mpc; do
   [ "$PLANT_RC" = 0 ] && [ "$FLIGHT_RC" = 0 ] || { echo "  $ctl: a process failed"; ok=0; }
   log "$ctl: hil run --bus vcan0"
   timeout -k 5 240 "$BIN/hil" run --bus vcan0 --controller $ctl --minutes "$MIN" \
-    --out "$T/$ctl-hil-vcan" --no-plots 2>"$T/$ctl-hil-vcan.err" \
+    --out "$T/$ctl-hil-vcan" --no-plots --flight-bus-log 2>"$T/$ctl-hil-vcan.err" \
     || { echo "  $ctl: hil run --bus vcan0 failed: $(tail -n3 "$T/$ctl-hil-vcan.err")"; ok=0; }
   for v in vcan hil-vcan; do
     a="$T/$ctl-virtual/truth.csv" b="$T/$ctl-$v/truth.csv"
@@ -43,6 +43,15 @@ for ctl in bdot mpc; do
       echo "  $ctl: flight_status.csv of $v differs from virtual (compute time aside)"; ok=0
     fi
   done
+  # The flight process's own bus log (flight --bus-log, stamped with the Sync's simulated
+  # time): the same frames as in-process. Required: the same lines; reported: the same order.
+  a="$T/$ctl-virtual/flight_bus.log" b="$T/$ctl-hil-vcan/flight_bus.log"
+  if [ -s "$a" ] && cmp -s <(sort "$a") <(sort "$b"); then
+    cmp -s "$a" "$b" && same="in the same order" || same="in another order"
+    log "$ctl: flight_bus.log of hil-vcan == virtual ($(wc -l <"$a") frames, $same)"
+  else
+    echo "  $ctl: flight_bus.log of hil-vcan differs from virtual: $(diff <(sort "$a") <(sort "$b") 2>&1 | head -n 4)"; ok=0
+  fi
   for v in vcan hil-vcan; do
     r="$T/$ctl-$v/plant_report.json"
     log "$ctl: $v: commands on time $(report "$r" commands_on_time), late $(report "$r" commands_late), missed $(report "$r" commands_missed), frames rejected $(report "$r" frames_rejected), wall $(report "$r" wall_time_s) s"
