@@ -387,9 +387,8 @@ fn other_sizes_work() {
     }
 }
 
-/// Full 250-minute closed loop (slow-ish): run with `--ignored --nocapture`.
+/// Full 250-minute closed loop, both field models (~3 s with the test profile's opt-level 2).
 #[test]
-#[ignore]
 fn closed_loop_250_min_detumbles() {
     for fm in [FieldModel::Hold, FieldModel::Predict] {
         let mut c = PaperMpc::new(settings(fm));

@@ -1,4 +1,6 @@
 //! Shared test plant: RK4 rigid body (paper inertia) and simple field models.
+//!
+//! `no_std`-clean (`core` and `libm` maths only): the MCU cycle bench runs it on the target.
 #![allow(dead_code, clippy::needless_range_loop)]
 
 pub const J: [f64; 3] = [0.004_587_0, 0.031_420, 0.031_249];
@@ -18,8 +20,8 @@ pub fn energy(w: &[f64; 3]) -> f64 {
 
 /// Dipole-like inertial field on a polar orbit, 20-40 uT, period 94 min.
 pub fn field_orbit(t: f64) -> [f64; 3] {
-    let th = 2.0 * std::f64::consts::PI * t / ORBIT_S + 0.3;
-    let r = [th.cos(), 0.0, th.sin()];
+    let th = 2.0 * core::f64::consts::PI * t / ORBIT_S + 0.3;
+    let r = [libm::cos(th), 0.0, libm::sin(th)];
     let mr = -r[2];
     let b0 = 2.0e-5;
     [
@@ -120,7 +122,7 @@ impl Plant {
         for k in 0..7 {
             s[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
         }
-        let n = (s[3] * s[3] + s[4] * s[4] + s[5] * s[5] + s[6] * s[6]).sqrt();
+        let n = libm::sqrt(s[3] * s[3] + s[4] * s[4] + s[5] * s[5] + s[6] * s[6]);
         self.w = [s[0], s[1], s[2]];
         self.q = [s[3] / n, s[4] / n, s[5] / n, s[6] / n];
         self.t += h;

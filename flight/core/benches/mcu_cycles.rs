@@ -1,0 +1,1006 @@
+//! Instructions per controller update on the MCU target (Cortex-M4F, f64 in software).
+//!
+//! For `thumbv7em-none-eabihf` this is a bare-metal image for QEMU's `mps2-an386` board (a
+//! Cortex-M4 with FPU) that runs a closed loop on the MCU itself: the test plant of
+//! `flight/core/tests/common` (RK4 rigid body, paper inertia, w0 = 0.1 rad/s per axis, dipole
+//! field on a polar orbit, 20-40 uT; here with `libm` maths so it runs without `std`), sampled
+//! at 10 Hz and quantised to the protocol's LSBs, drives `PaperMpc` (= `Mpc<10, 10>`); B-dot is
+//! fed the same samples. Every 15th step a commanded recovery (`Mpc::recover`) runs on a copy
+//! of the controller, so the loop itself is not disturbed.
+//!
+//! Counting: QEMU runs with `-icount shift=8` (every guest instruction advances the virtual
+//! clock by exactly 256 ns) and the guest reads the CMSDK APB timer 0 (25 MHz, 32 bit) right
+//! before and after each call, so one update is `ticks / 6.4` instructions. In icount mode an
+//! MMIO read ends its translation block, so the clock is exact at the read. The guest
+//! calibrates itself: an empty region (two back-to-back timer reads) and a block of 1000
+//! `nop`s; the empty region is subtracted from every sample, so a figure is the instructions
+//! of the call itself (argument set-up, `bl`, the controller, return), not of the harness.
+//! Results go out through semihosting (`bkpt 0xab`) as text lines:
+//!
+//! ```text
+//! C <empty ticks> <1000 nop ticks>
+//! I <ticks> <m_x bits> <v bits>                                 (first update: initial solve)
+//! U <k> <ticks> <recovered> <gmres iters> <phase> <m_x bits> <v bits> <bdot ticks> <bdot m_x bits>
+//! R <k> <ticks> <||F|| bits>                                    (commanded recovery on a copy)
+//! E <steps>
+//! ```
+//!
+//! On the host the same driver (same plant, same controllers, same inputs) runs with a clock
+//! that reads 0: `--reference` prints its lines, `--analyze FILE` compares them with the MCU
+//! log in FILE (outputs must be bit-identical: both sides do IEEE f64 maths with correctly
+//! rounded + - * / sqrt and the same pure-Rust `libm`) and prints the statistics as
+//! `BENCH mcu.insn.* / mcu.cycles.*` lines. Without arguments it prints how to use it.
+//!
+//! Cycles: with the semihosting argument `profile` the image runs 3 steps only and calls two
+//! marker functions (`bx lr`) around updates 1 and 2 (outside the timed region). QEMU's
+//! `-d in_asm,exec,nochain` log of that run, read by `--profile LOG BEGIN END`, gives the
+//! executed instruction mix and taken/not-taken branches, which a Cortex-M4 timing model (TRM
+//! cycle counts, low: pipeline refill P = 1, pipelined neighbouring loads/stores, IT folded;
+//! high: P = 3, no pipelining, IT 1 cycle) turns into a CPI range. It assumes 0-wait-state
+//! memory (code in SRAM, or flash with all accelerator hits); flash misses add on top.
+//!
+//! `scripts/mcu-cycles` builds both, runs QEMU and the analysis.
+#![cfg_attr(target_os = "none", no_std, no_main)]
+#![allow(clippy::needless_range_loop)]
+
+use flight_core::bdot::Bdot;
+use flight_core::mpc::PaperMpc;
+use flight_core::{Controller, Measurement};
+
+/// Closed-loop steps (0.1 s each: 5 min of flight).
+const STEPS: usize = 3000;
+/// A commanded recovery every `RECOVER_STRIDE` steps.
+const RECOVER_STRIDE: usize = 15;
+
+// ---------------------------------------------------------------- plant (libm, no_std)
+
+/// The shared test plant of `tests/common` (no_std-clean, `libm` maths).
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+/// The test plant as the flight software sees it: sampled at 10 Hz, quantised like the bus.
+mod plant {
+    use super::common;
+
+    pub const DT: f64 = 0.1;
+    /// Protocol LSBs (protocol::scale): 0.002 deg/s and 2 nT.
+    const RATE_LSB: f64 = 0.002 * core::f64::consts::PI / 180.0;
+    const FIELD_LSB: f64 = 2.0e-9;
+
+    fn quantise(x: f64, lsb: f64) -> f64 {
+        libm::round(x / lsb) * lsb
+    }
+
+    /// Body rate, attitude quaternion, time.
+    pub struct Plant(common::Plant);
+
+    impl Plant {
+        pub fn paper() -> Self {
+            Plant(common::Plant::paper())
+        }
+
+        /// The sensor sample at the current time (quantised like the CAN protocol).
+        pub fn measure(&self, t_s: f64) -> super::Measurement {
+            let b = self.0.b_body(&common::field_orbit);
+            super::Measurement {
+                t_s,
+                omega_rad_s: self.0.w.map(|x| quantise(x, RATE_LSB)),
+                b_body_t: b.map(|x| quantise(x, FIELD_LSB)),
+            }
+        }
+
+        /// One RK4 step of `h` with a constant dipole `[m_x, 0, 0]`.
+        pub fn step(&mut self, h: f64, m_x: f64) {
+            self.0
+                .step(h, &common::field_orbit, &|_, _| [m_x, 0.0, 0.0]);
+        }
+    }
+}
+
+// ---------------------------------------------------------------- output lines
+
+/// A text line built without `core::fmt` (keeps the image small and the harness cheap).
+struct Line {
+    buf: [u8; 200],
+    len: usize,
+}
+
+impl Line {
+    fn new(tag: u8) -> Self {
+        let mut l = Line {
+            buf: [0; 200],
+            len: 0,
+        };
+        l.byte(tag);
+        l
+    }
+    fn byte(&mut self, b: u8) {
+        if self.len < self.buf.len() - 2 {
+            self.buf[self.len] = b;
+            self.len += 1;
+        }
+    }
+    fn dec(&mut self, mut v: u64) -> &mut Self {
+        self.byte(b' ');
+        let mut d = [0u8; 20];
+        let mut n = 0;
+        loop {
+            d[n] = b'0' + (v % 10) as u8;
+            n += 1;
+            v /= 10;
+            if v == 0 {
+                break;
+            }
+        }
+        for i in (0..n).rev() {
+            self.byte(d[i]);
+        }
+        self
+    }
+    fn hex(&mut self, v: u64) -> &mut Self {
+        self.byte(b' ');
+        for i in (0..16).rev() {
+            self.byte(b"0123456789abcdef"[((v >> (4 * i)) & 0xf) as usize]);
+        }
+        self
+    }
+    /// The line with `\n` and a NUL terminator (for semihosting SYS_WRITE0).
+    fn finish(&mut self) -> &[u8] {
+        self.buf[self.len] = b'\n';
+        self.buf[self.len + 1] = 0;
+        &self.buf[..self.len + 2]
+    }
+}
+
+// ---------------------------------------------------------------- the driver (MCU and host)
+
+/// Runs `steps` steps of the closed loop; `now` reads a down-counting clock, `nops` executes
+/// 1000 `nop`s, `mark(true)` / `mark(false)` is called (outside the timed region) before and
+/// after each MPC update but the first, `emit` gets each NUL-terminated line.
+fn drive(
+    steps: usize,
+    now: impl Fn() -> u32,
+    nops: impl Fn(),
+    mark: impl Fn(bool),
+    mut emit: impl FnMut(&[u8]),
+) {
+    use core::hint::black_box;
+    use core::sync::atomic::{compiler_fence, Ordering::SeqCst};
+    let span = |a: u32, b: u32| a.wrapping_sub(b) as u64;
+
+    // Calibration: empty region and 1000 nops, measured like an update.
+    let a = now();
+    compiler_fence(SeqCst);
+    let b = now();
+    let c = now();
+    compiler_fence(SeqCst);
+    nops();
+    compiler_fence(SeqCst);
+    let d = now();
+    emit(Line::new(b'C').dec(span(a, b)).dec(span(c, d)).finish());
+
+    let mut plant = plant::Plant::paper();
+    let mut mpc = PaperMpc::default();
+    let mut bdot = Bdot::default();
+    for k in 0..steps {
+        let m = black_box(plant.measure(k as f64 * plant::DT));
+
+        if k > 0 {
+            mark(true);
+        }
+        let t0 = now();
+        compiler_fence(SeqCst);
+        let o = black_box(mpc.update(&m));
+        compiler_fence(SeqCst);
+        let t1 = now();
+        if k > 0 {
+            mark(false);
+        }
+
+        let t2 = now();
+        compiler_fence(SeqCst);
+        let ob = black_box(bdot.update(&m));
+        compiler_fence(SeqCst);
+        let t3 = now();
+
+        if k == 0 {
+            emit(
+                Line::new(b'I')
+                    .dec(span(t0, t1))
+                    .hex(o.m_x_am2.to_bits())
+                    .hex(o.v.to_bits())
+                    .finish(),
+            );
+        } else {
+            emit(
+                Line::new(b'U')
+                    .dec(k as u64)
+                    .dec(span(t0, t1))
+                    .dec(o.recovered as u64)
+                    .dec(o.gmres_iterations as u64)
+                    .dec(o.phase as u64)
+                    .hex(o.m_x_am2.to_bits())
+                    .hex(o.v.to_bits())
+                    .dec(span(t2, t3))
+                    .hex(ob.m_x_am2.to_bits())
+                    .finish(),
+            );
+        }
+
+        if k > 0 && k % RECOVER_STRIDE == 0 {
+            let mut copy = black_box(mpc.clone());
+            let t = m.t_s;
+            let t4 = now();
+            compiler_fence(SeqCst);
+            let f = black_box(copy.recover(&m.omega_rad_s, &m.b_body_t, t));
+            compiler_fence(SeqCst);
+            let t5 = now();
+            emit(
+                Line::new(b'R')
+                    .dec(k as u64)
+                    .dec(span(t4, t5))
+                    .hex(f.to_bits())
+                    .finish(),
+            );
+        }
+
+        // The plant is integrated at 50 Hz with the command held (as in benches/controllers.rs).
+        for _ in 0..5 {
+            plant.step(0.02, o.m_x_am2);
+        }
+    }
+    emit(Line::new(b'E').dec(steps as u64).finish());
+}
+
+// ---------------------------------------------------------------- MCU (QEMU mps2-an386)
+
+#[cfg(target_os = "none")]
+mod mcu {
+    use core::arch::{asm, global_asm};
+    use core::ptr::{read_volatile, write_volatile};
+
+    /// CMSDK APB timer 0 (mps2-an386): CTRL, VALUE, RELOAD.
+    const TIMER_CTRL: *mut u32 = 0x4000_0000 as *mut u32;
+    const TIMER_VALUE: *mut u32 = 0x4000_0004 as *mut u32;
+    const TIMER_RELOAD: *mut u32 = 0x4000_0008 as *mut u32;
+
+    // Reset entry (the vector table is a blob QEMU loads at 0, see scripts/mcu-cycles): stack
+    // at the top of SSRAM2/3, FPU on (CPACR CP10/CP11 full access; f64 arguments travel in
+    // VFP registers under the hard-float ABI), then Rust.
+    global_asm!(
+        ".section .text._start,\"ax\",%progbits",
+        ".global _start",
+        ".type _start,%function",
+        ".thumb_func",
+        "_start:",
+        "ldr r0, =0x20400000",
+        "mov sp, r0",
+        "ldr r0, =0xE000ED88",
+        "ldr r1, [r0]",
+        "orr r1, r1, #0xF00000",
+        "str r1, [r0]",
+        "dsb",
+        "isb",
+        "bl mcu_cycles_main",
+        "b .",
+        ".p2align 2",
+        ".ltorg",
+        ".size _start, . - _start",
+        // NMI / HardFault vector target.
+        ".global mcu_cycles_fault",
+        ".type mcu_cycles_fault,%function",
+        ".thumb_func",
+        "mcu_cycles_fault:",
+        "bl mcu_cycles_on_fault",
+        "b .",
+        ".size mcu_cycles_fault, . - mcu_cycles_fault",
+        // Markers for the instruction-mix profile: only their addresses matter.
+        ".global mcu_cycles_mark_begin",
+        ".type mcu_cycles_mark_begin,%function",
+        ".thumb_func",
+        "mcu_cycles_mark_begin:",
+        "bx lr",
+        ".global mcu_cycles_mark_end",
+        ".type mcu_cycles_mark_end,%function",
+        ".thumb_func",
+        "mcu_cycles_mark_end:",
+        "bx lr",
+    );
+
+    /// Semihosting call (`bkpt 0xab` on M-profile).
+    fn semihost(op: u32, arg: usize) -> u32 {
+        let r;
+        // SAFETY: QEMU's semihosting handles the breakpoint; it only reads the memory `arg`
+        // points to for the operations used here.
+        unsafe {
+            asm!("bkpt 0xab", inout("r0") op => r, in("r1") arg, options(nostack));
+        }
+        r
+    }
+
+    extern "C" {
+        fn mcu_cycles_mark_begin();
+        fn mcu_cycles_mark_end();
+    }
+
+    /// True if the semihosting command line (QEMU `-append`) says `profile`.
+    fn profile_mode() -> bool {
+        let mut buf = [0u8; 64];
+        let mut block = [buf.as_mut_ptr() as usize, buf.len()];
+        // SYS_GET_CMDLINE: fills `buf`, sets block[1] to the length; 0 on success.
+        let r = semihost(0x15, block.as_mut_ptr() as usize);
+        r == 0 && buf[..block[1].min(buf.len())].starts_with(b"profile")
+    }
+
+    fn write0(s: &[u8]) {
+        semihost(0x04, s.as_ptr() as usize); // SYS_WRITE0
+    }
+
+    fn exit(ok: bool) -> ! {
+        // SYS_EXIT with ADP_Stopped_ApplicationExit (QEMU exit status 0) or RunTimeErrorUnknown.
+        semihost(0x18, if ok { 0x2_0026 } else { 0x2_0024 });
+        loop {
+            core::hint::spin_loop();
+        }
+    }
+
+    #[panic_handler]
+    fn panic(_: &core::panic::PanicInfo) -> ! {
+        write0(b"PANIC\n\0");
+        exit(false)
+    }
+
+    /// Called from the NMI/HardFault vector (`mcu_cycles_fault`).
+    #[no_mangle]
+    pub extern "C" fn mcu_cycles_on_fault() -> ! {
+        write0(b"FAULT\n\0");
+        exit(false)
+    }
+
+    macro_rules! nops {
+        (10) => {
+            "nop\nnop\nnop\nnop\nnop\nnop\nnop\nnop\nnop\nnop\n"
+        };
+        (100) => {
+            concat!(
+                nops!(10),
+                nops!(10),
+                nops!(10),
+                nops!(10),
+                nops!(10),
+                nops!(10),
+                nops!(10),
+                nops!(10),
+                nops!(10),
+                nops!(10)
+            )
+        };
+        (1000) => {
+            concat!(
+                nops!(100),
+                nops!(100),
+                nops!(100),
+                nops!(100),
+                nops!(100),
+                nops!(100),
+                nops!(100),
+                nops!(100),
+                nops!(100),
+                nops!(100)
+            )
+        };
+    }
+
+    #[inline(always)]
+    fn now() -> u32 {
+        // SAFETY: MMIO read of the timer's counter register.
+        unsafe { read_volatile(TIMER_VALUE) }
+    }
+
+    #[no_mangle]
+    pub extern "C" fn mcu_cycles_main() -> ! {
+        // SAFETY: MMIO writes to timer 0: free-running from 2^32 - 1, no interrupt.
+        unsafe {
+            write_volatile(TIMER_CTRL, 0);
+            write_volatile(TIMER_RELOAD, u32::MAX);
+            write_volatile(TIMER_VALUE, u32::MAX);
+            write_volatile(TIMER_CTRL, 1);
+        }
+        let profile = profile_mode();
+        super::drive(
+            if profile { 3 } else { super::STEPS },
+            now,
+            || {
+                // SAFETY: 1000 nops, no side effects. Spelt out (not `.rept`) so that LLVM
+                // sizes the block right and keeps pc-relative branches and loads in range.
+                unsafe { asm!(nops!(1000), options(nomem, nostack)) }
+            },
+            |begin| {
+                if profile {
+                    // SAFETY: the markers are `bx lr`.
+                    unsafe {
+                        if begin {
+                            mcu_cycles_mark_begin()
+                        } else {
+                            mcu_cycles_mark_end()
+                        }
+                    }
+                }
+            },
+            write0,
+        );
+        exit(true)
+    }
+}
+
+// ---------------------------------------------------------------- host
+
+#[cfg(not(target_os = "none"))]
+fn reference() -> Vec<String> {
+    let mut lines = Vec::new();
+    drive(
+        STEPS,
+        || 0,
+        || {},
+        |_| {},
+        |l| lines.push(String::from_utf8_lossy(&l[..l.len() - 2]).into_owned()),
+    );
+    lines
+}
+
+#[cfg(not(target_os = "none"))]
+fn analyze(
+    path: &str,
+    (cpi_lo, cpi_hi): (f64, f64),
+    cpi_source: &str,
+    profiled: Option<f64>,
+) -> Result<(), String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
+    let mcu: Vec<&str> = text
+        .lines()
+        .filter(|l| {
+            matches!(
+                l.as_bytes().first(),
+                Some(b'C' | b'I' | b'U' | b'R' | b'E' | b'P' | b'F')
+            )
+        })
+        .collect();
+    if mcu.iter().any(|l| *l == "PANIC" || *l == "FAULT") {
+        return Err("the MCU image panicked or faulted".into());
+    }
+    let host = reference();
+    if mcu.len() != host.len() {
+        return Err(format!(
+            "{} lines from the MCU, {} from the host run (incomplete log?)",
+            mcu.len(),
+            host.len()
+        ));
+    }
+    let num = |s: &str| s.parse::<f64>().map_err(|e| format!("{s}: {e}"));
+    let f64_of = |s: &str| {
+        u64::from_str_radix(s, 16)
+            .map(f64::from_bits)
+            .map_err(|e| format!("{s}: {e}"))
+    };
+
+    // Calibration.
+    let c: Vec<&str> = mcu[0].split(' ').collect();
+    let (empty, nop) = (num(c[1])?, num(c[2])?);
+    // -icount shift=8: 256 ns per instruction, 25 MHz timer: 6.4 ticks per instruction exactly;
+    // the 1000-nop block must agree (to the +-1 tick of reading the timer).
+    let tpi = 6.4;
+    let measured_tpi = (nop - empty) / 1000.0;
+    if (measured_tpi / tpi - 1.0).abs() > 1e-3 {
+        return Err(format!(
+            "calibration: {measured_tpi} ticks per instruction, expected {tpi} (QEMU not run \
+             with -icount shift=8?)"
+        ));
+    }
+    let insn = |ticks: f64| ((ticks - empty) / tpi).round();
+
+    let (mut cont, mut rec, mut cmd, mut bdot) = (vec![], vec![], vec![], vec![]);
+    let mut initial = 0.0;
+    let mut first_updates = [0.0; 2];
+    let (mut compared, mut identical, mut max_rel) = (0usize, 0usize, 0.0f64);
+    // Columns holding outputs (hex f64 bits) and exact integers; the others are clock ticks.
+    for (m, h) in mcu.iter().zip(&host) {
+        let mf: Vec<&str> = m.split(' ').collect();
+        let hf: Vec<&str> = h.split(' ').collect();
+        if mf.len() != hf.len() || mf[0] != hf[0] {
+            return Err(format!("line mismatch: MCU '{m}' vs host '{h}'"));
+        }
+        let (ticks_cols, hex_cols, int_cols): (&[usize], &[usize], &[usize]) = match mf[0] {
+            "I" => (&[1], &[2, 3], &[]),
+            "U" => (&[2, 8], &[6, 7, 9], &[1, 3, 4, 5]),
+            "R" => (&[2], &[3], &[1]),
+            "E" => (&[], &[], &[1]),
+            _ => (&[1, 2], &[], &[]),
+        };
+        for &i in int_cols {
+            if mf[i] != hf[i] {
+                return Err(format!("MCU and host disagree: '{m}' vs '{h}'"));
+            }
+        }
+        for &i in hex_cols {
+            let (a, b) = (f64_of(mf[i])?, f64_of(hf[i])?);
+            compared += 1;
+            if a.to_bits() == b.to_bits() {
+                identical += 1;
+            } else {
+                let rel = (a - b).abs() / a.abs().max(b.abs()).max(f64::MIN_POSITIVE);
+                max_rel = max_rel.max(rel);
+            }
+        }
+        let _ = ticks_cols;
+        match mf[0] {
+            "I" => initial = insn(num(mf[1])?),
+            "U" => {
+                let v = insn(num(mf[2])?);
+                if let Ok(k @ 1..=2) = mf[1].parse::<usize>() {
+                    first_updates[k - 1] = v;
+                }
+                if mf[3] == "1" {
+                    rec.push(v)
+                } else {
+                    cont.push(v)
+                }
+                bdot.push(insn(num(mf[8])?));
+            }
+            "R" => cmd.push(insn(num(mf[2])?)),
+            _ => {}
+        }
+    }
+    if max_rel > 1e-12 {
+        return Err(format!(
+            "MCU outputs differ from the host run: max relative difference {max_rel:e}"
+        ));
+    }
+    for v in [&mut cont, &mut rec, &mut cmd, &mut bdot] {
+        v.sort_by(f64::total_cmp);
+    }
+    let pct = |s: &[f64], q: f64| -> f64 {
+        if s.is_empty() {
+            return f64::NAN;
+        }
+        s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1]
+    };
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+
+    println!(
+        "calibration: 1000 nops read as {measured_tpi:.4} timer ticks per instruction (exact: \
+         {tpi} = 25 MHz x 256 ns); harness overhead {empty} ticks = {:.1} instructions \
+         (subtracted)",
+        empty / tpi
+    );
+    println!(
+        "MCU vs host: {identical} of {compared} outputs bit-identical, max relative difference \
+         {max_rel:e} (limit 1e-12)"
+    );
+    println!("instructions per call (Cortex-M4F, thumbv7em-none-eabihf, f64 in software):");
+    println!(
+        "  {:<30} {:>6} {:>10} {:>10} {:>10} {:>10}",
+        "", "n", "median", "p99", "max", "min"
+    );
+    let rows: [(&str, &[f64]); 4] = [
+        ("MPC update (continuation)", &cont),
+        ("MPC update with recovery", &rec),
+        ("Mpc::recover (commanded)", &cmd),
+        ("B-dot step", &bdot),
+    ];
+    for (name, s) in rows {
+        println!(
+            "  {name:<30} {:>6} {:>10.0} {:>10.0} {:>10.0} {:>10.0}",
+            s.len(),
+            pct(s, 0.5),
+            pct(s, 0.99),
+            pct(s, 1.0),
+            pct(s, 0.0)
+        );
+    }
+    println!("  first update (initial solve): {initial:.0}");
+    if let Some(p) = profiled {
+        // The profile run traced updates 1 and 2 instruction by instruction.
+        let first_two = (first_updates[0] + first_updates[1]) / 2.0;
+        println!(
+            "cross-check: updates 1-2 counted by the exec trace {p:.0}, by icount {first_two:.0} \
+             per update (the trace includes the ~7 instructions of the marker calls)"
+        );
+        if (p / first_two - 1.0).abs() > 1e-4 {
+            return Err("the exec trace and icount disagree".into());
+        }
+    }
+    let longest = pct(&rec, 1.0).max(pct(&cmd, 1.0));
+    if longest * tpi > 3.9e9 {
+        return Err("a call came close to the 32-bit timer's wrap (671 M instructions)".into());
+    }
+
+    // Cycles: instructions times a CPI range (from the instruction-mix profile, or a default).
+    let worst = pct(&cont, 1.0).max(pct(&rec, 1.0)).max(pct(&cmd, 1.0));
+    println!(
+        "cycles at CPI {cpi_lo:.3}-{cpi_hi:.3} ({cpi_source}); time at 168 MHz / 80 MHz; share of \
+         the 0.1 s period:"
+    );
+    for (name, n) in [
+        ("MPC median", pct(&cont, 0.5)),
+        ("MPC max", pct(&cont, 1.0)),
+        ("recovery update median", pct(&rec, 0.5)),
+        ("worst call", worst),
+        ("B-dot", pct(&bdot, 0.5)),
+    ] {
+        let (lo, hi) = (n * cpi_lo, n * cpi_hi);
+        println!(
+            "  {name:<24} {:>7.3}-{:<7.3} Mcycles  {:>7.3}-{:<7.3} ms @168  {:>7.3}-{:<7.3} ms @80  \
+             {:>6.2}-{:<6.2} % @168  {:>6.2}-{:<6.2} % @80",
+            lo / 1e6,
+            hi / 1e6,
+            lo / 168e3,
+            hi / 168e3,
+            lo / 80e3,
+            hi / 80e3,
+            lo / 168e6 / 0.1 * 100.0,
+            hi / 168e6 / 0.1 * 100.0,
+            lo / 80e6 / 0.1 * 100.0,
+            hi / 80e6 / 0.1 * 100.0
+        );
+    }
+
+    let kv: [(&str, f64); 22] = [
+        ("insn.mpc_update_median", pct(&cont, 0.5)),
+        ("insn.mpc_update_mean", mean(&cont)),
+        ("insn.mpc_update_p99", pct(&cont, 0.99)),
+        ("insn.mpc_update_max", pct(&cont, 1.0)),
+        ("insn.mpc_update_min", pct(&cont, 0.0)),
+        ("insn.mpc_initial", initial),
+        ("insn.recovery_median", pct(&rec, 0.5)),
+        ("insn.recovery_max", pct(&rec, 1.0)),
+        ("insn.recover_cmd_median", pct(&cmd, 0.5)),
+        ("insn.recover_cmd_p99", pct(&cmd, 0.99)),
+        ("insn.recover_cmd_max", pct(&cmd, 1.0)),
+        ("insn.bdot_update", pct(&bdot, 0.5)),
+        ("insn.bdot_update_max", pct(&bdot, 1.0)),
+        ("insn.harness_overhead", (empty / tpi).round()),
+        ("insn.updates", cont.len() as f64),
+        ("insn.recoveries", rec.len() as f64),
+        ("insn.recover_cmd_count", cmd.len() as f64),
+        ("check.host_identical", identical as f64),
+        ("check.host_compared", compared as f64),
+        ("cycles.mpc_update_median_lo", pct(&cont, 0.5) * cpi_lo),
+        ("cycles.mpc_update_median_hi", pct(&cont, 0.5) * cpi_hi),
+        ("cycles.mpc_update_max_hi", pct(&cont, 1.0) * cpi_hi),
+    ];
+    for (k, v) in kv {
+        println!("BENCH mcu.{k} {v:.0}");
+    }
+    for (mhz, tag) in [(168e6, "168mhz"), (80e6, "80mhz")] {
+        println!(
+            "BENCH mcu.ms.mpc_update_median_{tag}_lo {:.3}",
+            pct(&cont, 0.5) * cpi_lo / mhz * 1e3
+        );
+        println!(
+            "BENCH mcu.ms.mpc_update_median_{tag}_hi {:.3}",
+            pct(&cont, 0.5) * cpi_hi / mhz * 1e3
+        );
+        println!(
+            "BENCH mcu.ms.worst_{tag}_hi {:.3}",
+            worst * cpi_hi / mhz * 1e3
+        );
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------- instruction-mix profile
+
+/// Instruction classes of the Cortex-M4 cycle model (ARM Cortex-M4 TRM, instruction timing).
+#[cfg(not(target_os = "none"))]
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Class {
+    /// Data processing, moves, shifts, bit fields, compares, multiplies (1 cycle on M4).
+    Alu,
+    /// IT (folded: 0-1 cycles).
+    It,
+    /// Single load or store (2 cycles, 1 when it follows another one: pipelined).
+    LoadStore,
+    /// LDRD / STRD (3).
+    LoadStoreDual,
+    /// LDM / STM / PUSH / POP with N registers (1 + N; + P if it pops pc).
+    Multiple(u8, bool),
+    /// VLDR / VSTR / VLDM / VSTM / VPUSH / VPOP with N words (1 + N).
+    FpMemory(u8),
+    /// VMOV between two core registers and a double register (2) or a single one (1).
+    FpMove(u8),
+    /// UDIV / SDIV (2-12).
+    Divide,
+    /// B, BL, BX, BLX, CBZ, TBB... (1 not taken, 1 + P taken; P = 1-3 refill).
+    Branch,
+}
+
+#[cfg(not(target_os = "none"))]
+impl Class {
+    const NAMES: [&'static str; 9] = [
+        "ALU/mul/shift/compare (1)",
+        "IT (0-1)",
+        "LDR/STR single (1-2)",
+        "LDRD/STRD (3)",
+        "LDM/STM/PUSH/POP (1+N)",
+        "VLDR/VSTR/VPUSH/VPOP (1+N)",
+        "VMOV core<->FPU (1-2)",
+        "UDIV/SDIV (2-12)",
+        "branches (1 or 1+P)",
+    ];
+    fn index(self) -> usize {
+        match self {
+            Class::Alu => 0,
+            Class::It => 1,
+            Class::LoadStore => 2,
+            Class::LoadStoreDual => 3,
+            Class::Multiple(..) => 4,
+            Class::FpMemory(_) => 5,
+            Class::FpMove(_) => 6,
+            Class::Divide => 7,
+            Class::Branch => 8,
+        }
+    }
+}
+
+/// Words moved by a register list such as `{r4, r5, r7, lr}` or `{d8, d9}` or `{d8-d15}`.
+#[cfg(not(target_os = "none"))]
+fn reg_words(ops: &str) -> (u8, bool) {
+    let list = ops
+        .split_once('{')
+        .and_then(|(_, r)| r.split_once('}'))
+        .map_or("", |(l, _)| l);
+    let (mut words, mut pc) = (0u32, false);
+    for item in list.split(',').map(str::trim).filter(|x| !x.is_empty()) {
+        let per = if item.starts_with('d') { 2 } else { 1 };
+        let n = match item.split_once('-') {
+            Some((a, b)) => {
+                let num = |x: &str| x.trim()[1..].parse::<u32>().unwrap_or(0);
+                num(b).saturating_sub(num(a)) + 1
+            }
+            None => 1,
+        };
+        pc |= item == "pc";
+        words += per * n;
+    }
+    (words.min(255) as u8, pc)
+}
+
+#[cfg(not(target_os = "none"))]
+fn classify(mnemonic: &str, ops: &str) -> Class {
+    const COND: [&str; 16] = [
+        "eq", "ne", "cs", "hs", "cc", "lo", "mi", "pl", "vs", "vc", "hi", "ls", "ge", "lt", "gt",
+        "le",
+    ];
+    let m = mnemonic.split('.').next().unwrap_or(mnemonic);
+    // Drop an IT condition suffix (movlo, poplo, vldrle, bxeq...).
+    let base = COND
+        .iter()
+        .find_map(|c| m.strip_suffix(c).filter(|b| b.len() >= 2 || *b == "b"))
+        .unwrap_or(m);
+    let is = |names: &[&str]| names.contains(&base) || names.contains(&m);
+    if m.starts_with("it") {
+        Class::It
+    } else if is(&["b", "bl", "bx", "blx", "cbz", "cbnz", "tbb", "tbh"]) {
+        Class::Branch
+    } else if is(&[
+        "push", "pop", "ldm", "stm", "ldmia", "stmia", "ldmdb", "stmdb",
+    ]) {
+        let (n, pc) = reg_words(ops);
+        Class::Multiple(n, pc)
+    } else if is(&[
+        "vpush", "vpop", "vldmia", "vstmia", "vldmdb", "vstmdb", "vldm", "vstm",
+    ]) {
+        Class::FpMemory(reg_words(ops).0)
+    } else if is(&["vldr", "vstr"]) {
+        Class::FpMemory(if ops.trim_start().starts_with('d') {
+            2
+        } else {
+            1
+        })
+    } else if is(&["vmov"]) {
+        let cores = ops.split(',').filter(|o| o.trim().starts_with('r')).count();
+        Class::FpMove(if cores >= 2 { 2 } else { 1 })
+    } else if is(&["ldrd", "strd"]) {
+        Class::LoadStoreDual
+    } else if base.starts_with("ldr") || base.starts_with("str") {
+        Class::LoadStore
+    } else if is(&["udiv", "sdiv"]) {
+        Class::Divide
+    } else {
+        Class::Alu
+    }
+}
+
+/// Reads QEMU's `-d in_asm,exec,nochain` log (a file or a FIFO) of a `profile` run and counts,
+/// between the markers, the instructions per class and the cycles of the low and high model.
+#[cfg(not(target_os = "none"))]
+fn profile(path: &str, begin: u32, end: u32) -> Result<(), String> {
+    use std::collections::HashMap;
+    use std::io::BufRead;
+    struct Tb {
+        insns: Vec<(u32, u8, Class)>,
+    }
+    let f = std::fs::File::open(path).map_err(|e| format!("{path}: {e}"))?;
+    let mut tbs: HashMap<u32, Tb> = HashMap::new();
+    let mut cur: Option<Tb> = None;
+    let mut counts = [0u64; 9];
+    let (mut lo, mut hi) = (0u64, 0u64);
+    let (mut taken, mut not_taken) = (0u64, 0u64);
+    let mut inside = false;
+    let mut regions = 0u32;
+    // Last instruction of the previous counted TB, if a branch: (address, size).
+    let mut pending: Option<(u32, u8)> = None;
+    for line in std::io::BufReader::new(f).lines() {
+        let line = line.map_err(|e| e.to_string())?;
+        if line.starts_with("IN:") {
+            cur = Some(Tb { insns: Vec::new() });
+        } else if let (Some(tb), Some(rest)) = (cur.as_mut(), line.strip_prefix("0x")) {
+            let mut it = rest.split_whitespace();
+            let addr = it
+                .next()
+                .and_then(|a| u32::from_str_radix(a.trim_end_matches(':'), 16).ok());
+            let h1 = it.next().and_then(|h| u16::from_str_radix(h, 16).ok());
+            let (Some(addr), Some(h1)) = (addr, h1) else {
+                continue;
+            };
+            let wide = h1 >> 11 >= 0b11101;
+            if wide {
+                it.next();
+            }
+            let mnemonic = it.next().unwrap_or("");
+            let ops: String = it.collect::<Vec<_>>().join(" ");
+            tb.insns
+                .push((addr, if wide { 4 } else { 2 }, classify(mnemonic, &ops)));
+        } else if let Some(rest) = line.strip_prefix("Trace ") {
+            if let Some(tb) = cur.take() {
+                if let Some(first) = tb.insns.first() {
+                    tbs.insert(first.0, tb);
+                }
+            }
+            let pc = rest
+                .split_once('[')
+                .and_then(|(_, r)| r.split('/').nth(1))
+                .and_then(|p| u32::from_str_radix(p, 16).ok())
+                .ok_or_else(|| format!("unexpected exec line: {line}"))?;
+            if let Some((a, s)) = pending.take() {
+                if pc == a + s as u32 {
+                    not_taken += 1;
+                    lo += 1;
+                    hi += 1;
+                } else {
+                    taken += 1;
+                    lo += 2;
+                    hi += 4;
+                }
+            }
+            if pc == begin {
+                inside = true;
+                regions += 1;
+                continue;
+            }
+            if pc == end {
+                inside = false;
+                continue;
+            }
+            if !inside {
+                continue;
+            }
+            let tb = tbs
+                .get(&pc)
+                .ok_or_else(|| format!("no translation seen for pc {pc:#x}"))?;
+            let mut prev_single = false;
+            let n = tb.insns.len();
+            for (i, &(addr, size, class)) in tb.insns.iter().enumerate() {
+                counts[class.index()] += 1;
+                let (l, h) = match class {
+                    Class::Alu => (1, 1),
+                    Class::It => (0, 1),
+                    Class::LoadStore => (if prev_single { 1 } else { 2 }, 2),
+                    Class::LoadStoreDual => (3, 3),
+                    Class::Multiple(r, pops_pc) => {
+                        let b = 1 + r as u64;
+                        if pops_pc {
+                            (b + 1, b + 3)
+                        } else {
+                            (b, b)
+                        }
+                    }
+                    Class::FpMemory(w) => (1 + w as u64, 1 + w as u64),
+                    Class::FpMove(c) => (c as u64, c as u64),
+                    Class::Divide => (2, 12),
+                    Class::Branch => {
+                        if i + 1 == n {
+                            // Taken or not is known from the next TB.
+                            pending = Some((addr, size));
+                            (0, 0)
+                        } else {
+                            (2, 4)
+                        }
+                    }
+                };
+                lo += l;
+                hi += h;
+                prev_single = class == Class::LoadStore;
+            }
+        }
+    }
+    let total: u64 = counts.iter().sum();
+    if total == 0 || regions == 0 {
+        return Err("no instructions between the profile markers (wrong log?)".into());
+    }
+    println!(
+        "instruction mix of {} MPC updates ({total} instructions, {:.0} per update):",
+        regions,
+        total as f64 / regions as f64
+    );
+    for (name, c) in Class::NAMES.iter().zip(counts) {
+        println!("  {name:<28} {:>6.2} %", c as f64 * 100.0 / total as f64);
+    }
+    println!(
+        "  branches taken {:.1} % of {}",
+        taken as f64 * 100.0 / (taken + not_taken).max(1) as f64,
+        taken + not_taken
+    );
+    let (cpi_lo, cpi_hi) = (lo as f64 / total as f64, hi as f64 / total as f64);
+    println!(
+        "cycle model: low (P = 1, pipelined loads, IT folded, DIV 2) CPI {cpi_lo:.3}; \
+         high (P = 3, no load pipelining, IT 1, DIV 12) CPI {cpi_hi:.3}; 0-wait-state memory"
+    );
+    println!(
+        "CPI {cpi_lo:.4} {cpi_hi:.4} {:.1}",
+        total as f64 / regions as f64
+    );
+    Ok(())
+}
+
+#[cfg(not(target_os = "none"))]
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.iter().any(|a| a == "--reference") {
+        for l in reference() {
+            println!("{l}");
+        }
+    } else if let Some(i) = args.iter().position(|a| a == "--profile") {
+        let arg = |k: usize| args.get(i + k).cloned().unwrap_or_default();
+        let addr = |s: String| u32::from_str_radix(s.trim_start_matches("0x"), 16).ok();
+        let (Some(begin), Some(end)) = (addr(arg(2)), addr(arg(3))) else {
+            eprintln!("mcu_cycles: --profile LOG BEGIN END (marker addresses, hex)");
+            std::process::exit(2);
+        };
+        if let Err(e) = profile(&arg(1), begin & !1, end & !1) {
+            eprintln!("mcu_cycles: {e}");
+            std::process::exit(1);
+        }
+    } else if let Some(i) = args.iter().position(|a| a == "--analyze") {
+        let Some(path) = args.get(i + 1) else {
+            eprintln!("mcu_cycles: --analyze needs the QEMU log");
+            std::process::exit(2);
+        };
+        let cpi = args.iter().position(|a| a == "--cpi").and_then(|j| {
+            Some((
+                args.get(j + 1)?.parse().ok()?,
+                args.get(j + 2)?.parse().ok()?,
+            ))
+        });
+        let profiled = args
+            .iter()
+            .position(|a| a == "--cpi")
+            .and_then(|j| args.get(j + 3)?.parse().ok());
+        let source = if cpi.is_some() {
+            "from the instruction-mix profile"
+        } else {
+            "default range, no profile"
+        };
+        if let Err(e) = analyze(path, cpi.unwrap_or((1.2, 1.6)), source, profiled) {
+            eprintln!("mcu_cycles: {e}");
+            std::process::exit(1);
+        }
+    } else {
+        println!(
+            "mcu_cycles: instructions per controller update on the MCU. Run scripts/mcu-cycles \
+             (builds this bench for thumbv7em-none-eabihf, runs it in qemu-system-arm \
+             -M mps2-an386 -icount shift=8, then this binary with --analyze LOG to compare \
+             with the host and print the statistics; --reference prints the host lines)"
+        );
+    }
+}
