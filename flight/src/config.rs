@@ -82,6 +82,15 @@ pub struct MpcToml {
     pub m_max_am2: Option<f64>,
     /// Inertia the controller's model uses, kg m^2.
     pub inertia_kg_m2: Option<[f64; 3]>,
+    /// Recovery effort (a recovery re-solves F = 0 from the current state): projection
+    /// sweeps, Newton iterations and GMRES restarts per Newton iteration, each >= 1. Their
+    /// product sets the recovery's cost (defaults 3, 6, 4: ~30 updates' worth; on an MCU with
+    /// software f64 that is several control periods, see docs/BENCHMARKS.md).
+    pub recovery_sweeps: Option<usize>,
+    /// See `recovery_sweeps`.
+    pub recovery_newton_iters: Option<usize>,
+    /// See `recovery_sweeps`.
+    pub recovery_gmres_restarts: Option<usize>,
 }
 
 /// A bad setting, naming its key.
@@ -292,6 +301,34 @@ impl FlightConfig {
             if let Some(x) = positive("flight.mpc.m_max_am2", m.m_max_am2)? {
                 s.m_max = x;
             }
+            for (key, v, dst) in [
+                (
+                    "flight.mpc.recovery_sweeps",
+                    m.recovery_sweeps,
+                    &mut s.recovery_sweeps,
+                ),
+                (
+                    "flight.mpc.recovery_newton_iters",
+                    m.recovery_newton_iters,
+                    &mut s.recovery_newton_iters,
+                ),
+                (
+                    "flight.mpc.recovery_gmres_restarts",
+                    m.recovery_gmres_restarts,
+                    &mut s.recovery_gmres_restarts,
+                ),
+            ] {
+                match v {
+                    Some(0) => {
+                        return Err(ConfigError::Value {
+                            key,
+                            why: "must be >= 1".into(),
+                        })
+                    }
+                    Some(x) => *dst = x,
+                    None => {}
+                }
+            }
             if let Some(j) = m.inertia_kg_m2 {
                 if j.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
                     return Err(ConfigError::Value {
@@ -345,6 +382,21 @@ mod tests {
             (c.mpc.n, c.mpc.tf_s, c.mpc.field_model),
             (20, 12.5, FieldModel::Predict)
         );
+        let c = FlightConfig::from_toml_str(
+            "[mpc]\nrecovery_sweeps = 1\nrecovery_newton_iters = 2\nrecovery_gmres_restarts = 1",
+        )
+        .unwrap();
+        assert_eq!(
+            (
+                c.mpc.recovery_sweeps,
+                c.mpc.recovery_newton_iters,
+                c.mpc.recovery_gmres_restarts
+            ),
+            (1, 2, 1)
+        );
+        let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/flight_mcu.toml");
+        let c = FlightConfig::from_path(std::path::Path::new(shipped)).unwrap();
+        assert_eq!(c.mpc.recovery_newton_iters, 2);
     }
 
     #[test]
@@ -355,6 +407,10 @@ mod tests {
             ("[bdot]\nlaw = \"magic\"", "flight.bdot.law"),
             ("[mpc]\nfield_model = \"guess\"", "flight.mpc.field_model"),
             ("max_sample_age_s = 0", "flight.max_sample_age_s"),
+            (
+                "[mpc]\nrecovery_newton_iters = 0",
+                "flight.mpc.recovery_newton_iters",
+            ),
         ] {
             let e = FlightConfig::from_toml_str(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");
