@@ -154,6 +154,20 @@ impl Line {
 
 // ---------------------------------------------------------------- the driver (MCU and host)
 
+/// One timed region: clock, fence, `f`, fence, clock. Returns `f`'s result and the ticks of the
+/// down-counting clock `now` between the two reads. Inlined, so every region (the calibration's
+/// empty one included) has the same shape and the empty region's cost is the harness overhead.
+#[inline(always)]
+fn timed<T>(now: &impl Fn() -> u32, f: impl FnOnce() -> T) -> (T, u64) {
+    use core::sync::atomic::{compiler_fence, Ordering::SeqCst};
+    let a = now();
+    compiler_fence(SeqCst);
+    let r = core::hint::black_box(f());
+    compiler_fence(SeqCst);
+    let b = now();
+    (r, a.wrapping_sub(b) as u64)
+}
+
 /// Runs `steps` steps of the closed loop; `now` reads a down-counting clock, `nops` executes
 /// 1000 `nop`s, `mark(true)` / `mark(false)` is called (outside the timed region) before and
 /// after each MPC update but the first, `emit` gets each NUL-terminated line.
@@ -165,19 +179,11 @@ fn drive(
     mut emit: impl FnMut(&[u8]),
 ) {
     use core::hint::black_box;
-    use core::sync::atomic::{compiler_fence, Ordering::SeqCst};
-    let span = |a: u32, b: u32| a.wrapping_sub(b) as u64;
 
     // Calibration: empty region and 1000 nops, measured like an update.
-    let a = now();
-    compiler_fence(SeqCst);
-    let b = now();
-    let c = now();
-    compiler_fence(SeqCst);
-    nops();
-    compiler_fence(SeqCst);
-    let d = now();
-    emit(Line::new(b'C').dec(span(a, b)).dec(span(c, d)).finish());
+    let ((), empty) = timed(&now, || ());
+    let ((), nop1000) = timed(&now, &nops);
+    emit(Line::new(b'C').dec(empty).dec(nop1000).finish());
 
     let mut plant = plant::Plant::paper();
     let mut mpc = PaperMpc::default();
@@ -188,25 +194,17 @@ fn drive(
         if k > 0 {
             mark(true);
         }
-        let t0 = now();
-        compiler_fence(SeqCst);
-        let o = black_box(mpc.update(&m));
-        compiler_fence(SeqCst);
-        let t1 = now();
+        let (o, mpc_ticks) = timed(&now, || mpc.update(&m));
         if k > 0 {
             mark(false);
         }
 
-        let t2 = now();
-        compiler_fence(SeqCst);
-        let ob = black_box(bdot.update(&m));
-        compiler_fence(SeqCst);
-        let t3 = now();
+        let (ob, bdot_ticks) = timed(&now, || bdot.update(&m));
 
         if k == 0 {
             emit(
                 Line::new(b'I')
-                    .dec(span(t0, t1))
+                    .dec(mpc_ticks)
                     .hex(o.m_x_am2.to_bits())
                     .hex(o.v.to_bits())
                     .finish(),
@@ -215,13 +213,13 @@ fn drive(
             emit(
                 Line::new(b'U')
                     .dec(k as u64)
-                    .dec(span(t0, t1))
+                    .dec(mpc_ticks)
                     .dec(o.recovered as u64)
                     .dec(o.gmres_iterations as u64)
                     .dec(o.phase as u64)
                     .hex(o.m_x_am2.to_bits())
                     .hex(o.v.to_bits())
-                    .dec(span(t2, t3))
+                    .dec(bdot_ticks)
                     .hex(ob.m_x_am2.to_bits())
                     .finish(),
             );
@@ -230,15 +228,11 @@ fn drive(
         if k > 0 && k % RECOVER_STRIDE == 0 {
             let mut copy = black_box(mpc.clone());
             let t = m.t_s;
-            let t4 = now();
-            compiler_fence(SeqCst);
-            let f = black_box(copy.recover(&m.omega_rad_s, &m.b_body_t, t));
-            compiler_fence(SeqCst);
-            let t5 = now();
+            let (f, recover_ticks) = timed(&now, || copy.recover(&m.omega_rad_s, &m.b_body_t, t));
             emit(
                 Line::new(b'R')
                     .dec(k as u64)
-                    .dec(span(t4, t5))
+                    .dec(recover_ticks)
                     .hex(f.to_bits())
                     .finish(),
             );
