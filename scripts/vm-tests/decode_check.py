@@ -8,18 +8,14 @@ step k (matched to its sync by the counter) must equal the truth rate at t_k wit
 Prints figures; exit 1 on a failure.
 """
 import csv
+import os
 import sys
 
 import cantools
 
-
-def crc8_j1850(data):
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
+# The bitwise CRC written from PROTOCOL.md for the golden vectors (independent of the Rust code).
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from golden_vectors import crc8_j1850  # noqa: E402
 
 
 def read_log(path):
