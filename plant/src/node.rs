@@ -332,14 +332,10 @@ impl PlantNode {
     ) -> Result<(), PlantError> {
         let t = self.sim.time_s();
         let dt = self.sim.scenario().sim.control_period_s;
-        // Sensor faults hold no heap data: cloning them per step is cheap.
-        let f = crate::faults::FaultSettings {
-            gyro: self.sim.scenario().faults.gyro.clone(),
-            magnetometer: self.sim.scenario().faults.magnetometer.clone(),
-            ..Default::default()
-        };
         let mut g = self.sim.sample_gyro();
         let mut m = self.sim.sample_mag();
+        // Borrowed, not cloned: `self.sim` and the stuck values are separate fields.
+        let f = &self.sim.scenario().faults;
         // Sensor faults act on what the sensor reports, before it is encoded.
         apply_sensor_fault(
             &f.gyro,
@@ -398,9 +394,16 @@ impl PlantNode {
     /// run of misses, and when answers come back: a silent wait would look like a stall.
     fn note_answer(&mut self, answered: bool, tick: u16, timeout: Option<Duration>) {
         let g = &mut self.gaps;
+        if !answered {
+            self.report.commands_missed += 1;
+            g.in_a_row += 1;
+            if g.in_a_row == 1 {
+                g.episodes += 1;
+            }
+        }
         // The first gaps are told one by one; after that (a flight node too slow for the
         // control rate misses every few steps) one summary every few seconds, so the log stays
-        // readable. Long outages are still told every 100 steps.
+        // readable. Long outages are still told every 10 steps, or every 100 after that.
         let verbose = g.episodes <= GapLog::VERBOSE_EPISODES;
         let mut msgs = Vec::new();
         if answered {
@@ -412,21 +415,8 @@ impl PlantNode {
             }
             g.in_a_row = 0;
         } else {
-            self.report.commands_missed += 1;
-            g.in_a_row += 1;
-            if g.in_a_row == 1 {
-                g.episodes += 1;
-            }
-            let verbose = g.episodes <= GapLog::VERBOSE_EPISODES;
-            if verbose && (g.in_a_row == 1 || g.in_a_row.is_multiple_of(10)) {
-                let wait = timeout
-                    .map(|t| format!(" within {} ms", t.as_millis()))
-                    .unwrap_or_default();
-                msgs.push(format!(
-                    "no DipoleCommand for tick {tick}{wait} ({} in a row): is the flight software running?",
-                    g.in_a_row
-                ));
-            } else if !verbose {
+            if !verbose {
+                g.held_steps += 1;
                 if g.in_a_row == 1 {
                     g.held_episodes += 1;
                     if g.episodes == GapLog::VERBOSE_EPISODES + 1 {
@@ -437,13 +427,16 @@ impl PlantNode {
                         ));
                     }
                 }
-                g.held_steps += 1;
-                if g.in_a_row.is_multiple_of(100) {
-                    msgs.push(format!(
-                        "no DipoleCommand for tick {tick} ({} in a row): is the flight software running?",
-                        g.in_a_row
-                    ));
-                }
+            }
+            let every = if verbose { 10 } else { 100 };
+            if (verbose && g.in_a_row == 1) || g.in_a_row.is_multiple_of(every) {
+                let wait = timeout
+                    .map(|t| format!(" within {} ms", t.as_millis()))
+                    .unwrap_or_default();
+                msgs.push(format!(
+                    "no DipoleCommand for tick {tick}{wait} ({} in a row): is the flight software running?",
+                    g.in_a_row
+                ));
             }
         }
         if let Some(m) = g.summary(tick, false) {
