@@ -22,23 +22,12 @@ for b in plant flight examples/vcan_pingpong; do
 done
 command -v candump >/dev/null || { echo "bench-vcan: candump (can-utils) missing" >&2; exit 3; }
 B="$OUT/vcan.bench"; : >"$B"
+# wait_socket, start_flight (waits for the flight's --ready-file) and start/stop_candump
+# (records to tmpfs: on the shared 9p folder candump falls behind and frames are lost).
+source "$ROOT/scripts/vm-tests/lib.sh"
 log() { echo "bench-vcan: $*" >&2; }
-wait_socket() {
-  local i; for i in $(seq 1 200); do
-    kill -0 "$1" 2>/dev/null || return 1
-    ls -l "/proc/$1/fd" 2>/dev/null | grep -q 'socket:' && { sleep 0.1; return 0; }
-    sleep 0.05
-  done; return 1
-}
-# The flight process (MPC) in the background, waited for until its socket is bound.
-start_flight() {
-  local ready="$OUT/flight.ready" i; rm -f "$ready"
-  "$BIN/flight" --bus $IF --controller mpc --quiet --ready-file "$ready" & F=$!
-  for i in $(seq 1 300); do [ -e "$ready" ] && return 0; sleep 0.05; done
-  log "flight did not open $IF"; return 1
-}
-candump_start() { candump -L -r 8388608 "$IF" >"$1" & CD=$!; wait_socket $CD; }
-candump_stop() { sleep 0.3; kill -INT $CD 2>/dev/null; wait $CD 2>/dev/null; }
+# The flight process (MPC) in the background until its socket is bound; F = its pid.
+flight_mpc() { start_flight "$1" --bus $IF --controller mpc --quiet; F=$FLIGHT_PID; }
 
 # 1a. bare ping-pong (two processes), bursts of 3.
 log "ping-pong baseline"
@@ -48,12 +37,12 @@ wait_socket $E
 wait $E 2>/dev/null
 # 1b. lockstep plant + flight.
 log "lockstep MPC, $MIN simulated minutes"
-candump_start "$OUT/lockstep.candump.log"
-start_flight
+start_candump $IF "$OUT/lockstep.candump.log"
+flight_mpc "$OUT/lockstep.flight.err"
 "$BIN/plant" --bus $IF --minutes "$MIN" --out "$OUT/lockstep" 2>"$OUT/lockstep.err" ||
   { log "plant failed: $(tail -n1 "$OUT/lockstep.err")"; kill $F 2>/dev/null; }
 wait $F 2>/dev/null
-candump_stop
+stop_candump
 # 1c. ping-pong again (same run, after the loop: a drift between the two shows noise).
 "$BIN/examples/vcan_pingpong" echo $IF & E=$!
 wait_socket $E
@@ -68,17 +57,17 @@ for hz in 10 100; do
     -e "s/^integrator_step_s *=.*/integrator_step_s = $("$PY" -c "print(min(0.02, 1/$hz))")/" \
     scenarios/paper.toml >"$sc"
   log "real time, $hz Hz, $RT s"
-  candump_start "$OUT/rt$hz.candump.log"
+  start_candump $IF "$OUT/rt$hz.candump.log"
   # can-utils' own bus load meter, once with its worst-case and once with exact bit stuffing,
   # to check the load computed from the frame sizes (scripts/bench, bus/benches/bus.rs).
   canbusload "$IF@125000" >"$OUT/rt$hz.canbusload" 2>&1 & CBL1=$!
   canbusload -e "$IF@125000" >"$OUT/rt$hz.canbusload-exact" 2>&1 & CBL2=$!
-  start_flight
+  flight_mpc "$OUT/rt$hz.flight.err"
   "$BIN/plant" --bus $IF --scenario "$sc" --minutes "$("$PY" -c "print($RT/60)")" --realtime --speed 1 \
     --out "$OUT/rt$hz" 2>"$OUT/rt$hz.err" || { log "plant failed: $(tail -n1 "$OUT/rt$hz.err")"; kill $F 2>/dev/null; }
   wait $F 2>/dev/null
   kill -INT $CBL1 $CBL2 2>/dev/null; wait $CBL1 $CBL2 2>/dev/null
-  candump_stop
+  stop_candump
 done
 
 "$PY" - "$OUT" >>"$B" <<'PY'
