@@ -158,6 +158,12 @@ impl Controller for Bdot {
             (m.b_body_t[1] - b_prev[1]) / dt,
             (m.b_body_t[2] - b_prev[2]) / dt,
         ];
+        if !raw.iter().all(|x| x.is_finite()) {
+            // A non-finite difference (e.g. an overflow over a tiny dt) must not enter the
+            // filter, where it would stay for good: restart the estimate from this sample.
+            self.bdot_filt = None;
+            return Output::ZERO;
+        }
         let tau = self.settings.filter_tau_s;
         let est = match self.bdot_filt {
             Some(y) if tau > 0.0 => {

@@ -163,3 +163,26 @@ fn sampled_single_axis_leaves_wx_free() {
     assert!(p.w[0].abs() > 0.095, "{:?}", p.w);
     assert!(p.w[1].hypot(p.w[2]) < 0.05, "{:?}", p.w);
 }
+
+#[test]
+fn non_finite_difference_does_not_latch_in_the_filter() {
+    let s = BdotSettings {
+        filter_tau_s: 0.9,
+        law: BdotLaw::Proportional,
+        ..Default::default()
+    };
+    let mut c = Bdot::new(s);
+    c.update(&meas(-0.2, [0.0; 3]));
+    c.update(&meas(-0.1, [1e-7, 0.0, 0.0])); // primes the filter
+    c.update(&meas(0.0, [1e-7, 0.0, 0.0]));
+    // dt = 5e-324 (the smallest subnormal): (B - B_prev) / dt overflows to infinity, and the
+    // filter's gain dt / (tau + dt) underflows to 0: 0 * inf would latch NaN.
+    let o = c.update(&meas(5e-324, [2e-5, 0.0, 0.0]));
+    assert_eq!(o.m_x_am2, 0.0);
+    // The next good samples give a finite estimate and a non-zero command again.
+    c.update(&meas(0.1, [0.0; 3]));
+    let o = c.update(&meas(0.2, [1e-7, 0.0, 0.0]));
+    let est = c.bdot_estimate().expect("an estimate after two good samples");
+    assert!(est.iter().all(|x| x.is_finite()), "{est:?}");
+    assert!(o.m_x_am2.is_finite() && o.m_x_am2 != 0.0, "{o:?}");
+}
