@@ -1,4 +1,8 @@
-//! Tiny vector helpers on fixed arrays and slices (no alloc).
+//! Tiny vector helpers on fixed arrays and slices (no alloc), and the Krylov solver.
+
+mod gmres;
+
+pub(crate) use gmres::gmres;
 
 /// Euclidean norm of a 3-vector.
 pub(crate) fn norm3(a: &[f64; 3]) -> f64 {

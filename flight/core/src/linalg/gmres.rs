@@ -1,0 +1,104 @@
+//! Unrestarted GMRES on vectors of `N` triples (the MPC's `UVec<N>`), matrix-free: the
+//! operator is a closure (the MPC applies forward-difference Jacobians of `F`).
+
+use super::{axpy, dot, norm};
+
+/// A vector of `N` triples (the MPC's `UVec<N>`).
+type Triples<const N: usize> = [[f64; 3]; N];
+
+/// Unrestarted GMRES with `iters <= K` Arnoldi steps (modified
+/// Gram-Schmidt, Givens rotations). `x` holds the initial guess on entry and
+/// the solution on exit. Returns (iterations, final residual estimate).
+pub(crate) fn gmres<const N: usize, const K: usize>(
+    mut apply: impl FnMut(&Triples<N>, &mut Triples<N>),
+    b: &Triples<N>,
+    x: &mut Triples<N>,
+    basis: &mut [Triples<N>; K],
+    iters: usize,
+) -> (usize, f64) {
+    let iters = iters.min(K);
+    let mut r = [[0.0; 3]; N];
+    apply(x, &mut r);
+    for (ri, bi) in r.as_flattened_mut().iter_mut().zip(b.as_flattened()) {
+        *ri = bi - *ri;
+    }
+    let beta = norm(r.as_flattened());
+    if !(beta.is_finite() && beta > 0.0) || iters == 0 {
+        return (0, beta);
+    }
+    let mut rmat = [[0.0; K]; K]; // rmat[col][row], upper triangular
+    let mut cs = [0.0; K];
+    let mut sn = [0.0; K];
+    let mut g = [0.0; K];
+    g[0] = beta;
+    for (bi, ri) in basis[0].as_flattened_mut().iter_mut().zip(r.as_flattened()) {
+        *bi = ri / beta;
+    }
+    let mut res = beta;
+    let mut done = 0;
+    let mut w = [[0.0; 3]; N];
+    for j in 0..iters {
+        apply(&basis[j], &mut w);
+        let mut h = [0.0; K];
+        for i in 0..=j {
+            h[i] = dot(w.as_flattened(), basis[i].as_flattened());
+            axpy(w.as_flattened_mut(), -h[i], basis[i].as_flattened());
+        }
+        let hn = norm(w.as_flattened());
+        if !hn.is_finite() || !h.iter().all(|v| v.is_finite()) {
+            break;
+        }
+        for i in 0..j {
+            let t = cs[i] * h[i] + sn[i] * h[i + 1];
+            h[i + 1] = -sn[i] * h[i] + cs[i] * h[i + 1];
+            h[i] = t;
+        }
+        let d = libm::hypot(h[j], hn);
+        if d == 0.0 {
+            break;
+        }
+        cs[j] = h[j] / d;
+        sn[j] = hn / d;
+        h[j] = d;
+        let gj = g[j];
+        g[j] = cs[j] * gj;
+        let gn = -sn[j] * gj;
+        if j + 1 < K {
+            g[j + 1] = gn;
+        }
+        res = gn.abs();
+        rmat[j] = h;
+        done = j + 1;
+        // Lucky breakdown: the Krylov space is invariant, solution exact.
+        if hn <= 1e-14 * beta {
+            break;
+        }
+        if j + 1 < iters {
+            let inv = 1.0 / hn;
+            for (bi, wi) in basis[j + 1]
+                .as_flattened_mut()
+                .iter_mut()
+                .zip(w.as_flattened())
+            {
+                *bi = wi * inv;
+            }
+        }
+    }
+    // Back substitution R y = g.
+    let mut y = [0.0; K];
+    for i in (0..done).rev() {
+        let mut s = g[i];
+        for k in i + 1..done {
+            s -= rmat[k][i] * y[k];
+        }
+        y[i] = if rmat[i][i] != 0.0 {
+            s / rmat[i][i]
+        } else {
+            0.0
+        };
+    }
+    for i in 0..done {
+        axpy(x.as_flattened_mut(), y[i], basis[i].as_flattened());
+    }
+    (done, res)
+}
