@@ -9,6 +9,10 @@ type Triples<const N: usize> = [[f64; 3]; N];
 /// Unrestarted GMRES with `iters <= K` Arnoldi steps (modified
 /// Gram-Schmidt, Givens rotations). `x` holds the initial guess on entry and
 /// the solution on exit. Returns (iterations, final residual estimate).
+///
+/// `#[inline]`: LLVM may inline it into its two callers (the continuation step and the
+/// recovery's Newton loop) as it did when it shared their module and codegen unit.
+#[inline]
 pub(crate) fn gmres<const N: usize, const K: usize>(
     mut apply: impl FnMut(&Triples<N>, &mut Triples<N>),
     b: &Triples<N>,
