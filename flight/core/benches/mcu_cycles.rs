@@ -40,6 +40,11 @@
 //! memory (code in SRAM, or flash with all accelerator hits); flash misses add on top.
 //!
 //! `scripts/mcu-cycles` builds both, runs QEMU and the analysis.
+//!
+//! The bare-metal harness lives in `benches/mcu/`: `rt.rs` (startup, semihosting, panic and
+//! fault handlers, timer, calibration block, profile markers), `line.rs` (the output lines)
+//! and, for the host, `m4_timing.rs` (the Cortex-M4 cycle model of `--profile`). This file is
+//! the bench: the plant as the flight software sees it, the driver and the host analysis.
 #![cfg_attr(target_os = "none", no_std, no_main)]
 #![allow(clippy::needless_range_loop)]
 
@@ -99,58 +104,10 @@ mod plant {
 
 // ---------------------------------------------------------------- output lines
 
-/// A text line built without `core::fmt` (keeps the image small and the harness cheap).
-struct Line {
-    buf: [u8; 200],
-    len: usize,
-}
-
-impl Line {
-    fn new(tag: u8) -> Self {
-        let mut l = Line {
-            buf: [0; 200],
-            len: 0,
-        };
-        l.byte(tag);
-        l
-    }
-    fn byte(&mut self, b: u8) {
-        if self.len < self.buf.len() - 2 {
-            self.buf[self.len] = b;
-            self.len += 1;
-        }
-    }
-    fn dec(&mut self, mut v: u64) -> &mut Self {
-        self.byte(b' ');
-        let mut d = [0u8; 20];
-        let mut n = 0;
-        loop {
-            d[n] = b'0' + (v % 10) as u8;
-            n += 1;
-            v /= 10;
-            if v == 0 {
-                break;
-            }
-        }
-        for i in (0..n).rev() {
-            self.byte(d[i]);
-        }
-        self
-    }
-    fn hex(&mut self, v: u64) -> &mut Self {
-        self.byte(b' ');
-        for i in (0..16).rev() {
-            self.byte(b"0123456789abcdef"[((v >> (4 * i)) & 0xf) as usize]);
-        }
-        self
-    }
-    /// The line with `\n` and a NUL terminator (for semihosting SYS_WRITE0).
-    fn finish(&mut self) -> &[u8] {
-        self.buf[self.len] = b'\n';
-        self.buf[self.len + 1] = 0;
-        &self.buf[..self.len + 2]
-    }
-}
+/// Text lines without `core::fmt`, the same on the MCU and the host.
+#[path = "mcu/line.rs"]
+mod line;
+use line::Line;
 
 // ---------------------------------------------------------------- the driver (MCU and host)
 
@@ -248,183 +205,29 @@ fn drive(
 
 // ---------------------------------------------------------------- MCU (QEMU mps2-an386)
 
+/// Startup, semihosting, panic/fault handlers, timer (see the module).
 #[cfg(target_os = "none")]
-mod mcu {
-    use core::arch::{asm, global_asm};
-    use core::ptr::{read_volatile, write_volatile};
+#[path = "mcu/rt.rs"]
+mod rt;
 
-    /// CMSDK APB timer 0 (mps2-an386): CTRL, VALUE, RELOAD.
-    const TIMER_CTRL: *mut u32 = 0x4000_0000 as *mut u32;
-    const TIMER_VALUE: *mut u32 = 0x4000_0004 as *mut u32;
-    const TIMER_RELOAD: *mut u32 = 0x4000_0008 as *mut u32;
-
-    // Reset entry (the vector table is a blob QEMU loads at 0, see scripts/mcu-cycles): stack
-    // at the top of SSRAM2/3, FPU on (CPACR CP10/CP11 full access; f64 arguments travel in
-    // VFP registers under the hard-float ABI), then Rust.
-    global_asm!(
-        ".section .text._start,\"ax\",%progbits",
-        ".global _start",
-        ".type _start,%function",
-        ".thumb_func",
-        "_start:",
-        "ldr r0, =0x20400000",
-        "mov sp, r0",
-        "ldr r0, =0xE000ED88",
-        "ldr r1, [r0]",
-        "orr r1, r1, #0xF00000",
-        "str r1, [r0]",
-        "dsb",
-        "isb",
-        "bl mcu_cycles_main",
-        "b .",
-        ".p2align 2",
-        ".ltorg",
-        ".size _start, . - _start",
-        // NMI / HardFault vector target.
-        ".global mcu_cycles_fault",
-        ".type mcu_cycles_fault,%function",
-        ".thumb_func",
-        "mcu_cycles_fault:",
-        "bl mcu_cycles_on_fault",
-        "b .",
-        ".size mcu_cycles_fault, . - mcu_cycles_fault",
-        // Markers for the instruction-mix profile: only their addresses matter.
-        ".global mcu_cycles_mark_begin",
-        ".type mcu_cycles_mark_begin,%function",
-        ".thumb_func",
-        "mcu_cycles_mark_begin:",
-        "bx lr",
-        ".global mcu_cycles_mark_end",
-        ".type mcu_cycles_mark_end,%function",
-        ".thumb_func",
-        "mcu_cycles_mark_end:",
-        "bx lr",
+/// The image's entry after reset (called by `rt`'s `_start`): runs the closed loop and exits.
+#[cfg(target_os = "none")]
+#[no_mangle]
+pub extern "C" fn mcu_main() -> ! {
+    rt::timer_start();
+    let profile = rt::profile_mode();
+    drive(
+        if profile { 3 } else { STEPS },
+        rt::now,
+        rt::nops_1000,
+        |begin| {
+            if profile {
+                rt::mark(begin)
+            }
+        },
+        rt::write0,
     );
-
-    /// Semihosting call (`bkpt 0xab` on M-profile).
-    fn semihost(op: u32, arg: usize) -> u32 {
-        let r;
-        // SAFETY: QEMU's semihosting handles the breakpoint; it only reads the memory `arg`
-        // points to for the operations used here.
-        unsafe {
-            asm!("bkpt 0xab", inout("r0") op => r, in("r1") arg, options(nostack));
-        }
-        r
-    }
-
-    extern "C" {
-        fn mcu_cycles_mark_begin();
-        fn mcu_cycles_mark_end();
-    }
-
-    /// True if the semihosting command line (QEMU `-append`) says `profile`.
-    fn profile_mode() -> bool {
-        let mut buf = [0u8; 64];
-        let mut block = [buf.as_mut_ptr() as usize, buf.len()];
-        // SYS_GET_CMDLINE: fills `buf`, sets block[1] to the length; 0 on success.
-        let r = semihost(0x15, block.as_mut_ptr() as usize);
-        r == 0 && buf[..block[1].min(buf.len())].starts_with(b"profile")
-    }
-
-    fn write0(s: &[u8]) {
-        semihost(0x04, s.as_ptr() as usize); // SYS_WRITE0
-    }
-
-    fn exit(ok: bool) -> ! {
-        // SYS_EXIT with ADP_Stopped_ApplicationExit (QEMU exit status 0) or RunTimeErrorUnknown.
-        semihost(0x18, if ok { 0x2_0026 } else { 0x2_0024 });
-        loop {
-            core::hint::spin_loop();
-        }
-    }
-
-    #[panic_handler]
-    fn panic(_: &core::panic::PanicInfo) -> ! {
-        write0(b"PANIC\n\0");
-        exit(false)
-    }
-
-    /// Called from the NMI/HardFault vector (`mcu_cycles_fault`).
-    #[no_mangle]
-    pub extern "C" fn mcu_cycles_on_fault() -> ! {
-        write0(b"FAULT\n\0");
-        exit(false)
-    }
-
-    macro_rules! nops {
-        (10) => {
-            "nop\nnop\nnop\nnop\nnop\nnop\nnop\nnop\nnop\nnop\n"
-        };
-        (100) => {
-            concat!(
-                nops!(10),
-                nops!(10),
-                nops!(10),
-                nops!(10),
-                nops!(10),
-                nops!(10),
-                nops!(10),
-                nops!(10),
-                nops!(10),
-                nops!(10)
-            )
-        };
-        (1000) => {
-            concat!(
-                nops!(100),
-                nops!(100),
-                nops!(100),
-                nops!(100),
-                nops!(100),
-                nops!(100),
-                nops!(100),
-                nops!(100),
-                nops!(100),
-                nops!(100)
-            )
-        };
-    }
-
-    #[inline(always)]
-    fn now() -> u32 {
-        // SAFETY: MMIO read of the timer's counter register.
-        unsafe { read_volatile(TIMER_VALUE) }
-    }
-
-    #[no_mangle]
-    pub extern "C" fn mcu_cycles_main() -> ! {
-        // SAFETY: MMIO writes to timer 0: free-running from 2^32 - 1, no interrupt.
-        unsafe {
-            write_volatile(TIMER_CTRL, 0);
-            write_volatile(TIMER_RELOAD, u32::MAX);
-            write_volatile(TIMER_VALUE, u32::MAX);
-            write_volatile(TIMER_CTRL, 1);
-        }
-        let profile = profile_mode();
-        super::drive(
-            if profile { 3 } else { super::STEPS },
-            now,
-            || {
-                // SAFETY: 1000 nops, no side effects. Spelt out (not `.rept`) so that LLVM
-                // sizes the block right and keeps pc-relative branches and loads in range.
-                unsafe { asm!(nops!(1000), options(nomem, nostack)) }
-            },
-            |begin| {
-                if profile {
-                    // SAFETY: the markers are `bx lr`.
-                    unsafe {
-                        if begin {
-                            mcu_cycles_mark_begin()
-                        } else {
-                            mcu_cycles_mark_end()
-                        }
-                    }
-                }
-            },
-            write0,
-        );
-        exit(true)
-    }
+    rt::exit(true)
 }
 
 // ---------------------------------------------------------------- host
@@ -684,268 +487,10 @@ fn analyze(
 
 // ---------------------------------------------------------------- instruction-mix profile
 
-/// Instruction classes of the Cortex-M4 cycle model (ARM Cortex-M4 TRM, instruction timing).
+/// The Cortex-M4 cycle model over QEMU's exec trace (`--profile`).
 #[cfg(not(target_os = "none"))]
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum Class {
-    /// Data processing, moves, shifts, bit fields, compares, multiplies (1 cycle on M4).
-    Alu,
-    /// IT (folded: 0-1 cycles).
-    It,
-    /// Single load or store (2 cycles, 1 when it follows another one: pipelined).
-    LoadStore,
-    /// LDRD / STRD (3).
-    LoadStoreDual,
-    /// LDM / STM / PUSH / POP with N registers (1 + N; + P if it pops pc).
-    Multiple(u8, bool),
-    /// VLDR / VSTR / VLDM / VSTM / VPUSH / VPOP with N words (1 + N).
-    FpMemory(u8),
-    /// VMOV between two core registers and a double register (2) or a single one (1).
-    FpMove(u8),
-    /// UDIV / SDIV (2-12).
-    Divide,
-    /// B, BL, BX, BLX, CBZ, TBB... (1 not taken, 1 + P taken; P = 1-3 refill).
-    Branch,
-}
-
-#[cfg(not(target_os = "none"))]
-impl Class {
-    const NAMES: [&'static str; 9] = [
-        "ALU/mul/shift/compare (1)",
-        "IT (0-1)",
-        "LDR/STR single (1-2)",
-        "LDRD/STRD (3)",
-        "LDM/STM/PUSH/POP (1+N)",
-        "VLDR/VSTR/VPUSH/VPOP (1+N)",
-        "VMOV core<->FPU (1-2)",
-        "UDIV/SDIV (2-12)",
-        "branches (1 or 1+P)",
-    ];
-    fn index(self) -> usize {
-        match self {
-            Class::Alu => 0,
-            Class::It => 1,
-            Class::LoadStore => 2,
-            Class::LoadStoreDual => 3,
-            Class::Multiple(..) => 4,
-            Class::FpMemory(_) => 5,
-            Class::FpMove(_) => 6,
-            Class::Divide => 7,
-            Class::Branch => 8,
-        }
-    }
-}
-
-/// Words moved by a register list such as `{r4, r5, r7, lr}` or `{d8, d9}` or `{d8-d15}`.
-#[cfg(not(target_os = "none"))]
-fn reg_words(ops: &str) -> (u8, bool) {
-    let list = ops
-        .split_once('{')
-        .and_then(|(_, r)| r.split_once('}'))
-        .map_or("", |(l, _)| l);
-    let (mut words, mut pc) = (0u32, false);
-    for item in list.split(',').map(str::trim).filter(|x| !x.is_empty()) {
-        let per = if item.starts_with('d') { 2 } else { 1 };
-        let n = match item.split_once('-') {
-            Some((a, b)) => {
-                let num = |x: &str| x.trim()[1..].parse::<u32>().unwrap_or(0);
-                num(b).saturating_sub(num(a)) + 1
-            }
-            None => 1,
-        };
-        pc |= item == "pc";
-        words += per * n;
-    }
-    (words.min(255) as u8, pc)
-}
-
-#[cfg(not(target_os = "none"))]
-fn classify(mnemonic: &str, ops: &str) -> Class {
-    const COND: [&str; 16] = [
-        "eq", "ne", "cs", "hs", "cc", "lo", "mi", "pl", "vs", "vc", "hi", "ls", "ge", "lt", "gt",
-        "le",
-    ];
-    let m = mnemonic.split('.').next().unwrap_or(mnemonic);
-    // Drop an IT condition suffix (movlo, poplo, vldrle, bxeq...).
-    let base = COND
-        .iter()
-        .find_map(|c| m.strip_suffix(c).filter(|b| b.len() >= 2 || *b == "b"))
-        .unwrap_or(m);
-    let is = |names: &[&str]| names.contains(&base) || names.contains(&m);
-    if m.starts_with("it") {
-        Class::It
-    } else if is(&["b", "bl", "bx", "blx", "cbz", "cbnz", "tbb", "tbh"]) {
-        Class::Branch
-    } else if is(&[
-        "push", "pop", "ldm", "stm", "ldmia", "stmia", "ldmdb", "stmdb",
-    ]) {
-        let (n, pc) = reg_words(ops);
-        Class::Multiple(n, pc)
-    } else if is(&[
-        "vpush", "vpop", "vldmia", "vstmia", "vldmdb", "vstmdb", "vldm", "vstm",
-    ]) {
-        Class::FpMemory(reg_words(ops).0)
-    } else if is(&["vldr", "vstr"]) {
-        Class::FpMemory(if ops.trim_start().starts_with('d') {
-            2
-        } else {
-            1
-        })
-    } else if is(&["vmov"]) {
-        let cores = ops.split(',').filter(|o| o.trim().starts_with('r')).count();
-        Class::FpMove(if cores >= 2 { 2 } else { 1 })
-    } else if is(&["ldrd", "strd"]) {
-        Class::LoadStoreDual
-    } else if base.starts_with("ldr") || base.starts_with("str") {
-        Class::LoadStore
-    } else if is(&["udiv", "sdiv"]) {
-        Class::Divide
-    } else {
-        Class::Alu
-    }
-}
-
-/// Reads QEMU's `-d in_asm,exec,nochain` log (a file or a FIFO) of a `profile` run and counts,
-/// between the markers, the instructions per class and the cycles of the low and high model.
-#[cfg(not(target_os = "none"))]
-fn profile(path: &str, begin: u32, end: u32) -> Result<(), String> {
-    use std::collections::HashMap;
-    use std::io::BufRead;
-    struct Tb {
-        insns: Vec<(u32, u8, Class)>,
-    }
-    let f = std::fs::File::open(path).map_err(|e| format!("{path}: {e}"))?;
-    let mut tbs: HashMap<u32, Tb> = HashMap::new();
-    let mut cur: Option<Tb> = None;
-    let mut counts = [0u64; 9];
-    let (mut lo, mut hi) = (0u64, 0u64);
-    let (mut taken, mut not_taken) = (0u64, 0u64);
-    let mut inside = false;
-    let mut regions = 0u32;
-    // Last instruction of the previous counted TB, if a branch: (address, size).
-    let mut pending: Option<(u32, u8)> = None;
-    for line in std::io::BufReader::new(f).lines() {
-        let line = line.map_err(|e| e.to_string())?;
-        if line.starts_with("IN:") {
-            cur = Some(Tb { insns: Vec::new() });
-        } else if let (Some(tb), Some(rest)) = (cur.as_mut(), line.strip_prefix("0x")) {
-            let mut it = rest.split_whitespace();
-            let addr = it
-                .next()
-                .and_then(|a| u32::from_str_radix(a.trim_end_matches(':'), 16).ok());
-            let h1 = it.next().and_then(|h| u16::from_str_radix(h, 16).ok());
-            let (Some(addr), Some(h1)) = (addr, h1) else {
-                continue;
-            };
-            let wide = h1 >> 11 >= 0b11101;
-            if wide {
-                it.next();
-            }
-            let mnemonic = it.next().unwrap_or("");
-            let ops: String = it.collect::<Vec<_>>().join(" ");
-            tb.insns
-                .push((addr, if wide { 4 } else { 2 }, classify(mnemonic, &ops)));
-        } else if let Some(rest) = line.strip_prefix("Trace ") {
-            if let Some(tb) = cur.take() {
-                if let Some(first) = tb.insns.first() {
-                    tbs.insert(first.0, tb);
-                }
-            }
-            let pc = rest
-                .split_once('[')
-                .and_then(|(_, r)| r.split('/').nth(1))
-                .and_then(|p| u32::from_str_radix(p, 16).ok())
-                .ok_or_else(|| format!("unexpected exec line: {line}"))?;
-            if let Some((a, s)) = pending.take() {
-                if pc == a + s as u32 {
-                    not_taken += 1;
-                    lo += 1;
-                    hi += 1;
-                } else {
-                    taken += 1;
-                    lo += 2;
-                    hi += 4;
-                }
-            }
-            if pc == begin {
-                inside = true;
-                regions += 1;
-                continue;
-            }
-            if pc == end {
-                inside = false;
-                continue;
-            }
-            if !inside {
-                continue;
-            }
-            let tb = tbs
-                .get(&pc)
-                .ok_or_else(|| format!("no translation seen for pc {pc:#x}"))?;
-            let mut prev_single = false;
-            let n = tb.insns.len();
-            for (i, &(addr, size, class)) in tb.insns.iter().enumerate() {
-                counts[class.index()] += 1;
-                let (l, h) = match class {
-                    Class::Alu => (1, 1),
-                    Class::It => (0, 1),
-                    Class::LoadStore => (if prev_single { 1 } else { 2 }, 2),
-                    Class::LoadStoreDual => (3, 3),
-                    Class::Multiple(r, pops_pc) => {
-                        let b = 1 + r as u64;
-                        if pops_pc {
-                            (b + 1, b + 3)
-                        } else {
-                            (b, b)
-                        }
-                    }
-                    Class::FpMemory(w) => (1 + w as u64, 1 + w as u64),
-                    Class::FpMove(c) => (c as u64, c as u64),
-                    Class::Divide => (2, 12),
-                    Class::Branch => {
-                        if i + 1 == n {
-                            // Taken or not is known from the next TB.
-                            pending = Some((addr, size));
-                            (0, 0)
-                        } else {
-                            (2, 4)
-                        }
-                    }
-                };
-                lo += l;
-                hi += h;
-                prev_single = class == Class::LoadStore;
-            }
-        }
-    }
-    let total: u64 = counts.iter().sum();
-    if total == 0 || regions == 0 {
-        return Err("no instructions between the profile markers (wrong log?)".into());
-    }
-    println!(
-        "instruction mix of {} MPC updates ({total} instructions, {:.0} per update):",
-        regions,
-        total as f64 / regions as f64
-    );
-    for (name, c) in Class::NAMES.iter().zip(counts) {
-        println!("  {name:<28} {:>6.2} %", c as f64 * 100.0 / total as f64);
-    }
-    println!(
-        "  branches taken {:.1} % of {}",
-        taken as f64 * 100.0 / (taken + not_taken).max(1) as f64,
-        taken + not_taken
-    );
-    let (cpi_lo, cpi_hi) = (lo as f64 / total as f64, hi as f64 / total as f64);
-    println!(
-        "cycle model: low (P = 1, pipelined loads, IT folded, DIV 2) CPI {cpi_lo:.3}; \
-         high (P = 3, no load pipelining, IT 1, DIV 12) CPI {cpi_hi:.3}; 0-wait-state memory"
-    );
-    println!(
-        "CPI {cpi_lo:.4} {cpi_hi:.4} {:.1}",
-        total as f64 / regions as f64
-    );
-    Ok(())
-}
+#[path = "mcu/m4_timing.rs"]
+mod m4_timing;
 
 #[cfg(not(target_os = "none"))]
 fn main() {
@@ -961,7 +506,7 @@ fn main() {
             eprintln!("mcu_cycles: --profile LOG BEGIN END (marker addresses, hex)");
             std::process::exit(2);
         };
-        if let Err(e) = profile(&arg(1), begin & !1, end & !1) {
+        if let Err(e) = m4_timing::profile(&arg(1), begin & !1, end & !1) {
             eprintln!("mcu_cycles: {e}");
             std::process::exit(1);
         }

@@ -16,6 +16,11 @@
 //! On the host it is an ordinary binary that says how to use it.
 #![cfg_attr(target_os = "none", no_std, no_main)]
 
+/// The spinning panic handler (shared MCU harness in `benches/mcu/`).
+#[cfg(target_os = "none")]
+#[path = "mcu/halt.rs"]
+mod halt;
+
 #[cfg(target_os = "none")]
 mod mcu {
     use core::mem::MaybeUninit;
@@ -23,13 +28,6 @@ mod mcu {
     use flight_core::bdot::Bdot;
     use flight_core::mpc::PaperMpc;
     use flight_core::{Controller, Measurement};
-
-    #[panic_handler]
-    fn panic(_: &core::panic::PanicInfo) -> ! {
-        loop {
-            core::hint::spin_loop();
-        }
-    }
 
     static mut MPC: MaybeUninit<PaperMpc> = MaybeUninit::uninit();
     static mut BDOT: MaybeUninit<Bdot> = MaybeUninit::uninit();
