@@ -1,33 +1,34 @@
-//! Closed-loop sanity check: RK4 rigid body + rotating dipole-like field.
+//! Closed-loop sanity check: RK4 rigid body (the test plant of `tests/common`) + rotating
+//! dipole-like field.
 //!
 //! `cargo run --release -p flight-core --example closed_loop -- <law> [min] [key=val ...]`
 //! with `<law>` one of `bdot`, `bdot-sign`, `bdot-prop`, `hold`, `predict`;
 //! keys: `tf`, `alpha`, `zeta`, `hyst_deg`, `fbound`, `n`/`k` (N, K pairs: 10/5, 10/10, 10/15, 10/20,
 //! 20/10, 20/20, 20/30, 5/5, 5/10), `csv`,
 //! `phase0` (orbit phase at t = 0, rad).
-#![allow(clippy::needless_range_loop)]
 
 use flight_core::bdot::{Bdot, BdotLaw, BdotSettings};
 use flight_core::mpc::{FieldModel, Mpc, MpcSettings};
 use flight_core::{Controller, Measurement, Output};
 use std::io::Write;
 
-const J: [f64; 3] = [0.004_587_0, 0.031_420, 0.031_249];
-const ORBIT_S: f64 = 94.0 * 60.0;
+/// The shared test plant (RK4 rigid body with the paper's inertia, attitude quaternion), also
+/// used by the integration tests and the MCU cycle bench; the field is the example's own below.
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use common::Plant;
+
 const B0_T: f64 = 2.0e-5; // dipole equatorial strength: |B| spans 20-40 uT
 const THR: f64 = 0.1 * std::f64::consts::PI / 180.0;
 
-fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
 /// Inertial field on a circular polar orbit in the x-z plane, dipole along -z.
+///
+/// The orbit of `common::field_orbit` with the phase of key `phase0`, but not that function:
+/// it multiplies in another order and uses `std`'s cos/sin rather than `libm`'s, so the
+/// last bits differ and the example's (chaotic) closed-loop figures would change.
 fn field_inertial(t: f64) -> [f64; 3] {
-    let th = 2.0 * std::f64::consts::PI * t / ORBIT_S + phase0();
+    let th = 2.0 * std::f64::consts::PI * t / common::ORBIT_S + phase0();
     let r = [th.cos(), 0.0, th.sin()];
     let m = [0.0, 0.0, -1.0];
     let mr = m[2] * r[2];
@@ -36,75 +37,6 @@ fn field_inertial(t: f64) -> [f64; 3] {
         B0_T * (3.0 * mr * r[1] - m[1]),
         B0_T * (3.0 * mr * r[2] - m[2]),
     ]
-}
-
-/// Rotate an inertial vector into body axes; q = body->inertial, scalar first.
-fn to_body(q: &[f64; 4], v: &[f64; 3]) -> [f64; 3] {
-    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
-    let r = [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ];
-    // R^T v
-    [
-        r[0][0] * v[0] + r[1][0] * v[1] + r[2][0] * v[2],
-        r[0][1] * v[0] + r[1][1] * v[1] + r[2][1] * v[2],
-        r[0][2] * v[0] + r[1][2] * v[1] + r[2][2] * v[2],
-    ]
-}
-
-/// d/dt of [w; q] with dipole m_x held.
-fn deriv(s: &[f64; 7], t: f64, mx: f64) -> [f64; 7] {
-    let w = [s[0], s[1], s[2]];
-    let q = [s[3], s[4], s[5], s[6]];
-    let b = to_body(&q, &field_inertial(t));
-    let torque = cross(&[mx, 0.0, 0.0], &b);
-    let jw = [J[0] * w[0], J[1] * w[1], J[2] * w[2]];
-    let gyro = cross(&w, &jw);
-    let mut d = [0.0; 7];
-    for k in 0..3 {
-        d[k] = (torque[k] - gyro[k]) / J[k];
-    }
-    // q' = 1/2 q (x) [0, w]
-    d[3] = -0.5 * (q[1] * w[0] + q[2] * w[1] + q[3] * w[2]);
-    d[4] = 0.5 * (q[0] * w[0] + q[2] * w[2] - q[3] * w[1]);
-    d[5] = 0.5 * (q[0] * w[1] + q[3] * w[0] - q[1] * w[2]);
-    d[6] = 0.5 * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0]);
-    d
-}
-
-fn rk4(s: &mut [f64; 7], t: f64, h: f64, mx: f64) {
-    let add = |a: &[f64; 7], b: &[f64; 7], c: f64| {
-        let mut r = *a;
-        for k in 0..7 {
-            r[k] += c * b[k];
-        }
-        r
-    };
-    let k1 = deriv(s, t, mx);
-    let k2 = deriv(&add(s, &k1, h / 2.0), t + h / 2.0, mx);
-    let k3 = deriv(&add(s, &k2, h / 2.0), t + h / 2.0, mx);
-    let k4 = deriv(&add(s, &k3, h), t + h, mx);
-    for k in 0..7 {
-        s[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
-    }
-    let n = (s[3] * s[3] + s[4] * s[4] + s[5] * s[5] + s[6] * s[6]).sqrt();
-    for k in 3..7 {
-        s[k] /= n;
-    }
 }
 
 static PHASE0: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
@@ -139,7 +71,8 @@ fn run<C: Controller>(
 ) -> Stats {
     let dt = 0.1;
     let sub = 5;
-    let mut s = [0.1, 0.1, 0.1, 1.0, 0.0, 0.0, 0.0];
+    // w0 = 0.1 rad/s per axis, body axes aligned with the inertial ones.
+    let mut plant = Plant::paper();
     let mut st = Stats {
         min_v: f64::INFINITY,
         ..Default::default()
@@ -149,8 +82,8 @@ fn run<C: Controller>(
     let mut since_switch = u32::MAX;
     for k in 0..steps {
         let t = k as f64 * dt;
-        let w = [s[0], s[1], s[2]];
-        let b = to_body(&[s[3], s[4], s[5], s[6]], &field_inertial(t));
+        let w = plant.w;
+        let b = common::to_body(&plant.q, &field_inertial(t));
         let out: Output = ctrl.update(&Measurement {
             t_s: t,
             omega_rad_s: w,
@@ -216,16 +149,18 @@ fn run<C: Controller>(
         }
         for j in 0..sub {
             let h = dt / sub as f64;
-            rk4(&mut s, t + j as f64 * h, h, out.m_x_am2);
+            // Sub-step j starts at t + j h (set, not accumulated in the plant's clock).
+            plant.t = t + j as f64 * h;
+            plant.step(h, &field_inertial, &|_, _| [out.m_x_am2, 0.0, 0.0]);
         }
     }
     st.sat_frac /= st.n as f64;
     let d = 180.0 / std::f64::consts::PI;
     eprintln!(
         "final w[deg/s]=[{:.4} {:.4} {:.4}]",
-        s[0] * d,
-        s[1] * d,
-        s[2] * d
+        plant.w[0] * d,
+        plant.w[1] * d,
+        plant.w[2] * d
     );
     st
 }
