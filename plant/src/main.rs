@@ -91,23 +91,7 @@ fn run(a: Args) -> Result<(), String> {
         let mut node = PlantNode::new(sim, timing, outputs).quiet(a.quiet);
         node.run(&mut bus).await.map_err(|e| e.to_string())
     })?;
-    let d = &report.detumble;
-    let json = format!(
-        "{{\"steps\":{},\"sim_time_s\":{},\"frames_sent\":{},\"frames_received\":{},\"frames_rejected\":{},\"commands_on_time\":{},\"commands_late\":{},\"commands_missed\":{},\"actuator_timeout_steps\":{},\"bus_errors\":{},\"detumble_x_s\":{},\"detumble_all_s\":{},\"wall_time_s\":{}}}\n",
-        report.steps,
-        report.sim_time_s,
-        report.frames_sent,
-        report.frames_received,
-        report.checker.rejected(),
-        report.commands_on_time,
-        report.commands_late,
-        report.commands_missed,
-        report.actuator_timeout_steps,
-        report.bus_errors,
-        d.x_below_since_s.map_or("null".into(), |x| x.to_string()),
-        d.all_below_since_s.map_or("null".into(), |x| x.to_string()),
-        report.wall_time_s
-    );
+    let json = report.to_json();
     std::fs::write(a.out.join("plant_report.json"), json).map_err(|e| e.to_string())?;
     if !a.quiet {
         eprintln!(

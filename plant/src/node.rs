@@ -15,8 +15,10 @@ use crate::simulation::Simulation;
 use crate::truth_log::{TruthLog, TruthRow};
 use bus::candump;
 use bus::{BusError, CanBus, CanFrame};
-use protocol::checker::{Checker, Counts};
-use protocol::{encode, fault, Gyro, Heartbeat, Mag, Message, NodeState, PlantHeartbeat, Sync};
+use protocol::checker::{Checker, Counts, Verdict};
+use protocol::{
+    encode, fault, DecodeError, Gyro, Heartbeat, Mag, Message, NodeState, PlantHeartbeat, Sync,
+};
 use std::io::Write;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -89,6 +91,8 @@ pub struct PlantReport {
     pub commands_late: u64,
     /// Steps with no command of their own.
     pub commands_missed: u64,
+    /// DipoleCommand frames (id 0x010) the E2E checker rejected (also in `checker`).
+    pub commands_rejected: u64,
     /// Steps in which the actuator's watchdog had zeroed the dipole.
     pub actuator_timeout_steps: u64,
     /// Transient bus errors survived.
@@ -97,6 +101,163 @@ pub struct PlantReport {
     pub detumble: DetumbleStats,
     /// Wall time of the run, s.
     pub wall_time_s: f64,
+}
+
+/// Rejected frames per checker verdict (`protocol::checker::Verdict`), as in `plant_report.json`.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct RejectedByReason {
+    /// `Repeated`: the same counter as the last accepted frame of the id.
+    pub repeated: u32,
+    /// `WrongSequence`: the counter jumped by more than 4, or went backwards.
+    pub wrong_sequence: u32,
+    /// `CrcError`: byte 0 does not match the id and bytes 1..7.
+    pub crc_error: u32,
+    /// `WrongLength`: DLC other than 8.
+    pub wrong_length: u32,
+    /// `UnknownId`: an id the protocol does not define, or a 29-bit id.
+    pub unknown_id: u32,
+    /// `Invalid`: reserved flag, undefined enum, NaN, remote frame, enable = 0 with m_x != 0,
+    /// or a frame under one of the plant's own ids.
+    pub invalid: u32,
+}
+
+impl From<&Counts> for RejectedByReason {
+    fn from(c: &Counts) -> Self {
+        Self {
+            repeated: c.repeated,
+            wrong_sequence: c.wrong_sequence,
+            crc_error: c.crc_error,
+            wrong_length: c.wrong_length,
+            unknown_id: c.unknown_id,
+            invalid: c.invalid,
+        }
+    }
+}
+
+/// The contents of `plant_report.json` (field names are an interface: scripts read them).
+#[derive(Debug, Clone, serde::Serialize)]
+struct ReportJson {
+    steps: u64,
+    sim_time_s: f64,
+    frames_sent: u64,
+    frames_received: u64,
+    frames_rejected: u32,
+    frames_rejected_by_reason: RejectedByReason,
+    frames_lost: u32,
+    commands_on_time: u64,
+    commands_late: u64,
+    commands_missed: u64,
+    commands_rejected: u64,
+    actuator_timeout_steps: u64,
+    bus_errors: u64,
+    detumble_x_s: Option<f64>,
+    detumble_all_s: Option<f64>,
+    wall_time_s: f64,
+}
+
+impl PlantReport {
+    /// `plant_report.json`: one JSON object, with the rejected frames also split by the
+    /// checker's verdict (`frames_rejected_by_reason`).
+    pub fn to_json(&self) -> String {
+        let r = ReportJson {
+            steps: self.steps,
+            sim_time_s: self.sim_time_s,
+            frames_sent: self.frames_sent,
+            frames_received: self.frames_received,
+            frames_rejected: self.checker.rejected(),
+            frames_rejected_by_reason: (&self.checker).into(),
+            frames_lost: self.checker.lost,
+            commands_on_time: self.commands_on_time,
+            commands_late: self.commands_late,
+            commands_missed: self.commands_missed,
+            commands_rejected: self.commands_rejected,
+            actuator_timeout_steps: self.actuator_timeout_steps,
+            bus_errors: self.bus_errors,
+            detumble_x_s: self.detumble.x_below_since_s,
+            detumble_all_s: self.detumble.all_below_since_s,
+            wall_time_s: self.wall_time_s,
+        };
+        // Serialising plain numbers and options cannot fail.
+        serde_json::to_string(&r).unwrap_or_default() + "\n"
+    }
+}
+
+/// A DipoleCommand frame the checker rejected, as far as its bytes can be read.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RejectedCommand {
+    verdict: Verdict,
+    /// Counter nibble of byte 1 (as received: unchecked when the CRC failed).
+    counter: Option<u8>,
+    /// Tick echo of bytes 2..3 (as received).
+    tick: Option<u16>,
+    error: Option<DecodeError>,
+}
+
+impl RejectedCommand {
+    fn read(frame: &CanFrame, checked: &protocol::checker::Checked) -> Self {
+        use embedded_can::Frame;
+        let d = frame.data();
+        let (counter, tick) = match checked.decoded {
+            Some(dec) => (
+                Some(dec.counter),
+                match dec.message {
+                    Message::DipoleCommand(c) => Some(c.tick),
+                    _ => None,
+                },
+            ),
+            None => (
+                d.get(1).map(|b| b & 0x0F),
+                (d.len() >= 4).then(|| u16::from_le_bytes([d[2], d[3]])),
+            ),
+        };
+        Self {
+            verdict: checked.verdict,
+            counter,
+            tick,
+            error: checked.error,
+        }
+    }
+
+    /// "DipoleCommand (id 0x010, tick echo 7, counter 7) rejected: WrongSequence (...)".
+    fn describe(&self) -> String {
+        let opt = |v: Option<String>| v.unwrap_or_else(|| "?".into());
+        let why = match self.verdict {
+            Verdict::Repeated => {
+                "same counter as the last accepted DipoleCommand (a duplicate)".to_string()
+            }
+            Verdict::WrongSequence => "counter more than 4 ahead of the last accepted DipoleCommand's, or behind it: use counter = tick mod 16".to_string(),
+            Verdict::CrcError => match self.error {
+                Some(DecodeError::Crc { expected, got, .. }) => format!("byte 0 is 0x{got:02X}, the CRC-8 of the id and bytes 1..7 is 0x{expected:02X}"),
+                _ => "CRC mismatch".to_string(),
+            },
+            Verdict::WrongLength => match self.error {
+                Some(DecodeError::WrongLength { len, .. }) => format!("DLC {len}, must be 8"),
+                _ => "DLC must be 8".to_string(),
+            },
+            _ => match self.error {
+                Some(DecodeError::InvalidValue { field, .. }) => format!("field {field}: value the protocol does not define (enable = 0 needs m_x = 0; flag bits 6-7 must be 0)"),
+                Some(e) => e.to_string(),
+                None => "contents not valid".to_string(),
+            },
+        };
+        format!(
+            "DipoleCommand (id 0x{:03X}, tick echo {}, counter {}) rejected: {:?} ({why})",
+            protocol::id::DIPOLE_COMMAND,
+            opt(self.tick.map(|t| t.to_string())),
+            opt(self.counter.map(|c| c.to_string())),
+            self.verdict,
+        )
+    }
+}
+
+/// What arrived for the current step besides an accepted command of its own tick.
+#[derive(Debug, Default)]
+struct StepAnswers {
+    /// The last rejected DipoleCommand frame, and how many were rejected.
+    rejected: Option<RejectedCommand>,
+    rejected_n: u32,
+    /// The tick echo of the last accepted command for another tick.
+    other_tick: Option<u16>,
 }
 
 /// Where the plant's outputs go.
@@ -140,7 +301,12 @@ pub struct PlantNode {
     stuck_gyro: Option<[f64; 3]>,
     stuck_mag: Option<[f64; 3]>,
     gaps: GapLog,
+    answers: StepAnswers,
+    log_sink: Option<LogSink>,
 }
+
+/// Where the node's log lines go instead of stderr (see [`PlantNode::with_log`]).
+pub type LogSink = Box<dyn FnMut(&str) + Send>;
 
 /// Gaps in the dipole commands, for the log (the counts are in the report).
 #[derive(Debug, Default)]
@@ -230,6 +396,8 @@ impl PlantNode {
             stuck_gyro: None,
             stuck_mag: None,
             gaps: GapLog::default(),
+            answers: StepAnswers::default(),
+            log_sink: None,
         }
     }
 
@@ -250,8 +418,17 @@ impl PlantNode {
         &self.sim
     }
 
-    fn log(&self, msg: &str) {
-        if !self.quiet {
+    /// Sends the log lines to `sink` (without the `plant: ` prefix) instead of stderr, even
+    /// when quiet.
+    pub fn with_log(mut self, sink: LogSink) -> Self {
+        self.log_sink = Some(sink);
+        self
+    }
+
+    fn log(&mut self, msg: &str) {
+        if let Some(s) = self.log_sink.as_mut() {
+            s(msg);
+        } else if !self.quiet {
             eprintln!("plant: {msg}");
         }
     }
@@ -319,6 +496,11 @@ impl PlantNode {
             },
             None => {
                 self.rejected_flag = true;
+                if frame.standard_id() == Some(protocol::id::DIPOLE_COMMAND) {
+                    self.report.commands_rejected += 1;
+                    self.answers.rejected = Some(RejectedCommand::read(frame, &checked));
+                    self.answers.rejected_n += 1;
+                }
                 Ok(None)
             }
         }
@@ -433,12 +615,31 @@ impl PlantNode {
                 let wait = timeout
                     .map(|t| format!(" within {} ms", t.as_millis()))
                     .unwrap_or_default();
-                msgs.push(format!(
-                    "no DipoleCommand for tick {tick}{wait} ({} in a row): is the flight software running?",
-                    g.in_a_row
-                ));
+                let a = &self.answers;
+                msgs.push(match (a.rejected, a.other_tick) {
+                    // The board answered, but the checker dropped its frame: say which and why.
+                    (Some(r), _) => format!(
+                        "step {tick}: {}{}; no valid DipoleCommand for tick {tick}{wait} ({} in a row)",
+                        r.describe(),
+                        if a.rejected_n > 1 {
+                            format!(" (the last of {} rejected in this step)", a.rejected_n)
+                        } else {
+                            String::new()
+                        },
+                        g.in_a_row
+                    ),
+                    (None, Some(t)) => format!(
+                        "no DipoleCommand for tick {tick}{wait} ({} in a row): the last one received echoed tick {t} (late)",
+                        g.in_a_row
+                    ),
+                    (None, None) => format!(
+                        "no DipoleCommand for tick {tick}{wait} ({} in a row): is the flight software running?",
+                        g.in_a_row
+                    ),
+                });
             }
         }
+        self.answers = StepAnswers::default();
         if let Some(m) = g.summary(tick, false) {
             msgs.push(m);
         }
@@ -554,6 +755,7 @@ impl PlantNode {
                                 break;
                             }
                             self.report.commands_late += 1;
+                            self.answers.other_tick = Some(t);
                         }
                     }
                     self.note_answer(answered, tick, Some(command_timeout));
@@ -569,6 +771,7 @@ impl PlantNode {
                                 answered = true;
                             } else {
                                 self.report.commands_late += 1;
+                                self.answers.other_tick = Some(t);
                             }
                         }
                     }
