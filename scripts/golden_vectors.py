@@ -20,6 +20,35 @@ def frame(can_id: int, byte1: int, payload: bytes) -> bytes:
     assert len(body) == 7
     return bytes([crc8_j1850(struct.pack('<H', can_id) + body)]) + body
 
+def dipole(tick: int, m_x: float, enable: bool, counter: int) -> bytes:
+    """DipoleCommand (0x010) from PROTOCOL.md: m_x in 1e-6 A m^2 codes rounded to nearest
+    (halves away from zero), clamped to i32 with the saturated flag (bit 4) set when clamped;
+    enable = bit 5; enable = 0 sends code 0."""
+    q = m_x / 1e-6
+    code = int(math.floor(abs(q) + 0.5)) * (1 if q >= 0 else -1)
+    sat = not -2**31 <= code <= 2**31 - 1
+    code = max(-2**31, min(2**31 - 1, code)) if enable else 0
+    byte1 = (0x10 if sat else 0) | (0x20 if enable else 0) | (counter & 0x0F)
+    return frame(0x010, byte1, struct.pack('<Hi', tick & 0xFFFF, code))
+
+# (tick, m_x A m^2, enable, counter = tick mod 16) -> the DipoleCommand frame; also the cases
+# of protocol/tests/golden.rs (dipole_cases) and docs/examples/encode_dipole.py's test.
+DIPOLE_CASES = [
+    (0x1234, 7.25, True, 4),          # PROTOCOL.md's example
+    (17, -3.5, True, 1),              # negative m_x
+    (16, 10.0, True, 0),              # exactly m_max = 10: not saturated
+    (31, -10.0, True, 15),            # -m_max, counter 15
+    (42, 1.2345674, True, 10),        # rounds to 1234567 codes
+    (43, -0.0000026, True, 11),       # rounds to -3 codes (away from zero past the half)
+    (9, 0.0, False, 9),               # safe mode: enable = 0, m_x = 0
+    (65535, 3000.0, True, 15),        # beyond the i32 range: clamped, saturated
+    (100, -1.0e4, True, 4),           # negative saturation
+]
+
+def dipole_vectors():
+    """[(tick, m_x, enable, counter, 'ID#HEX')] for DIPOLE_CASES."""
+    return [(t, m, e, c, f"010#{dipole(t, m, e, c).hex().upper()}") for t, m, e, c in DIPOLE_CASES]
+
 def show(name, can_id, b):
     print(f"{name}: {can_id:03X}#{b.hex().upper()}")
 
@@ -36,3 +65,6 @@ if __name__ == "__main__":
     show("sync", 0x020, frame(0x020, 0x30 | 12, struct.pack('<HI', 300, 300_000)))
     # MpcStatus f=0.5, v=3.125, switched, counter 1
     show("mpc", 0x101, frame(0x101, 0x10 | 1, struct.pack('<fh', 0.5, 3125)))
+    # DipoleCommands: negative, m_max, rounding, disabled, saturated, several counters
+    for t, m, e, c, golden in dipole_vectors():
+        print(f"dipole tick {t} m_x {m} enable {int(e)} counter {c}: {golden}")

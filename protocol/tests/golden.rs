@@ -52,6 +52,32 @@ fn dipole() {
     check(Message::DipoleCommand(c), 4, "010#5624341250A06E00");
 }
 
+/// `scripts/golden_vectors.py`'s `DIPOLE_CASES` (also what docs/examples/encode_dipole.py, the
+/// OBC guide's cantools example, must produce): negative m_x, +-m_max, rounding, safe mode,
+/// saturation of the i32 code, several counters.
+#[test]
+fn dipole_cases() {
+    for (tick, m_x_am2, enable, counter, golden) in [
+        (0x1234, 7.25, true, 4, "010#5624341250A06E00"),
+        (17, -3.5, true, 1, "010#B92111002098CAFF"),
+        (16, 10.0, true, 0, "010#D620100080969800"),
+        (31, -10.0, true, 15, "010#C42F1F00806967FF"),
+        (42, 1.2345674, true, 10, "010#9B2A2A0087D61200"),
+        (43, -0.0000026, true, 11, "010#DA2B2B00FDFFFFFF"),
+        (9, 0.0, false, 9, "010#A109090000000000"),
+        (65535, 3000.0, true, 15, "010#053FFFFFFFFFFF7F"),
+        (100, -1.0e4, true, 4, "010#8634640000000080"),
+    ] {
+        let c = DipoleCommand {
+            tick,
+            m_x_am2,
+            enable,
+            saturated: false,
+        };
+        check(Message::DipoleCommand(c), counter, golden);
+    }
+}
+
 #[test]
 fn sync() {
     let s = Sync {
