@@ -121,42 +121,6 @@ impl From<(FaultCounts, FaultCounts)> for FaultsInjected {
     }
 }
 
-/// A receiver's E2E verdict counts (see `protocol::checker`).
-#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
-pub struct VerdictCounts {
-    /// Accepted.
-    pub ok: u32,
-    /// Lost, from counter gaps.
-    pub lost: u32,
-    /// Rejected: repeated counter.
-    pub repeated: u32,
-    /// Rejected: out of sequence.
-    pub wrong_sequence: u32,
-    /// Rejected: CRC.
-    pub crc_error: u32,
-    /// Rejected: DLC.
-    pub wrong_length: u32,
-    /// Rejected: unknown id.
-    pub unknown_id: u32,
-    /// Rejected: invalid contents.
-    pub invalid: u32,
-}
-
-impl From<protocol::checker::Counts> for VerdictCounts {
-    fn from(c: protocol::checker::Counts) -> Self {
-        Self {
-            ok: c.ok,
-            lost: c.lost,
-            repeated: c.repeated,
-            wrong_sequence: c.wrong_sequence,
-            crc_error: c.crc_error,
-            wrong_length: c.wrong_length,
-            unknown_id: c.unknown_id,
-            invalid: c.invalid,
-        }
-    }
-}
-
 /// `summary.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
@@ -201,9 +165,9 @@ pub struct Summary {
     /// Bus faults injected on each node's transmit path.
     pub faults_injected: FaultsInjected,
     /// The plant's receiver verdicts.
-    pub plant_checker: VerdictCounts,
+    pub plant_checker: protocol::checker::Counts,
     /// The flight software's receiver verdicts.
-    pub flight_checker: VerdictCounts,
+    pub flight_checker: protocol::checker::Counts,
     /// Entries into safe mode.
     pub safe_entries: u64,
     /// Steps in which the plant's actuator watchdog had zeroed the dipole.
@@ -250,8 +214,8 @@ impl Summary {
             frames_rejected: (p.checker.rejected() + f.checker.rejected()) as u64,
             commands_missed: p.commands_missed,
             faults_injected: FaultsInjected::default(),
-            plant_checker: p.checker.into(),
-            flight_checker: f.checker.into(),
+            plant_checker: p.checker,
+            flight_checker: f.checker,
             safe_entries: f.safe_entries,
             actuator_timeout_steps: p.actuator_timeout_steps,
             wall_time_s: p.wall_time_s,

@@ -42,8 +42,10 @@ impl Verdict {
     }
 }
 
-/// Counts of every verdict since the checker was made.
+/// Counts of every verdict since the checker was made (Serialize with the `serde` feature;
+/// the field names are the JSON keys).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Counts {
     /// Accepted frames.
     pub ok: u32,
