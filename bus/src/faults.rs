@@ -1,10 +1,13 @@
 //! Seeded fault injection on a node's transmit path: drop (per id), duplicate, corrupt a bit,
 //! truncate (wrong DLC), delay (release after later frames, so frames arrive out of order) and
 //! burst outages. Wrap any [`CanBus`] in a [`FaultyBus`]; each frame the node sends draws one
-//! fault at most, from a generator seeded by the spec, so a run repeats exactly.
+//! fault at most, from a generator seeded by the spec (ChaCha20, the plant's sensor-noise
+//! generator too), so a run repeats exactly, on any platform.
 
 use crate::{BusError, CanBus, CanFrame};
 use embedded_can::Frame;
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha20Rng;
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -102,7 +105,7 @@ pub struct FaultCounts {
 pub struct FaultyBus<B> {
     inner: B,
     spec: FaultSpec,
-    state: u64,
+    rng: ChaCha20Rng,
     held: VecDeque<(CanFrame, usize)>,
     counts: FaultCounts,
 }
@@ -110,11 +113,11 @@ pub struct FaultyBus<B> {
 impl<B: CanBus> FaultyBus<B> {
     /// Wraps `inner`.
     pub fn new(inner: B, spec: FaultSpec) -> Self {
-        let state = spec.seed ^ 0x5DEE_CE66_D1CE_F00D;
+        let rng = ChaCha20Rng::seed_from_u64(spec.seed);
         Self {
             inner,
             spec,
-            state,
+            rng,
             held: VecDeque::new(),
             counts: FaultCounts::default(),
         }
@@ -128,19 +131,6 @@ impl<B: CanBus> FaultyBus<B> {
     /// The wrapped bus.
     pub fn inner(&self) -> &B {
         &self.inner
-    }
-
-    /// SplitMix64: tiny, and the same on every platform.
-    fn next(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn uniform(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
     }
 
     async fn release_due(&mut self) -> Result<(), BusError> {
@@ -168,7 +158,7 @@ impl<B: CanBus> CanBus for FaultyBus<B> {
             self.counts.burst_dropped += 1;
             return self.release_due().await;
         }
-        let u = self.uniform();
+        let u: f64 = self.rng.gen();
         let p_drop = self.spec.drop_for(frame.standard_id());
         let (pd, pc, pt, pl) = (
             self.spec.duplicate,
@@ -176,7 +166,7 @@ impl<B: CanBus> CanBus for FaultyBus<B> {
             self.spec.truncate,
             self.spec.delay,
         );
-        let bit = self.next() as usize;
+        let bit = self.rng.next_u64() as usize;
         let result = if u < p_drop {
             self.counts.dropped += 1;
             Ok(())

@@ -7,7 +7,8 @@
 //! * [`candump`]: writing and reading `candump -l` logs, so any node can record what it sees.
 //!
 //! Dependencies: `embedded-can` (the frame trait), `tokio` (async I/O and channels),
-//! `thiserror` (error types), `socketcan` on Linux only.
+//! `thiserror` (error types), `rand` + `rand_chacha` (the seeded fault generator), `socketcan`
+//! on Linux only.
 
 pub mod candump;
 pub mod faults;
