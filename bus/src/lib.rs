@@ -6,18 +6,19 @@
 //!   `socketcan` crate's tokio support, with id filters and error frames surfaced as errors.
 //! * [`candump`]: writing and reading `candump -l` logs, so any node can record what it sees.
 //!
-//! Dependencies: `embedded-can` (the frame trait), `tokio` (async I/O and channels),
-//! `thiserror` (error types), `rand` + `rand_chacha` (the seeded fault generator), `socketcan`
-//! on Linux only.
+//! Dependencies: `embedded-can` (the frame trait), `protocol` (the frame type), `tokio` (async
+//! I/O and channels), `thiserror` (error types), `rand` + `rand_chacha` (the seeded fault
+//! generator), `socketcan` on Linux only.
 
 pub mod candump;
 pub mod faults;
-mod frame;
 #[cfg(target_os = "linux")]
 pub mod socketcan_bus;
 pub mod virtual_bus;
 
-pub use frame::CanFrame;
+/// The frame type every backend carries (defined in `protocol`, so that the protocol's tests
+/// and the fuzz targets use the same one).
+pub use protocol::CanFrame;
 use std::future::Future;
 
 /// Everything that can go wrong on a bus.

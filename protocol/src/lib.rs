@@ -8,6 +8,7 @@
 //! * [`checker`]: the receiver side: classifies every frame (ok, repeated, wrong sequence,
 //!   CRC error, wrong length, unknown id) and counts.
 //! * [`scale`]: the scaled-integer encodings and the reasons for them.
+//! * [`CanFrame`]: a small concrete frame type (the bus's, the tests' and the fuzz targets').
 //!
 //! `PROTOCOL.md` beside this crate has the frame table and the timing; `qli_adcs.dbc` describes
 //! every frame for cantools, SavvyCAN or CANoe.
@@ -16,10 +17,12 @@
 
 pub mod checker;
 pub mod e2e;
+mod frame;
 pub mod messages;
 pub mod scale;
 
 use embedded_can::{Frame, Id, StandardId};
+pub use frame::CanFrame;
 pub use messages::*;
 
 /// Every frame of the protocol is a classic CAN frame of exactly this many bytes.

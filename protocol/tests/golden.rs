@@ -1,12 +1,20 @@
 //! Golden vectors: exact bytes for known values, derived independently by
 //! `scripts/golden_vectors.py` (its own bitwise CRC, its own reading of PROTOCOL.md).
-mod common;
-use common::{hex_frame, TestFrame};
 use protocol::*;
+
+/// Parses "030#0011..." (candump's compact form) into id and bytes.
+fn hex_frame(s: &str) -> (u16, Vec<u8>) {
+    let (id, data) = s.split_once('#').unwrap();
+    let bytes = (0..data.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&data[i..i + 2], 16).unwrap())
+        .collect();
+    (u16::from_str_radix(id, 16).unwrap(), bytes)
+}
 
 fn check(msg: Message, counter: u8, golden: &str) {
     let (id, bytes) = hex_frame(golden);
-    let f: TestFrame = encode(&msg, counter).unwrap();
+    let f: CanFrame = encode(&msg, counter).unwrap();
     assert_eq!(msg.id(), id, "{golden}");
     assert_eq!(f.data(), &bytes[..], "encode {golden}");
     let d = decode_raw(id, &bytes).unwrap();

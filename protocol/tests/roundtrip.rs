@@ -1,6 +1,4 @@
 //! Round trips within one LSB, saturation flags, and `decode` never panicking on any input.
-mod common;
-use common::TestFrame;
 use embedded_can::{ExtendedId, Frame, StandardId};
 use proptest::prelude::*;
 use protocol::checker::{Checker, Verdict};
@@ -8,7 +6,7 @@ use protocol::scale::*;
 use protocol::*;
 
 fn roundtrip(m: Message, counter: u8) -> Message {
-    let f: TestFrame = encode(&m, counter).unwrap();
+    let f: CanFrame = encode(&m, counter).unwrap();
     let d = decode(&f).unwrap();
     assert_eq!(d.counter, counter);
     d.message
@@ -73,7 +71,7 @@ proptest! {
     #[test]
     fn decode_never_panics(raw_id in 0u16..0x800, len in 0usize..=8, bytes: [u8; 8], ext: bool, eid in 0u32..0x2000_0000) {
         let id: embedded_can::Id = if ext { ExtendedId::new(eid).unwrap().into() } else { StandardId::new(raw_id).unwrap().into() };
-        let f = TestFrame::new(id, &bytes[..len]).unwrap();
+        let f = CanFrame::new(id, &bytes[..len]).unwrap();
         if let Ok(d) = decode(&f) {
             prop_assert!(!ext);
             prop_assert_eq!(len, 8);
@@ -196,9 +194,9 @@ fn errors_for_every_kind_of_bad_frame() {
         decode_raw(id::MAG, &good),
         Err(DecodeError::Crc { .. })
     ));
-    let ext = TestFrame::new(ExtendedId::new(0x30).unwrap(), &good).unwrap();
+    let ext = CanFrame::new(ExtendedId::new(0x30).unwrap(), &good).unwrap();
     assert_eq!(decode(&ext), Err(DecodeError::ExtendedId(0x30)));
-    let rtr = TestFrame::new_remote(StandardId::new(0x30).unwrap(), 8).unwrap();
+    let rtr = CanFrame::new_remote(StandardId::new(0x30).unwrap(), 8).unwrap();
     assert_eq!(decode(&rtr), Err(DecodeError::Remote(0x30)));
     // A reserved flag bit with a valid CRC is still refused.
     let hb = Heartbeat {
@@ -221,7 +219,7 @@ fn errors_for_every_kind_of_bad_frame() {
     );
 }
 
-fn gyro_frame(counter: u8) -> TestFrame {
+fn gyro_frame(counter: u8) -> CanFrame {
     encode(
         &Message::Gyro(Gyro {
             rate_rad_s: [0.0; 3],
@@ -257,7 +255,7 @@ fn checker_classifies_sequence() {
     let n = c.counts();
     assert_eq!((n.ok, n.lost, n.repeated, n.wrong_sequence), (6, 1, 1, 2));
     // Sequence state is per id: a Mag frame with counter 0 is the first of its id.
-    let mag: TestFrame = encode(
+    let mag: CanFrame = encode(
         &Message::Mag(Mag {
             field_t: [0.0; 3],
             saturated: [false; 3],
@@ -274,11 +272,13 @@ fn checker_classifies_sequence() {
 #[test]
 fn checker_counts_every_rejection_kind() {
     let mut c = Checker::default();
-    let mut bad_crc = gyro_frame(0);
-    bad_crc.data[3] ^= 0x40;
-    let short = TestFrame::new(StandardId::new(id::GYRO).unwrap(), &[0; 4]).unwrap();
-    let unknown = TestFrame::new(StandardId::new(0x7FF).unwrap(), &[0; 8]).unwrap();
-    let rtr = TestFrame::new_remote(StandardId::new(id::SYNC).unwrap(), 8).unwrap();
+    let mut bytes = [0u8; 8];
+    bytes.copy_from_slice(gyro_frame(0).data());
+    bytes[3] ^= 0x40;
+    let bad_crc = CanFrame::new(StandardId::new(id::GYRO).unwrap(), &bytes).unwrap();
+    let short = CanFrame::new(StandardId::new(id::GYRO).unwrap(), &[0; 4]).unwrap();
+    let unknown = CanFrame::new(StandardId::new(0x7FF).unwrap(), &[0; 8]).unwrap();
+    let rtr = CanFrame::new_remote(StandardId::new(id::SYNC).unwrap(), 8).unwrap();
     for f in [&bad_crc, &short, &unknown, &rtr] {
         assert!(!c.check(f).verdict.accepted());
     }
@@ -294,7 +294,7 @@ fn checker_counts_every_rejection_kind() {
 fn own_ids_from_the_bus_are_rejected() {
     let mut c = Checker::default().with_own_ids(&[id::GYRO]);
     assert_eq!(c.check(&gyro_frame(0)).verdict, Verdict::Invalid);
-    let mag: TestFrame = encode(
+    let mag: CanFrame = encode(
         &Message::Mag(Mag {
             field_t: [0.0; 3],
             saturated: [false; 3],

@@ -1,10 +1,13 @@
-//! The concrete frame type every backend carries.
+//! One concrete classic CAN frame: the type the `bus` crate's backends carry (re-exported as
+//! `bus::CanFrame`), and the one the tests and fuzz targets encode into. The protocol itself
+//! stays generic over [`embedded_can::Frame`]; this is only a small, `no_std` implementation of
+//! it for whoever has no driver's frame type at hand.
 
 use embedded_can::{ExtendedId, Frame, Id, StandardId};
 
 /// A classic CAN frame (0-8 bytes, standard or extended id, data or remote).
 ///
-/// Implements [`embedded_can::Frame`], so the `protocol` crate encodes into it directly.
+/// Implements [`embedded_can::Frame`], so [`crate::encode`] encodes into it directly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct CanFrame {
     id: Id,
