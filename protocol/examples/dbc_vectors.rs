@@ -4,22 +4,21 @@
 //!
 //! `cargo run -p protocol --example dbc_vectors -- [count] [seed]`
 use protocol::*;
+use rand::{Rng as _, RngCore, SeedableRng};
+use rand_chacha::ChaCha20Rng;
 
-/// A small deterministic generator (SplitMix64): no dependency needed for test vectors.
-struct Rng(u64);
+/// The bench's one seeded generator (ChaCha20, as the plant's noise and the bus faults), with
+/// the three draws the vectors need.
+struct Rng(ChaCha20Rng);
 impl Rng {
     fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
     fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next() >> 11) as f64 / (1u64 << 53) as f64
+        self.0.gen_range(lo..hi)
     }
     fn bit(&mut self) -> bool {
-        self.next() & 1 == 1
+        self.0.gen()
     }
 }
 
@@ -30,7 +29,9 @@ fn b(x: bool) -> u8 {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let count: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(400);
-    let mut r = Rng(args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1));
+    let mut r = Rng(ChaCha20Rng::seed_from_u64(
+        args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1),
+    ));
     for i in 0..count {
         let counter = (r.next() % 16) as u8;
         let (msg, signals) = match i % 8 {
