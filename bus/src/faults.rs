@@ -12,11 +12,19 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 /// What to inject, as probabilities per frame sent (0 = never).
+///
+/// With the `serde` feature this is also the scenario file's `[faults.bus]` table: the same
+/// keys as the fields, all optional (default 0), unknown keys rejected, and `drop_ids` a table
+/// of hex-id strings, `drop_ids = { "0x030" = 0.1 }`.
 #[derive(Debug, Clone, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
 pub struct FaultSpec {
     /// Drop the frame.
     pub drop: f64,
-    /// Per-id drop probabilities, overriding `drop` for those ids.
+    /// Per-id drop probabilities, overriding `drop` for those ids (the first entry of an id
+    /// counts; in a file the keys are sorted as text).
+    #[cfg_attr(feature = "serde", serde(with = "hex_ids"))]
     pub drop_ids: Vec<(u16, f64)>,
     /// Send the frame twice (the copy right after the original: a repeated counter).
     pub duplicate: f64,
@@ -79,6 +87,44 @@ impl FaultSpec {
     fn drop_for(&self, id: Option<u16>) -> f64 {
         id.and_then(|i| self.drop_ids.iter().find(|x| x.0 == i).map(|x| x.1))
             .unwrap_or(self.drop)
+    }
+}
+
+/// `drop_ids` as a table of hex-string keys (TOML keys are strings): `{ "0x030" = 0.1 }`.
+#[cfg(feature = "serde")]
+mod hex_ids {
+    use serde::ser::SerializeMap;
+    use serde::{Deserialize, Deserializer, Serializer};
+    use std::collections::BTreeMap;
+
+    /// An 11-bit id written in hex, with or without `0x` ("0x030", "30").
+    fn parse_hex_id(key: &str) -> Option<u16> {
+        let t = key.trim_start_matches("0x").trim_start_matches("0X");
+        u16::from_str_radix(t, 16).ok().filter(|i| *i <= 0x7FF)
+    }
+
+    pub fn serialize<S: Serializer>(ids: &[(u16, f64)], s: S) -> Result<S::Ok, S::Error> {
+        // One key per id: only an id's first entry counts, and a table cannot repeat a key.
+        let mut m = s.serialize_map(None)?;
+        for (i, (id, p)) in ids.iter().enumerate() {
+            if !ids[..i].iter().any(|x| x.0 == *id) {
+                m.serialize_entry(&format!("0x{id:03X}"), p)?;
+            }
+        }
+        m.end()
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<(u16, f64)>, D::Error> {
+        BTreeMap::<String, f64>::deserialize(d)?
+            .into_iter()
+            .map(|(k, p)| {
+                parse_hex_id(&k).map(|id| (id, p)).ok_or_else(|| {
+                    serde::de::Error::custom(format!(
+                        "drop_ids: {k:?} is not an 11-bit hex id like \"0x030\""
+                    ))
+                })
+            })
+            .collect()
     }
 }
 

@@ -2,66 +2,24 @@
 //! node's transmit path, see `bus::faults`), sensor faults (stuck, dead, spikes, bias step) and
 //! actuator faults (stuck dipole, reduced m_max, inverted polarity). All off by default.
 
+use bus::faults::FaultSpec;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 
 /// `[faults]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct FaultSettings {
-    /// `[faults.bus]`: on every node's transmit path.
-    pub bus: BusFaults,
+    /// `[faults.bus]`: on every node's transmit path, probabilities per frame sent (one fault
+    /// per frame at most). The bus's own type: its keys are its fields, `drop_ids` a table of
+    /// hex ids (`{ "0x030" = 0.1 }`); `seed` seeds the plant's generator, the flight node's
+    /// gets seed + 1.
+    pub bus: FaultSpec,
     /// `[faults.gyro]`, values in rad/s.
     pub gyro: SensorFaults,
     /// `[faults.magnetometer]`, values in tesla.
     pub magnetometer: SensorFaults,
     /// `[faults.actuator]`.
     pub actuator: ActuatorFaults,
-}
-
-/// `[faults.bus]`: probabilities per frame sent (one fault per frame at most).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields, default)]
-pub struct BusFaults {
-    /// Drop a frame.
-    pub drop: f64,
-    /// Per-id drop probability, keys like "0x030", overriding `drop`.
-    pub drop_ids: BTreeMap<String, f64>,
-    /// Send a frame twice.
-    pub duplicate: f64,
-    /// Flip one bit.
-    pub corrupt: f64,
-    /// Cut the DLC to 4.
-    pub truncate: f64,
-    /// Hold a frame back behind `delay_frames` later ones.
-    pub delay: f64,
-    /// Frames that overtake a delayed one.
-    pub delay_frames: usize,
-    /// An outage starts every this many frames (0 = none).
-    pub burst_every_frames: u64,
-    /// Frames lost per outage.
-    pub burst_len_frames: u64,
-    /// Seed of the fault generators (the plant uses it, the flight node seed + 1).
-    pub seed: u64,
-}
-
-impl BusFaults {
-    /// The ids of `drop_ids`, parsed; an error names the bad key.
-    pub fn drop_ids_parsed(&self) -> Result<Vec<(u16, f64)>, String> {
-        self.drop_ids
-            .iter()
-            .map(|(k, v)| {
-                let t = k.trim_start_matches("0x").trim_start_matches("0X");
-                u16::from_str_radix(t, 16)
-                    .ok()
-                    .filter(|i| *i <= 0x7FF)
-                    .map(|i| (i, *v))
-                    .ok_or_else(|| {
-                        format!("faults.bus.drop_ids: {k:?} is not an 11-bit hex id like \"0x030\"")
-                    })
-            })
-            .collect()
-    }
 }
 
 /// Faults of one sensor. Windows are `[from_s, until_s]` of simulated time.
@@ -206,7 +164,7 @@ impl FaultSettings {
                 ));
             }
         }
-        for (id, p) in b.drop_ids_parsed()? {
+        for &(id, p) in &b.drop_ids {
             if !(0.0..=1.0).contains(&p) {
                 return Err(format!(
                     "faults.bus.drop_ids: probability of 0x{id:03X} must be in 0..=1, got {p}"
@@ -240,21 +198,61 @@ impl FaultSettings {
     }
 
     /// The bus fault spec for a node (`salt` separates the plant's and the flight's streams).
-    pub fn bus_spec(&self, salt: u64) -> Result<bus::faults::FaultSpec, String> {
-        let b = &self.bus;
-        let spec = bus::faults::FaultSpec {
-            drop: b.drop,
-            drop_ids: b.drop_ids_parsed()?,
-            duplicate: b.duplicate,
-            corrupt: b.corrupt,
-            truncate: b.truncate,
-            delay: b.delay,
-            delay_frames: b.delay_frames,
-            burst_every_frames: b.burst_every_frames,
-            burst_len_frames: b.burst_len_frames,
-            seed: b.seed.wrapping_add(salt),
+    pub fn bus_spec(&self, salt: u64) -> Result<FaultSpec, String> {
+        let spec = FaultSpec {
+            seed: self.bus.seed.wrapping_add(salt),
+            ..self.bus.clone()
         };
         spec.validate()?;
         Ok(spec)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<FaultSettings, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn bus_table_reads_into_the_bus_spec() {
+        let f =
+            parse("[bus]\ndrop = 0.05\ndrop_ids = { \"0x030\" = 0.1, \"31\" = 0.2 }\nseed = 4\n")
+                .unwrap();
+        assert_eq!(
+            f.bus,
+            FaultSpec {
+                drop: 0.05,
+                drop_ids: vec![(0x030, 0.1), (0x031, 0.2)],
+                seed: 4,
+                ..Default::default()
+            }
+        );
+        f.validate().unwrap();
+        assert_eq!(f.bus_spec(1).unwrap().seed, 5);
+        // Written back with canonical keys, and read again the same.
+        let text = toml::to_string(&f).unwrap();
+        assert!(text.contains("\n0x030 = 0.1\n"), "{text}");
+        assert_eq!(parse(&text).unwrap(), f);
+    }
+
+    #[test]
+    fn bad_bus_keys_are_named() {
+        let e = parse("[bus]\ndrop_ids = { \"0xZZ\" = 0.1 }\n").unwrap_err();
+        assert!(
+            e.contains("drop_ids: \"0xZZ\" is not an 11-bit hex id like \"0x030\""),
+            "{e}"
+        );
+        let e = parse("[bus]\ndrop_ids = { \"0x800\" = 0.1 }\n").unwrap_err();
+        assert!(e.contains("\"0x800\" is not an 11-bit hex id"), "{e}");
+        let e = parse("[bus]\ndorp = 0.1\n").unwrap_err();
+        assert!(e.contains("dorp"), "{e}");
+        let f = parse("[bus]\ndrop_ids = { \"0x030\" = 1.5 }\n").unwrap();
+        assert_eq!(
+            f.validate().unwrap_err(),
+            "faults.bus.drop_ids: probability of 0x030 must be in 0..=1, got 1.5"
+        );
     }
 }
