@@ -5,13 +5,16 @@
 //! * [`socketcan_bus`] (Linux): SocketCAN for vcan and real interfaces (can0), through the
 //!   `socketcan` crate's tokio support, with id filters and error frames surfaced as errors.
 //! * [`candump`]: writing and reading `candump -l` logs, so any node can record what it sees.
+//! * [`faults`]: seeded fault injection on a node's transmit path ([`faults::FaultyBus`]).
+//! * [`send_message`]: a node's send path (encode, record, send, transient errors survived).
 //!
-//! Dependencies: `embedded-can` (the frame trait), `protocol` (the frame type), `tokio` (async
-//! I/O and channels), `thiserror` (error types), `rand` + `rand_chacha` (the seeded fault
-//! generator), `socketcan` on Linux only.
+//! Dependencies: `embedded-can` (the frame trait), `protocol` (the frame type, and the
+//! messages [`send_message`] encodes), `tokio` (async I/O and channels), `thiserror` (error
+//! types), `rand` + `rand_chacha` (the seeded fault generator), `socketcan` on Linux only.
 
 pub mod candump;
 pub mod faults;
+mod send;
 #[cfg(target_os = "linux")]
 pub mod socketcan_bus;
 pub mod virtual_bus;
@@ -19,6 +22,7 @@ pub mod virtual_bus;
 /// The frame type every backend carries (defined in `protocol`, so that the protocol's tests
 /// and the fuzz targets use the same one).
 pub use protocol::CanFrame;
+pub use send::{send_message, Sent};
 use std::future::Future;
 
 /// Everything that can go wrong on a bus.

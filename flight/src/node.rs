@@ -7,11 +7,11 @@
 //! (torquer off, `enable = false`), with a log line on entry and on exit.
 
 use crate::config::{ControllerChoice, FlightConfig};
-use bus::{candump, BusError, CanBus, CanFrame};
+use bus::{candump, BusError, CanBus, CanFrame, Sent};
 use flight_core::{Controller, Measurement, Output};
 use protocol::checker::Checker;
 use protocol::{
-    encode, fault, ControllerKind, DipoleCommand, FlightHeartbeat, FlightMode, FlightStatus, Gyro,
+    fault, ControllerKind, DipoleCommand, FlightHeartbeat, FlightMode, FlightStatus, Gyro,
     Heartbeat, Mag, Message, MpcStatus, NodeState, Sync,
 };
 use std::io::Write;
@@ -602,27 +602,16 @@ impl FlightNode {
         m: &Message,
         counter: u8,
     ) -> Result<(), FlightError> {
-        let frame: CanFrame = match encode(m, counter) {
-            Ok(f) => f,
-            Err(e) => {
-                // Cannot happen for values the node builds (all finite); never send garbage.
-                self.log(&format!("not sending {}: {e}", m.name()));
-                return Ok(());
-            }
-        };
-        self.log_frame(&frame)?;
-        match bus.send(&frame).await {
-            Ok(()) => {
-                self.report.frames_sent += 1;
-                Ok(())
-            }
-            Err(e) if e.is_transient() => {
+        match bus::send_message::<_, FlightError>(bus, m, counter, |f| self.log_frame(f)).await? {
+            Sent::Sent => self.report.frames_sent += 1,
+            // Cannot happen for values the node builds (all finite); never send garbage.
+            Sent::NotEncoded(e) => self.log(&format!("not sending {}: {e}", m.name())),
+            Sent::Dropped(e) => {
                 self.report.bus_errors += 1;
                 self.log(&format!("send {}: {e} (frame dropped)", m.name()));
-                Ok(())
             }
-            Err(e) => Err(e.into()),
         }
+        Ok(())
     }
 }
 

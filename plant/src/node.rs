@@ -14,9 +14,9 @@
 use crate::simulation::Simulation;
 use crate::truth_log::{TruthLog, TruthRow};
 use bus::candump;
-use bus::{BusError, CanBus, CanFrame};
+use bus::{BusError, CanBus, CanFrame, Sent};
 use protocol::checker::{Checker, Counts};
-use protocol::{encode, fault, Gyro, Heartbeat, Mag, Message, NodeState, PlantHeartbeat, Sync};
+use protocol::{fault, Gyro, Heartbeat, Mag, Message, NodeState, PlantHeartbeat, Sync};
 use std::io::Write;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -274,20 +274,13 @@ impl PlantNode {
         m: &Message,
         counter: u8,
     ) -> Result<(), PlantError> {
-        let frame: CanFrame = match encode(m, counter) {
-            Ok(f) => f,
-            Err(e) => {
-                self.log(&format!("not sending {}: {e}", m.name()));
-                return Ok(());
-            }
-        };
         let stamp = self.stamp();
-        if let Some(w) = self.outputs.bus_log.as_mut() {
-            w.write(stamp, &frame)?;
-        }
-        match bus.send(&frame).await {
-            Ok(()) => self.report.frames_sent += 1,
-            Err(e) if e.is_transient() => {
+        let log = &mut self.outputs.bus_log;
+        let record = |f: &CanFrame| log.as_mut().map_or(Ok(()), |w| w.write(stamp, f));
+        match bus::send_message::<_, PlantError>(bus, m, counter, record).await? {
+            Sent::Sent => self.report.frames_sent += 1,
+            Sent::NotEncoded(e) => self.log(&format!("not sending {}: {e}", m.name())),
+            Sent::Dropped(e) => {
                 self.report.bus_errors += 1;
                 if self.report.bus_errors <= 3 || self.report.bus_errors.is_multiple_of(100) {
                     self.log(&format!(
@@ -297,7 +290,6 @@ impl PlantNode {
                     ));
                 }
             }
-            Err(e) => return Err(e.into()),
         }
         Ok(())
     }
