@@ -1,19 +1,30 @@
 //! Seeded fault injection on a node's transmit path: drop (per id), duplicate, corrupt a bit,
 //! truncate (wrong DLC), delay (release after later frames, so frames arrive out of order) and
 //! burst outages. Wrap any [`CanBus`] in a [`FaultyBus`]; each frame the node sends draws one
-//! fault at most, from a generator seeded by the spec, so a run repeats exactly.
+//! fault at most, from a generator seeded by the spec (ChaCha20, the plant's sensor-noise
+//! generator too), so a run repeats exactly, on any platform.
 
 use crate::{BusError, CanBus, CanFrame};
 use embedded_can::Frame;
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha20Rng;
 use std::collections::VecDeque;
 use std::time::Duration;
 
 /// What to inject, as probabilities per frame sent (0 = never).
+///
+/// With the `serde` feature this is also the scenario file's `[faults.bus]` table: the same
+/// keys as the fields, all optional (default 0), unknown keys rejected, and `drop_ids` a table
+/// of hex-id strings, `drop_ids = { "0x030" = 0.1 }`.
 #[derive(Debug, Clone, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
 pub struct FaultSpec {
     /// Drop the frame.
     pub drop: f64,
-    /// Per-id drop probabilities, overriding `drop` for those ids.
+    /// Per-id drop probabilities, overriding `drop` for those ids (the first entry of an id
+    /// counts; in a file the keys are sorted as text).
+    #[cfg_attr(feature = "serde", serde(with = "hex_ids"))]
     pub drop_ids: Vec<(u16, f64)>,
     /// Send the frame twice (the copy right after the original: a repeated counter).
     pub duplicate: f64,
@@ -79,6 +90,44 @@ impl FaultSpec {
     }
 }
 
+/// `drop_ids` as a table of hex-string keys (TOML keys are strings): `{ "0x030" = 0.1 }`.
+#[cfg(feature = "serde")]
+mod hex_ids {
+    use serde::ser::SerializeMap;
+    use serde::{Deserialize, Deserializer, Serializer};
+    use std::collections::BTreeMap;
+
+    /// An 11-bit id written in hex, with or without `0x` ("0x030", "30").
+    fn parse_hex_id(key: &str) -> Option<u16> {
+        let t = key.trim_start_matches("0x").trim_start_matches("0X");
+        u16::from_str_radix(t, 16).ok().filter(|i| *i <= 0x7FF)
+    }
+
+    pub fn serialize<S: Serializer>(ids: &[(u16, f64)], s: S) -> Result<S::Ok, S::Error> {
+        // One key per id: only an id's first entry counts, and a table cannot repeat a key.
+        let mut m = s.serialize_map(None)?;
+        for (i, (id, p)) in ids.iter().enumerate() {
+            if !ids[..i].iter().any(|x| x.0 == *id) {
+                m.serialize_entry(&format!("0x{id:03X}"), p)?;
+            }
+        }
+        m.end()
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<(u16, f64)>, D::Error> {
+        BTreeMap::<String, f64>::deserialize(d)?
+            .into_iter()
+            .map(|(k, p)| {
+                parse_hex_id(&k).map(|id| (id, p)).ok_or_else(|| {
+                    serde::de::Error::custom(format!(
+                        "drop_ids: {k:?} is not an 11-bit hex id like \"0x030\""
+                    ))
+                })
+            })
+            .collect()
+    }
+}
+
 /// How many of each fault were injected.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FaultCounts {
@@ -102,7 +151,7 @@ pub struct FaultCounts {
 pub struct FaultyBus<B> {
     inner: B,
     spec: FaultSpec,
-    state: u64,
+    rng: ChaCha20Rng,
     held: VecDeque<(CanFrame, usize)>,
     counts: FaultCounts,
 }
@@ -110,11 +159,11 @@ pub struct FaultyBus<B> {
 impl<B: CanBus> FaultyBus<B> {
     /// Wraps `inner`.
     pub fn new(inner: B, spec: FaultSpec) -> Self {
-        let state = spec.seed ^ 0x5DEE_CE66_D1CE_F00D;
+        let rng = ChaCha20Rng::seed_from_u64(spec.seed);
         Self {
             inner,
             spec,
-            state,
+            rng,
             held: VecDeque::new(),
             counts: FaultCounts::default(),
         }
@@ -128,19 +177,6 @@ impl<B: CanBus> FaultyBus<B> {
     /// The wrapped bus.
     pub fn inner(&self) -> &B {
         &self.inner
-    }
-
-    /// SplitMix64: tiny, and the same on every platform.
-    fn next(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn uniform(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
     }
 
     async fn release_due(&mut self) -> Result<(), BusError> {
@@ -168,7 +204,7 @@ impl<B: CanBus> CanBus for FaultyBus<B> {
             self.counts.burst_dropped += 1;
             return self.release_due().await;
         }
-        let u = self.uniform();
+        let u: f64 = self.rng.gen();
         let p_drop = self.spec.drop_for(frame.standard_id());
         let (pd, pc, pt, pl) = (
             self.spec.duplicate,
@@ -176,7 +212,7 @@ impl<B: CanBus> CanBus for FaultyBus<B> {
             self.spec.truncate,
             self.spec.delay,
         );
-        let bit = self.next() as usize;
+        let bit = self.rng.next_u64() as usize;
         let result = if u < p_drop {
             self.counts.dropped += 1;
             Ok(())
