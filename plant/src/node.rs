@@ -16,7 +16,9 @@ use crate::truth_log::{TruthLog, TruthRow};
 use bus::candump;
 use bus::{BusError, CanBus, CanFrame, Sent};
 use protocol::checker::{Checker, Counts, Verdict};
-use protocol::{fault, DecodeError, Gyro, Heartbeat, Mag, Message, NodeState, PlantHeartbeat, Sync};
+use protocol::{
+    fault, DecodeError, Gyro, Heartbeat, Mag, Message, NodeState, PlantHeartbeat, Sync,
+};
 use std::io::Write;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
