@@ -347,9 +347,13 @@ fn analyze(
             _ => {}
         }
     }
-    if max_rel > 1e-12 {
+    // Bit-identical means every bit pattern equal (NaN included, which a relative difference
+    // would drop): one differing output fails the gate.
+    if identical != compared {
         return Err(format!(
-            "MCU outputs differ from the host run: max relative difference {max_rel:e}"
+            "MCU outputs differ from the host run: {} of {compared} not bit-identical, max \
+             relative difference {max_rel:e}",
+            compared - identical
         ));
     }
     for v in [&mut cont, &mut rec, &mut cmd, &mut bdot] {
@@ -370,8 +374,7 @@ fn analyze(
         empty / tpi
     );
     println!(
-        "MCU vs host: {identical} of {compared} outputs bit-identical, max relative difference \
-         {max_rel:e} (limit 1e-12)"
+        "MCU vs host: {identical} of {compared} outputs bit-identical (required: all)"
     );
     println!("instructions per call (Cortex-M4F, thumbv7em-none-eabihf, f64 in software):");
     println!(
