@@ -287,17 +287,27 @@ fn rates_log_figure(run: &RunData, label: &str) -> Figure {
     let top = log_top(&series);
     Figure {
         size: SIZE,
-        panels: vec![Panel {
-            title: format!("|Angular velocity| (log scale) — {label}"),
-            x_max: span,
-            y_desc: "|Angular velocity| [deg/s]".into(),
-            y: YAxis::Log(RATE_FLOOR, top),
+        panels: vec![abs_rate_panel(
+            format!("|Angular velocity| (log scale) — {label}"),
+            span,
+            top,
             series,
-            hlines: vec![RATE_LIMIT],
-            hline_name: "0.1 deg/s".into(),
-            vlines: vec![],
-            vline_name: String::new(),
-        }],
+        )],
+    }
+}
+
+/// A log-scale panel of |ω| per axis up to `top`, with the 0.1 deg/s detumbling line.
+fn abs_rate_panel(title: String, span: f64, top: f64, series: Vec<Series>) -> Panel {
+    Panel {
+        title,
+        x_max: span,
+        y_desc: "|Angular velocity| [deg/s]".into(),
+        y: YAxis::Log(RATE_FLOOR, top),
+        series,
+        hlines: vec![RATE_LIMIT],
+        hline_name: "0.1 deg/s".into(),
+        vlines: vec![],
+        vline_name: String::new(),
     }
 }
 
@@ -457,17 +467,7 @@ pub fn plot_comparison(
     let sb = abs_rate_series(&bdot, span);
     let sm = abs_rate_series(&mpc, span);
     let top = log_top(&sb).max(log_top(&sm));
-    let panel = |title: &str, series: Vec<Series>| Panel {
-        title: title.to_string(),
-        x_max: span,
-        y_desc: "|Angular velocity| [deg/s]".into(),
-        y: YAxis::Log(RATE_FLOOR, top),
-        series,
-        hlines: vec![RATE_LIMIT],
-        hline_name: "0.1 deg/s".into(),
-        vlines: vec![],
-        vline_name: String::new(),
-    };
+    let panel = |title: &str, series| abs_rate_panel(title.to_string(), span, top, series);
     let fig = Figure {
         size: SIZE_COMPARISON,
         panels: vec![
