@@ -373,9 +373,7 @@ fn analyze(
          (subtracted)",
         empty / tpi
     );
-    println!(
-        "MCU vs host: {identical} of {compared} outputs bit-identical (required: all)"
-    );
+    println!("MCU vs host: {identical} of {compared} outputs bit-identical (required: all)");
     println!("instructions per call (Cortex-M4F, thumbv7em-none-eabihf, f64 in software):");
     println!(
         "  {:<30} {:>6} {:>10} {:>10} {:>10} {:>10}",
