@@ -3,7 +3,7 @@
 //! case; unknown keys are errors.
 
 use flight_core::bdot::{BdotLaw, BdotSettings};
-use flight_core::mpc::{FieldModel, MpcSettings};
+use flight_core::mpc::{ApplyInput, FieldModel, MpcSettings, RecoveryMode};
 use flight_core::Controller;
 use serde::Deserialize;
 
@@ -82,10 +82,24 @@ pub struct MpcToml {
     pub m_max_am2: Option<f64>,
     /// Inertia the controller's model uses, kg m^2.
     pub inertia_kg_m2: Option<[f64; 3]>,
+    /// Which U[0] is applied over [t_k, t_k + dt): `"updated"` (after the update at t_k, as
+    /// C/GMRES does) or `"previous"` (the one from before it, a one-period delay).
+    pub apply: Option<String>,
+    /// `"resolve"` (re-solve F = 0 when v <= 0, ||F|| too large, ...; spread over updates
+    /// within the budget, m_x = 0 meanwhile) or `"off"` (the paper's algorithm as
+    /// published: triggers are only counted).
+    pub recovery: Option<String>,
+    /// Hard per-update budget in evaluations of F (the optimality residual), the worst case
+    /// of one update whatever the state: k_max + 3 ..= 64 (the continuation step needs
+    /// k_max + 3). About 15.5 k Cortex-M4F instructions per horizon step per evaluation
+    /// (f64), so N x budget <= 250 keeps an update within 4 M instructions (50 % of 0.1 s at
+    /// 80 MHz).
+    pub max_residual_evals: Option<usize>,
     /// Recovery effort (a recovery re-solves F = 0 from the current state): projection
-    /// sweeps, Newton iterations and GMRES restarts per Newton iteration, each >= 1. Their
-    /// product sets the recovery's cost (defaults 3, 6, 4: ~30 updates' worth; on an MCU with
-    /// software f64 that is several control periods, see docs/BENCHMARKS.md).
+    /// sweeps (1..=10), Newton iterations (1..=50) and GMRES restarts per Newton iteration
+    /// (1..=8). A recovery is spread over updates by `max_residual_evals`, so these set how
+    /// many updates it lasts, not the cost of one; one Newton iteration (restarts x
+    /// (k_max + 1) + 2 evaluations) must fit the budget.
     pub recovery_sweeps: Option<usize>,
     /// See `recovery_sweeps`.
     pub recovery_newton_iters: Option<usize>,
@@ -165,6 +179,9 @@ fn non_negative(key: &'static str, v: Option<f64>) -> Result<Option<f64>, Config
         other => Ok(other),
     }
 }
+
+/// Upper bound of `flight.mpc.max_residual_evals`.
+pub const MAX_RESIDUAL_EVALS: usize = 64;
 
 /// Supported (N, k_max) pairs: each is a separate compiled size (static memory).
 pub const SIZES: [(usize, usize); 9] = [
@@ -301,33 +318,91 @@ impl FlightConfig {
             if let Some(x) = positive("flight.mpc.m_max_am2", m.m_max_am2)? {
                 s.m_max = x;
             }
-            for (key, v, dst) in [
+            if let Some(a) = m.apply {
+                s.apply = match a.as_str() {
+                    "updated" => ApplyInput::Updated,
+                    "previous" => ApplyInput::Previous,
+                    other => {
+                        return Err(ConfigError::Value {
+                            key: "flight.mpc.apply",
+                            why: format!("must be \"updated\" or \"previous\", got {other:?}"),
+                        })
+                    }
+                };
+            }
+            if let Some(r) = m.recovery {
+                s.recovery = match r.as_str() {
+                    "resolve" => RecoveryMode::Resolve,
+                    "off" => RecoveryMode::Off,
+                    other => {
+                        return Err(ConfigError::Value {
+                            key: "flight.mpc.recovery",
+                            why: format!("must be \"resolve\" or \"off\", got {other:?}"),
+                        })
+                    }
+                };
+            }
+            let evals_lo = s.k_max + 3;
+            for (key, v, dst, lo, hi) in [
+                (
+                    "flight.mpc.max_residual_evals",
+                    m.max_residual_evals,
+                    &mut s.max_residual_evals,
+                    evals_lo,
+                    MAX_RESIDUAL_EVALS,
+                ),
                 (
                     "flight.mpc.recovery_sweeps",
                     m.recovery_sweeps,
                     &mut s.recovery_sweeps,
+                    1,
+                    10,
                 ),
                 (
                     "flight.mpc.recovery_newton_iters",
                     m.recovery_newton_iters,
                     &mut s.recovery_newton_iters,
+                    1,
+                    50,
                 ),
                 (
                     "flight.mpc.recovery_gmres_restarts",
                     m.recovery_gmres_restarts,
                     &mut s.recovery_gmres_restarts,
+                    1,
+                    8,
                 ),
             ] {
                 match v {
-                    Some(0) => {
+                    Some(x) if x < lo || x > hi => {
                         return Err(ConfigError::Value {
                             key,
-                            why: "must be >= 1".into(),
+                            why: format!("must be in {lo}..={hi}, got {x}"),
                         })
                     }
                     Some(x) => *dst = x,
                     None => {}
                 }
+            }
+            if s.max_residual_evals < evals_lo {
+                return Err(ConfigError::Value {
+                    key: "flight.mpc.max_residual_evals",
+                    why: format!(
+                        "{} is below k_max + 3 = {evals_lo}, the cost of one continuation step",
+                        s.max_residual_evals
+                    ),
+                });
+            }
+            let newton = s.recovery_gmres_restarts * (s.k_max + 1) + 2;
+            if s.recovery == RecoveryMode::Resolve && newton > s.max_residual_evals {
+                return Err(ConfigError::Value {
+                    key: "flight.mpc.recovery_gmres_restarts",
+                    why: format!(
+                        "one Newton iteration of a recovery ({} x (k_max + 1) + 2 = {newton} \
+                         evaluations of F) exceeds flight.mpc.max_residual_evals = {}",
+                        s.recovery_gmres_restarts, s.max_residual_evals
+                    ),
+                });
             }
             if let Some(j) = m.inertia_kg_m2 {
                 if j.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
@@ -394,6 +469,17 @@ mod tests {
             ),
             (1, 2, 1)
         );
+        // The defaults pass the checks a [mpc] table triggers.
+        let c = FlightConfig::from_toml_str("[mpc]").unwrap();
+        assert_eq!(c.mpc, MpcSettings::default());
+        let c = FlightConfig::from_toml_str(
+            "[mpc]\napply = \"previous\"\nrecovery = \"off\"\nmax_residual_evals = 64",
+        )
+        .unwrap();
+        assert_eq!(
+            (c.mpc.apply, c.mpc.recovery, c.mpc.max_residual_evals),
+            (ApplyInput::Previous, RecoveryMode::Off, 64)
+        );
         let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/flight_mcu.toml");
         let c = FlightConfig::from_path(std::path::Path::new(shipped)).unwrap();
         assert_eq!(c.mpc.recovery_newton_iters, 2);
@@ -411,6 +497,33 @@ mod tests {
                 "[mpc]\nrecovery_newton_iters = 0",
                 "flight.mpc.recovery_newton_iters",
             ),
+            (
+                "[mpc]\nrecovery_newton_iters = 600",
+                "flight.mpc.recovery_newton_iters",
+            ),
+            (
+                "[mpc]\nrecovery_gmres_restarts = 400",
+                "flight.mpc.recovery_gmres_restarts",
+            ),
+            (
+                "[mpc]\nrecovery_gmres_restarts = 2",
+                "flight.mpc.recovery_gmres_restarts",
+            ),
+            ("[mpc]\nrecovery_sweeps = 11", "flight.mpc.recovery_sweeps"),
+            (
+                "[mpc]\nmax_residual_evals = 65",
+                "flight.mpc.max_residual_evals",
+            ),
+            (
+                "[mpc]\nmax_residual_evals = 12",
+                "flight.mpc.max_residual_evals",
+            ),
+            (
+                "[mpc]\nn = 20\nk_max = 5\nmax_residual_evals = 7",
+                "flight.mpc.max_residual_evals",
+            ),
+            ("[mpc]\napply = \"later\"", "flight.mpc.apply"),
+            ("[mpc]\nrecovery = \"maybe\"", "flight.mpc.recovery"),
         ] {
             let e = FlightConfig::from_toml_str(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");

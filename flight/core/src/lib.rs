@@ -78,6 +78,9 @@ pub struct Output {
     pub recovered: bool,
     /// GMRES iterations used by the continuation step (0 for B-dot).
     pub gmres_iterations: u8,
+    /// Evaluations of the MPC's optimality residual `F` in this update (a projection sweep
+    /// counts `mpc::SWEEP_EVALS`); never above `MpcSettings::max_residual_evals` (0 for B-dot).
+    pub residual_evals: u16,
 }
 
 impl Output {
@@ -90,6 +93,7 @@ impl Output {
         switched: false,
         recovered: false,
         gmres_iterations: 0,
+        residual_evals: 0,
     };
 }
 

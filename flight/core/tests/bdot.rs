@@ -182,7 +182,9 @@ fn non_finite_difference_does_not_latch_in_the_filter() {
     // The next good samples give a finite estimate and a non-zero command again.
     c.update(&meas(0.1, [0.0; 3]));
     let o = c.update(&meas(0.2, [1e-7, 0.0, 0.0]));
-    let est = c.bdot_estimate().expect("an estimate after two good samples");
+    let est = c
+        .bdot_estimate()
+        .expect("an estimate after two good samples");
     assert!(est.iter().all(|x| x.is_finite()), "{est:?}");
     assert!(o.m_x_am2.is_finite() && o.m_x_am2 != 0.0, "{o:?}");
 }

@@ -4,8 +4,10 @@
 mod common;
 
 use common::*;
-use flight_core::mpc::{FieldModel, Mpc, MpcSettings, PaperMpc, UVec, DEG_0_1_RAD_S};
-use flight_core::{Controller, Measurement};
+use flight_core::mpc::{
+    ApplyInput, FieldModel, Mpc, MpcSettings, PaperMpc, RecoveryMode, UVec, DEG_0_1_RAD_S,
+};
+use flight_core::{Controller, Measurement, Output};
 
 const W: [f64; 3] = [0.05, -0.08, 0.1];
 const B: [f64; 3] = [2.0e-5, -1.5e-5, 3.0e-5];
@@ -111,7 +113,7 @@ fn continuation_drives_residual_to_zero_on_frozen_problem() {
             }
             let f0 = c.residual_norm(c.u(), &w, &B, T_FULL);
             for _ in 0..60 {
-                c.continuation_step(&w, &B, T_FULL, 0.1, true);
+                c.continuation_step(&w, &B, T_FULL, 0.1, true, 10);
             }
             let f_end = c.residual_norm(c.u(), &w, &B, T_FULL);
             println!("{fm:?} w={w:?}: ||F|| {f0:e} -> {f_end:e}");
@@ -179,7 +181,7 @@ fn v_positive_and_dipole_bounded_in_closed_loop() {
         let mut min_v = f64::INFINITY;
         run_closed_loop(&mut c, 15.0, |o| {
             assert!(o.m_x_am2.is_finite() && o.m_x_am2.abs() <= 10.0, "{o:?}");
-            assert!(o.v > 0.0, "{o:?}");
+            assert!(o.v > 0.0 || o.recovered, "{o:?}");
             assert!(o.f_norm.is_finite());
             min_v = min_v.min(o.v);
             n += 1;
@@ -217,8 +219,9 @@ fn recovery_restores_positive_branch() {
         omega_rad_s: W,
         b_body_t: B,
     });
-    assert!(o.recovered, "{o:?}");
+    assert!(o.recovered && o.m_x_am2 == 0.0, "{o:?}");
     assert_eq!(c.recovery_count(), before + 1);
+    let o = finish_recovery(&mut c, &mut t);
     assert!(c.u().iter().all(|ui| ui[1] > 0.0), "{:?}", c.u());
     assert!(o.v > 0.0 && o.f_norm < 1e-3, "{o:?}");
     // The next ordinary update does not need another one.
@@ -228,6 +231,27 @@ fn recovery_restores_positive_branch() {
         b_body_t: B,
     });
     assert!(!o2.recovered && o2.v > 0.0, "{o2:?}");
+}
+
+/// Updates (at a fixed sample) until the recovery in progress ends; each of them commands
+/// m_x = 0, flags `recovered` and stays within the budget. Returns the last one's output.
+fn finish_recovery(c: &mut PaperMpc, t: &mut f64) -> Output {
+    let budget = c.settings().max_residual_evals;
+    for _ in 0..50 {
+        *t += 0.1;
+        let o = c.update(&Measurement {
+            t_s: *t,
+            omega_rad_s: W,
+            b_body_t: B,
+        });
+        assert!(usize::from(o.residual_evals) <= budget, "{o:?}");
+        assert!(o.recovered, "{o:?}");
+        if !c.recovering() {
+            return o;
+        }
+        assert_eq!(o.m_x_am2, 0.0, "{o:?}");
+    }
+    panic!("recovery still running after 50 updates");
 }
 
 /// A non-finite U (e.g. corrupted memory) is also recovered.
@@ -247,7 +271,10 @@ fn recovery_from_non_finite_u() {
         omega_rad_s: W,
         b_body_t: B,
     });
-    assert!(o.recovered && o.m_x_am2.is_finite() && o.v > 0.0, "{o:?}");
+    assert!(o.recovered && o.m_x_am2 == 0.0, "{o:?}");
+    let mut t = 0.1;
+    let o = finish_recovery(&mut c, &mut t);
+    assert!(o.m_x_am2.is_finite() && o.v > 0.0, "{o:?}");
     assert!(c.u().iter().flatten().all(|x| x.is_finite()));
 }
 
@@ -403,5 +430,129 @@ fn closed_loop_250_min_detumbles() {
             c.recovery_count()
         );
         assert!(p.w.iter().all(|w| w.abs() < thr), "{fm:?}: {:?}", p.w);
+    }
+}
+
+/// The hard budget: over whole 250-min closed loops (both field models, both input
+/// conventions, the recovery on, including a setting that recovers often) no update
+/// evaluates F more often than `max_residual_evals`, and the continuation alone never more
+/// than K + 3.
+#[test]
+fn residual_evaluations_per_update_never_exceed_the_budget() {
+    let base = MpcSettings::default();
+    let cases = [
+        ("default", base),
+        (
+            "previous input",
+            MpcSettings {
+                apply: ApplyInput::Previous,
+                ..base
+            },
+        ),
+        (
+            "predict, previous",
+            MpcSettings {
+                field_model: FieldModel::Predict,
+                apply: ApplyInput::Previous,
+                ..base
+            },
+        ),
+        (
+            // The old default regime: saturates, v crosses 0, tens of recoveries per run.
+            "Tf 25 s, N 10, tight bound",
+            MpcSettings {
+                tf_s: 25.0,
+                r2: 1e-5,
+                field_model: FieldModel::Hold,
+                apply: ApplyInput::Updated,
+                f_norm_bound: 1.5,
+                recovery_newton_iters: 6,
+                max_residual_evals: 13,
+                ..base
+            },
+        ),
+    ];
+    for (name, s) in cases {
+        let mut c = Mpc::<10, 10>::new(s);
+        let (mut worst, mut n, mut rec_updates) = (0, 0u64, 0u64);
+        let mut hist = [0u64; 65];
+        run_closed_loop(&mut c, 250.0, |o| {
+            let e = usize::from(o.residual_evals);
+            assert!(
+                e <= s.max_residual_evals,
+                "{name}: {e} > {}: {o:?}",
+                s.max_residual_evals
+            );
+            if !o.recovered {
+                assert!(e <= 13, "{name}: continuation {e}: {o:?}");
+            } else {
+                rec_updates += 1;
+            }
+            hist[e.min(64)] += 1;
+            worst = worst.max(e);
+            n += 1;
+        });
+        println!(
+            "{name}: {n} updates, worst {worst} evaluations (budget {}), {} recoveries over {rec_updates} updates",
+            s.max_residual_evals,
+            c.recovery_count()
+        );
+        assert_eq!(n, 150_000);
+    }
+}
+
+/// With the recovery off (the paper's algorithm) a trigger is only counted.
+#[test]
+fn recovery_off_only_counts_triggers() {
+    let mut c = PaperMpc::new(MpcSettings {
+        recovery: RecoveryMode::Off,
+        ..MpcSettings::default()
+    });
+    let mut t = 0.0;
+    for _ in 0..200 {
+        c.update(&Measurement {
+            t_s: t,
+            omega_rad_s: W,
+            b_body_t: B,
+        });
+        t += 0.1;
+    }
+    let mut u = *c.u();
+    for ui in u.iter_mut() {
+        ui[1] = -ui[1].abs();
+        ui[2] = -ui[2].abs();
+    }
+    c.set_u(&u);
+    let o = c.update(&Measurement {
+        t_s: t,
+        omega_rad_s: W,
+        b_body_t: B,
+    });
+    assert!(!o.recovered && !c.recovering(), "{o:?}");
+    assert_eq!((c.recovery_count(), c.trigger_count()), (0, 1));
+    assert!(usize::from(o.residual_evals) <= 13);
+}
+
+/// `apply = previous` commands the U[0] of the update before (a one-period delay).
+#[test]
+fn previous_input_is_the_one_before_the_update() {
+    let mut a = PaperMpc::default();
+    let mut p = PaperMpc::new(MpcSettings {
+        apply: ApplyInput::Previous,
+        ..MpcSettings::default()
+    });
+    let mut last = f64::NAN;
+    for k in 0..50 {
+        let m = Measurement {
+            t_s: 0.1 * k as f64,
+            omega_rad_s: W,
+            b_body_t: B,
+        };
+        let oa = a.update(&m);
+        let op = p.update(&m);
+        if k > 0 {
+            assert_eq!(op.m_x_am2, last, "{k}");
+        }
+        last = oa.m_x_am2;
     }
 }

@@ -91,6 +91,29 @@ pub enum FieldModel {
     Predict,
 }
 
+/// Which `U[0]` is applied over `[t_k, t_k + dt)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ApplyInput {
+    /// `U[0]` after the update at `t_k` (as in C/GMRES: the update integrates `U` to `t_k`).
+    #[default]
+    Updated,
+    /// `U[0]` from before the update at `t_k`, i.e. the one computed at `t_{k-1}` (a
+    /// one-period command delay; the other common choice).
+    Previous,
+}
+
+/// What an update does when a recovery trigger fires.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum RecoveryMode {
+    /// Re-solve `F = 0` spread over as many updates as the budget
+    /// ([`MpcSettings::max_residual_evals`]) needs; `m_x = 0` meanwhile.
+    #[default]
+    Resolve,
+    /// The paper's algorithm as published: no recovery, the trigger is only counted
+    /// ([`Mpc::trigger_count`]) and the continuation goes on.
+    Off,
+}
+
 /// Why the latest recovery (re-solve of `F = 0`) was triggered.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum RecoveryReason {
@@ -163,6 +186,16 @@ pub struct MpcSettings {
     pub recovery_gmres_restarts: usize,
     /// Sample gaps longer than this re-solve instead of integrating, s.
     pub max_gap_s: f64,
+    /// Which `U[0]` is applied ([`ApplyInput`]).
+    pub apply: ApplyInput,
+    /// Recovery on or off ([`RecoveryMode`]).
+    pub recovery: RecoveryMode,
+    /// Hard budget of one update, in evaluations of `F(U, x, t)` (one forward state and
+    /// backward costate pass over the `N` steps; a projection sweep counts
+    /// [`SWEEP_EVALS`]). The continuation step uses `min(K, budget - 3) + 3`; a recovery
+    /// is spread over as many updates as it needs. Whatever the state, an update never
+    /// evaluates `F` more often ([`Output::residual_evals`]).
+    pub max_residual_evals: usize,
     /// Measurement screening limits.
     pub limits: MeasurementLimits,
 }
@@ -210,8 +243,15 @@ impl Default for MpcSettings {
             rho_bound: 1.0e6,
             recovery_sweeps: 3,
             recovery_newton_iters: 6,
-            recovery_gmres_restarts: 4,
+            // One GMRES(K) pass per Newton iteration so an iteration (K + 3 evaluations of F)
+            // fits the per-update budget; a recovery then spreads over ~8 updates.
+            recovery_gmres_restarts: 1,
             max_gap_s: 1.0,
+            apply: ApplyInput::Updated,
+            recovery: RecoveryMode::Resolve,
+            // K + 3 = 13 for the continuation step; the rest lets the trigger update start a
+            // recovery. 20 evaluations at N = 10 are ~3.1 M Cortex-M4F instructions (f64).
+            max_residual_evals: 20,
             limits: MeasurementLimits::default(),
         }
     }
@@ -230,8 +270,19 @@ pub struct Mpc<const N: usize, const K: usize> {
     phase: u8,
     f_norm: f64,
     recoveries: u32,
+    triggers: u32,
     last_reason: RecoveryReason,
+    trigger_f_norm: f64,
+    /// `F(U)` evaluations (sweeps weighted) of the update in progress / the latest one.
+    evals: usize,
+    /// A recovery in progress (spread over updates), if any.
+    resolve: Option<recovery::Resolve>,
 }
+
+/// Cost of one projection sweep ([`Mpc::recover`], start of a recovery) in `F`
+/// evaluations: `N` bisections of 64 steps with `sin`/`cos`, measured at ~4 `F`
+/// evaluations on the host and on the Cortex-M4F (`scripts/mcu-cycles`), rounded up.
+pub const SWEEP_EVALS: usize = 5;
 
 impl<const N: usize, const K: usize> Mpc<N, K> {
     /// New controller; `settings.n`/`k_max` are overwritten with `N`/`K`.
@@ -249,7 +300,11 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             phase: 1,
             f_norm: 0.0,
             recoveries: 0,
+            triggers: 0,
             last_reason: RecoveryReason::None,
+            trigger_f_norm: 0.0,
+            evals: 0,
+            resolve: None,
         }
     }
 
@@ -277,6 +332,32 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// Number of recoveries (re-solves of `F = 0`) since construction/reset.
     pub fn recovery_count(&self) -> u32 {
         self.recoveries
+    }
+
+    /// Number of recovery triggers (with [`RecoveryMode::Off`] they re-solve nothing).
+    pub fn trigger_count(&self) -> u32 {
+        self.triggers
+    }
+
+    /// `||F||` that fired the latest trigger (before any re-solve).
+    pub fn trigger_f_norm(&self) -> f64 {
+        self.trigger_f_norm
+    }
+
+    /// `F` evaluations of the latest update (<= [`MpcSettings::max_residual_evals`]).
+    pub fn residual_evals(&self) -> usize {
+        self.evals
+    }
+
+    /// True while a recovery is spread over updates (the command is `m_x = 0`).
+    pub fn recovering(&self) -> bool {
+        self.resolve.is_some()
+    }
+
+    /// The per-update budget in `F` evaluations actually enforced: the setting, but at
+    /// least 4 (one GMRES iteration) and, at the first update, one sweep plus `F`.
+    pub fn budget(&self) -> usize {
+        self.settings.max_residual_evals.max(4).max(SWEEP_EVALS + 1)
     }
 
     /// Current weight condition (1 or 2).
@@ -347,23 +428,34 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         changed
     }
 
-    fn output(&self, switched: bool, recovered: bool, iters: usize) -> Output {
+    /// Output applying `u0` (`m_x = 0` while a recovery is in progress).
+    fn output(&self, u0: [f64; 3], switched: bool, recovered: bool, iters: usize) -> Output {
+        let m_x = if self.resolve.is_some() { 0.0 } else { u0[0] };
         Output {
-            m_x_am2: sanitize_dipole(self.u[0][0], self.settings.m_max),
-            v: if self.u[0][1].is_finite() {
-                self.u[0][1]
-            } else {
-                0.0
-            },
+            m_x_am2: sanitize_dipole(m_x, self.settings.m_max),
+            v: if u0[1].is_finite() { u0[1] } else { 0.0 },
             f_norm: self.f_norm,
             phase: self.phase,
             switched,
             recovered,
             gmres_iterations: iters.min(u8::MAX as usize) as u8,
+            residual_evals: self.evals.min(u16::MAX as usize) as u16,
+        }
+    }
+
+    /// Start a recovery (or, with [`RecoveryMode::Off`], only count the trigger).
+    fn trigger(&mut self, why: RecoveryReason) {
+        self.triggers = self.triggers.saturating_add(1);
+        self.last_reason = why;
+        self.trigger_f_norm = self.f_norm;
+        if self.settings.recovery == RecoveryMode::Resolve {
+            self.recoveries = self.recoveries.saturating_add(1);
+            self.resolve = Some(recovery::Resolve::new(&self.settings));
         }
     }
 
     fn rejected(&self) -> Output {
+        // No F evaluation: `evals` was reset at the start of the update.
         Output {
             phase: if self.initialized { self.phase } else { 0 },
             f_norm: self.f_norm,
@@ -380,10 +472,12 @@ impl<const N: usize, const K: usize> Default for Mpc<N, K> {
 
 impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
     fn update(&mut self, m: &Measurement) -> Output {
+        self.evals = 0;
         if !self.settings.limits.accepts(m) {
             return self.rejected();
         }
         let (w, b) = (&m.omega_rad_s, &m.b_body_t);
+        let budget = self.budget();
         if !self.initialized {
             self.t0 = m.t_s;
             self.t_last = m.t_s;
@@ -393,10 +487,10 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
                 2
             };
             self.u = [[0.0, self.settings.m_max, 0.0]; N];
-            // T(0) = 0: the projection sweep is the exact solution (eq. 21).
-            self.f_norm = self.solve(w, b, 0.0);
+            // T(0) = 0: one projection sweep is the exact solution (eq. 21).
+            self.f_norm = self.initial_solve(w, b);
             self.initialized = true;
-            return self.output(false, false, 0);
+            return self.output(self.u[0], false, false, 0);
         }
         let dt = m.t_s - self.t_last;
         if dt.is_nan() || dt <= 0.0 {
@@ -405,11 +499,22 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
         self.t_last = m.t_s;
         let t = m.t_s - self.t0;
         let switched = self.update_phase(w[0].abs());
-        if dt > self.settings.max_gap_s {
-            self.f_norm = self.recover_because(w, b, t, RecoveryReason::Gap);
-            return self.output(switched, true, 0);
+        if self.resolve.is_some() {
+            // A recovery in progress: spend this update's budget on it.
+            self.f_norm = self.resolve_step(w, b, t, budget);
+            let u0 = self.u[0];
+            return self.output(u0, switched, true, 0);
         }
-        let (fnorm, iters) = self.continuation_step(w, b, t, dt, false);
+        if dt > self.settings.max_gap_s {
+            self.f_norm = self.residual_norm_counted(w, b, t);
+            self.trigger(RecoveryReason::Gap);
+            if self.resolve.is_some() {
+                self.f_norm = self.resolve_step(w, b, t, budget);
+            }
+            return self.output(self.u[0], switched, self.resolve.is_some(), 0);
+        }
+        let before = self.u[0];
+        let (fnorm, iters) = self.continuation_step(w, b, t, dt, false, budget - 3);
         self.f_norm = fnorm;
         let why = if !fnorm.is_finite() {
             Some(RecoveryReason::NonFinite)
@@ -418,11 +523,21 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
         } else {
             self.check_u()
         };
+        let mut recovered = false;
         if let Some(why) = why {
-            self.f_norm = self.recover_because(w, b, t, why);
-            return self.output(switched, true, iters);
+            self.trigger(why);
+            if self.resolve.is_some() {
+                recovered = true;
+                // Whatever is left of the budget goes to the re-solve; `f_norm` stays the
+                // value that fired the trigger.
+                self.resolve_step(w, b, t, budget);
+            }
         }
-        self.output(switched, false, iters)
+        let u0 = match self.settings.apply {
+            ApplyInput::Updated => self.u[0],
+            ApplyInput::Previous => before,
+        };
+        self.output(u0, switched, recovered, iters)
     }
 
     fn reset(&mut self) {

@@ -1,9 +1,16 @@
 //! Recovery: when `U` is unusable (non-finite, `v <= 0`, out of bounds) re-solve `F = 0` at
 //! the current sample, keeping `v > 0` (per-step projection sweeps, then Jacobian-free
 //! Newton-GMRES with a line search). The same sweep gives the exact initial solution.
+//!
+//! Inside [`Controller::update`](crate::Controller::update) the re-solve is a state machine
+//! ([`Resolve`]) that spends at most the update's budget of `F` evaluations
+//! ([`MpcSettings::max_residual_evals`](super::MpcSettings::max_residual_evals)) and goes on
+//! at the next update, each at its own sample; meanwhile the command is `m_x = 0` and
+//! `Output::recovered` is set. [`Mpc::recover`] is the unbounded, synchronous re-solve
+//! (ground command, tests, benches).
 
 use super::problem::Problem;
-use super::{Mpc, RecoveryReason, UVec};
+use super::{Mpc, MpcSettings, RecoveryReason, UVec, SWEEP_EVALS};
 use crate::linalg::{axpy, gmres, norm};
 
 impl Problem {
@@ -55,7 +62,161 @@ impl Problem {
     }
 }
 
+/// Progress of a recovery spread over updates.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Resolve {
+    /// Projection sweeps still to do.
+    sweeps_left: usize,
+    /// Newton iterations still allowed.
+    newton_left: usize,
+    /// `U` sanitised already.
+    started: bool,
+}
+
+impl Resolve {
+    pub(super) fn new(s: &MpcSettings) -> Self {
+        Self {
+            sweeps_left: s.recovery_sweeps.max(1),
+            newton_left: s.recovery_newton_iters,
+            started: false,
+        }
+    }
+}
+
+/// A recovery ends once `||F||` is this small (or the Newton iterations are used up).
+const RESOLVE_DONE: f64 = 1e-6;
+/// Line-search halvings per Newton iteration (at most).
+const LINE_SEARCH: usize = 12;
+
 impl<const N: usize, const K: usize> Mpc<N, K> {
+    /// `||F(U, x, t)||` of the current `U`, counted in the update's budget.
+    pub(super) fn residual_norm_counted(&mut self, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
+        self.evals += 1;
+        let u = self.u;
+        self.residual_norm(&u, w, b, t)
+    }
+
+    /// First update (`T = 0`): one projection sweep is the exact solution. Costs
+    /// `SWEEP_EVALS + 1`.
+    pub(super) fn initial_solve(&mut self, w: &[f64; 3], b: &[f64; 3]) -> f64 {
+        let p = self.problem();
+        p.project_steps(&mut self.u, &Self::state(w, b), 0.0);
+        self.evals += SWEEP_EVALS;
+        self.udot = [[0.0; 3]; N];
+        self.residual_norm_counted(w, b, 0.0)
+    }
+
+    /// Advance the recovery in progress by at most `budget` `F` evaluations in total for
+    /// this update (those already spent included). Returns the latest `||F||` computed (or
+    /// `self.f_norm` if none). Ends the recovery when done.
+    pub(super) fn resolve_step(
+        &mut self,
+        w: &[f64; 3],
+        b: &[f64; 3],
+        t: f64,
+        budget: usize,
+    ) -> f64 {
+        let Some(mut r) = self.resolve else {
+            return self.f_norm;
+        };
+        let p = self.problem();
+        let s = self.settings;
+        let x = Self::state(w, b);
+        if !r.started {
+            for ui in self.u.iter_mut() {
+                if !ui.iter().all(|v| v.is_finite()) {
+                    *ui = [0.0, s.m_max, s.r2 / (2.0 * s.m_max)];
+                }
+                ui[0] = ui[0].max(-s.m_max).min(s.m_max);
+            }
+            r.started = true;
+        }
+        while r.sweeps_left > 0 && self.evals + SWEEP_EVALS <= budget {
+            p.project_steps(&mut self.u, &x, t);
+            self.evals += SWEEP_EVALS;
+            r.sweeps_left -= 1;
+        }
+        let mut fnorm = self.f_norm;
+        let restarts = s.recovery_gmres_restarts.max(1);
+        // One Newton iteration needs F, restarts x (K + 1) GMRES evaluations and >= 1 trial.
+        let newton_cost = 1 + restarts * (K + 1) + 1;
+        let mut done = false;
+        if r.sweeps_left == 0 && self.evals + newton_cost <= budget {
+            let mut f = [[0.0; 3]; N];
+            p.residual(&self.u, &x, t, &mut f);
+            self.evals += 1;
+            fnorm = norm(f.as_flattened());
+            let h = s.h;
+            loop {
+                if fnorm.is_nan() || fnorm <= RESOLVE_DONE || r.newton_left == 0 {
+                    done = true;
+                    break;
+                }
+                if self.evals + newton_cost - 1 > budget {
+                    break;
+                }
+                let u = self.u;
+                let f0 = f;
+                let mut evals = 0;
+                let apply = |v: &UVec<N>, out: &mut UVec<N>| {
+                    evals += 1;
+                    let mut up = u;
+                    axpy(up.as_flattened_mut(), h, v.as_flattened());
+                    p.residual(&up, &x, t, out);
+                    for (o, c) in out.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
+                        *o = (*o - c) / h;
+                    }
+                };
+                let mut rhs = f0;
+                for v in rhs.as_flattened_mut() {
+                    *v = -*v;
+                }
+                let mut d = [[0.0; 3]; N];
+                let mut apply = apply;
+                for _ in 0..restarts {
+                    gmres::<N, K>(&mut apply, &rhs, &mut d, &mut self.basis, K);
+                }
+                self.evals += evals;
+                r.newton_left -= 1;
+                let mut step = 1.0;
+                let mut accepted = false;
+                let trials = LINE_SEARCH.min(budget - self.evals);
+                for _ in 0..trials {
+                    let mut ut = u;
+                    axpy(ut.as_flattened_mut(), step, d.as_flattened());
+                    if ut.iter().all(|ui| ui[1] > 0.0) {
+                        let mut ft = [[0.0; 3]; N];
+                        p.residual(&ut, &x, t, &mut ft);
+                        self.evals += 1;
+                        let n = norm(ft.as_flattened());
+                        if n.is_finite() && n < fnorm {
+                            self.u = ut;
+                            f = ft;
+                            fnorm = n;
+                            accepted = true;
+                            break;
+                        }
+                    }
+                    step *= 0.5;
+                }
+                if !accepted {
+                    done = true;
+                    break;
+                }
+            }
+        }
+        if done && self.u.iter().all(|ui| ui[1] > 0.0) {
+            self.resolve = None;
+            self.udot = [[0.0; 3]; N];
+        } else if done {
+            // Cannot happen (sweeps and line search keep v > 0); start over if it does.
+            self.resolve = Some(Resolve::new(&s));
+        } else {
+            self.resolve = Some(r);
+        }
+        fnorm
+    }
+
     /// Classify `U`: `None` if usable, else why not (non-finite, `v <= 0`,
     /// out of bounds).
     pub fn check_u(&self) -> Option<RecoveryReason> {
@@ -84,7 +245,9 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
 
     /// Re-solve `F(U, x, t) = 0` from the current state, keeping `v > 0`:
     /// sanitise `U`, per-step projection sweeps, then Jacobian-free
-    /// Newton-GMRES with backtracking. Counts one recovery. Returns `||F||`.
+    /// Newton-GMRES with backtracking, all at once: **not bounded** by
+    /// [`MpcSettings::max_residual_evals`] (a ground command, tests and benches; `update`
+    /// spreads its recoveries instead). Counts one recovery. Returns `||F||`.
     pub fn recover(&mut self, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
         self.recover_because(w, b, t, RecoveryReason::Commanded)
     }
@@ -98,6 +261,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     ) -> f64 {
         self.recoveries = self.recoveries.saturating_add(1);
         self.last_reason = why;
+        self.resolve = None;
         self.solve(w, b, t)
     }
 
