@@ -49,7 +49,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use flight_core::bdot::Bdot;
-use flight_core::mpc::PaperMpc;
+use flight_core::mpc::{DefaultMpc, MpcSettings};
 use flight_core::{Controller, Measurement};
 
 /// Closed-loop steps (0.1 s each: 5 min of flight).
@@ -91,6 +91,15 @@ mod plant {
                 t_s,
                 omega_rad_s: self.0.w.map(|x| quantise(x, RATE_LSB)),
                 b_body_t: b.map(|x| quantise(x, FIELD_LSB)),
+            }
+        }
+
+        /// Seed `s > 0`: initial rates + (golden-ratio pattern) x 1e-3 rad/s; 0 = the paper's.
+        #[allow(dead_code)]
+        pub fn perturb(&mut self, seed: usize) {
+            for (i, w) in self.0.w.iter_mut().enumerate() {
+                let r = libm::fmod((seed * 3 + i) as f64 * 0.618_033_988_75, 1.0);
+                *w += if seed == 0 { 0.0 } else { 2e-3 * (r - 0.5) };
             }
         }
 
@@ -143,7 +152,7 @@ fn drive(
     emit(Line::new(b'C').dec(empty).dec(nop1000).finish());
 
     let mut plant = plant::Plant::paper();
-    let mut mpc = PaperMpc::default();
+    let mut mpc = DefaultMpc::default();
     let mut bdot = Bdot::default();
     for k in 0..steps {
         let m = black_box(plant.measure(k as f64 * plant::DT));
@@ -178,6 +187,7 @@ fn drive(
                     .hex(o.v.to_bits())
                     .dec(bdot_ticks)
                     .hex(ob.m_x_am2.to_bits())
+                    .dec(o.residual_evals as u64)
                     .finish(),
             );
         }
@@ -296,6 +306,8 @@ fn analyze(
     let insn = |ticks: f64| ((ticks - empty) / tpi).round();
 
     let (mut cont, mut rec, mut cmd, mut bdot) = (vec![], vec![], vec![], vec![]);
+    // (F evaluations, instructions) of every update, for the cost model of whole runs.
+    let mut per_eval: Vec<(f64, f64)> = vec![];
     let mut initial = 0.0;
     let mut first_updates = [0.0; 2];
     let (mut compared, mut identical, mut max_rel) = (0usize, 0usize, 0.0f64);
@@ -308,7 +320,7 @@ fn analyze(
         }
         let (ticks_cols, hex_cols, int_cols): (&[usize], &[usize], &[usize]) = match mf[0] {
             "I" => (&[1], &[2, 3], &[]),
-            "U" => (&[2, 8], &[6, 7, 9], &[1, 3, 4, 5]),
+            "U" => (&[2, 8], &[6, 7, 9], &[1, 3, 4, 5, 10]),
             "R" => (&[2], &[3], &[1]),
             "E" => (&[], &[], &[1]),
             _ => (&[1, 2], &[], &[]),
@@ -342,6 +354,7 @@ fn analyze(
                     cont.push(v)
                 }
                 bdot.push(insn(num(mf[8])?));
+                per_eval.push((num(mf[10])?, v));
             }
             "R" => cmd.push(insn(num(mf[2])?)),
             _ => {}
@@ -441,6 +454,44 @@ fn analyze(
         );
     }
 
+    // Whole runs: instructions = a + b * (F evaluations) fitted on the QEMU updates (exact
+    // counts), plus the largest positive deviation from the fit; the F evaluations of every
+    // update of whole 250-min closed loops (host, same plant and controller, seeded initial
+    // rates) give the worst update; the budget gives the bound whatever the state.
+    let (a, b, dev) = fit(&per_eval);
+    let budget = MpcSettings::default().max_residual_evals as f64;
+    let (runs, minutes) = whole_run_args();
+    let whole = whole_runs(runs, minutes);
+    let worst_e = whole.iter().map(|w| w.1).max().unwrap_or(0) as f64;
+    let est = |e: f64| a + b * e + dev;
+    println!(
+        "cost model: instructions = {a:.0} + {b:.0} x (F evaluations), max deviation +{dev:.0} ({} QEMU updates)",
+        per_eval.len()
+    );
+    println!("whole runs (host, {minutes} min each, F evaluations per update):");
+    for (seed, worst, rec) in &whole {
+        println!(
+            "  seed {seed}: worst update {worst} evaluations = {:.2} M instructions; {rec} updates in a recovery",
+            est(*worst as f64) / 1e6
+        );
+    }
+    println!(
+        "  worst over the {runs} runs: {worst_e:.0} evaluations = {:.2} M instructions = {:.1} % of the 0.1 s period at 80 MHz (CPI 1), {:.1}-{:.1} % at CPI {cpi_lo:.2}-{cpi_hi:.2}",
+        est(worst_e) / 1e6,
+        est(worst_e) / 80e6 / 0.1 * 100.0,
+        est(worst_e) * cpi_lo / 80e6 / 0.1 * 100.0,
+        est(worst_e) * cpi_hi / 80e6 / 0.1 * 100.0
+    );
+    println!(
+        "  bound (max_residual_evals = {budget:.0}, any state): {:.2} M instructions = {:.1} % at 80 MHz (CPI 1)",
+        est(budget) / 1e6,
+        est(budget) / 80e6 / 0.1 * 100.0
+    );
+    println!("BENCH mcu.insn.per_eval {b:.0}");
+    println!("BENCH mcu.insn.whole_run_worst {:.0}", est(worst_e));
+    println!("BENCH mcu.insn.budget_bound {:.0}", est(budget));
+    println!("BENCH mcu.evals.whole_run_worst {worst_e:.0}");
+
     let kv: [(&str, f64); 22] = [
         ("insn.mpc_update_median", pct(&cont, 0.5)),
         ("insn.mpc_update_mean", mean(&cont)),
@@ -483,6 +534,67 @@ fn analyze(
         );
     }
     Ok(())
+}
+
+/// Least squares `y = a + b x` over `(x, y)` and the largest `y - (a + b x)`.
+#[cfg(not(target_os = "none"))]
+fn fit(p: &[(f64, f64)]) -> (f64, f64, f64) {
+    let n = p.len() as f64;
+    let (sx, sy) = p.iter().fold((0.0, 0.0), |s, q| (s.0 + q.0, s.1 + q.1));
+    let (mx, my) = (sx / n, sy / n);
+    let sxx: f64 = p.iter().map(|q| (q.0 - mx) * (q.0 - mx)).sum();
+    let sxy: f64 = p.iter().map(|q| (q.0 - mx) * (q.1 - my)).sum();
+    let b = if sxx > 0.0 {
+        sxy / sxx
+    } else {
+        my / mx.max(1.0)
+    };
+    let a = my - b * mx;
+    let dev = p.iter().map(|q| q.1 - a - b * q.0).fold(0.0, f64::max);
+    (a, b, dev)
+}
+
+/// `--runs N --minutes M` of `--analyze` (default 8 runs of 250 min).
+#[cfg(not(target_os = "none"))]
+fn whole_run_args() -> (usize, f64) {
+    let args: Vec<String> = std::env::args().collect();
+    let get = |k: &str| {
+        args.iter()
+            .position(|a| a == k)
+            .and_then(|i| args.get(i + 1)?.parse::<f64>().ok())
+    };
+    (
+        get("--runs").unwrap_or(8.0) as usize,
+        get("--minutes").unwrap_or(250.0),
+    )
+}
+
+/// Whole closed loops on the host (the bench's plant and controller), initial rates of seed
+/// `s > 0` perturbed by a fixed pattern of up to +-1e-3 rad/s: per run (seed, the most F
+/// evaluations of one update, updates in a recovery).
+#[cfg(not(target_os = "none"))]
+fn whole_runs(runs: usize, minutes: f64) -> Vec<(usize, u16, u64)> {
+    use flight_core::Controller;
+    let steps = (minutes * 600.0) as usize;
+    let job = |seed: usize| {
+        let mut plant = plant::Plant::paper();
+        plant.perturb(seed);
+        let mut mpc = DefaultMpc::default();
+        let (mut worst, mut rec) = (0u16, 0u64);
+        for k in 0..steps {
+            let o = mpc.update(&plant.measure(k as f64 * plant::DT));
+            worst = worst.max(o.residual_evals);
+            rec += o.recovered as u64;
+            for _ in 0..5 {
+                plant.step(0.02, o.m_x_am2);
+            }
+        }
+        (seed, worst, rec)
+    };
+    std::thread::scope(|s| {
+        let hs: Vec<_> = (0..runs).map(|i| s.spawn(move || job(i))).collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    })
 }
 
 // ---------------------------------------------------------------- instruction-mix profile

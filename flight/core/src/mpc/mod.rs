@@ -81,6 +81,14 @@ pub type UVec<const N: usize> = [[f64; 3]; N];
 /// per update instead of ~8.
 pub type PaperMpc = Mpc<10, 10>;
 
+/// The size `MpcSettings::default()` asks for (`n`, `k_max`): what the flight software builds
+/// without a `[flight.mpc]` table and what `scripts/mcu-cycles` measures.
+pub type DefaultMpc = Mpc<DEFAULT_N, DEFAULT_K>;
+/// Horizon steps of [`DefaultMpc`].
+pub const DEFAULT_N: usize = 10;
+/// GMRES iterations of [`DefaultMpc`].
+pub const DEFAULT_K: usize = 10;
+
 /// How the body field evolves inside the prediction horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum FieldModel {
@@ -207,8 +215,8 @@ impl Default for MpcSettings {
     fn default() -> Self {
         let q_x = libm::pow(10.0, 3.5);
         Self {
-            n: 10,
-            k_max: 10,
+            n: DEFAULT_N,
+            k_max: DEFAULT_K,
             // Tuned in closed loop (examples/closed_loop.rs): Tf = 10 s
             // barely drains w_x (it leaks through the weak w_y w_z coupling,
             // a1 = (Jy-Jz)/Jx = 0.037, so the controller must see several
