@@ -90,8 +90,8 @@ pub struct MpcToml {
     /// published: triggers are only counted).
     pub recovery: Option<String>,
     /// Hard per-update budget in evaluations of F (the optimality residual), the worst case
-    /// of one update whatever the state: k_max + 3 ..= 64 (the continuation step needs
-    /// k_max + 3). About 15.5 k Cortex-M4F instructions per horizon step per evaluation
+    /// of one update whatever the state: 4 ..= 64. The continuation step uses
+    /// min(k_max, budget - 3) GMRES iterations + 3 evaluations. About 15.5 k Cortex-M4F instructions per horizon step per evaluation
     /// (f64), so N x budget <= 250 keeps an update within 4 M instructions (50 % of 0.1 s at
     /// 80 MHz).
     pub max_residual_evals: Option<usize>,
@@ -342,7 +342,8 @@ impl FlightConfig {
                     }
                 };
             }
-            let evals_lo = s.k_max + 3;
+            // One GMRES iteration; below k_max + 3 the continuation is cut to budget - 3.
+            let evals_lo = 4;
             for (key, v, dst, lo, hi) in [
                 (
                     "flight.mpc.max_residual_evals",
@@ -384,22 +385,14 @@ impl FlightConfig {
                     None => {}
                 }
             }
-            if s.max_residual_evals < evals_lo {
-                return Err(ConfigError::Value {
-                    key: "flight.mpc.max_residual_evals",
-                    why: format!(
-                        "{} is below k_max + 3 = {evals_lo}, the cost of one continuation step",
-                        s.max_residual_evals
-                    ),
-                });
-            }
-            let newton = s.recovery_gmres_restarts * (s.k_max + 1) + 2;
+            let newton = 2 * s.recovery_gmres_restarts + 2;
             if s.recovery == RecoveryMode::Resolve && newton > s.max_residual_evals {
                 return Err(ConfigError::Value {
                     key: "flight.mpc.recovery_gmres_restarts",
                     why: format!(
-                        "one Newton iteration of a recovery ({} x (k_max + 1) + 2 = {newton} \
-                         evaluations of F) exceeds flight.mpc.max_residual_evals = {}",
+                        "one Newton iteration of a recovery (F, {} x (>= 1 GMRES iteration + 1), \
+                         one line-search trial: {newton} evaluations of F) exceeds \
+                         flight.mpc.max_residual_evals = {}",
                         s.recovery_gmres_restarts, s.max_residual_evals
                     ),
                 });
@@ -503,10 +496,6 @@ mod tests {
             ),
             (
                 "[mpc]\nrecovery_gmres_restarts = 400",
-                "flight.mpc.recovery_gmres_restarts",
-            ),
-            (
-                "[mpc]\nrecovery_gmres_restarts = 2",
                 "flight.mpc.recovery_gmres_restarts",
             ),
             ("[mpc]\nrecovery_sweeps = 11", "flight.mpc.recovery_sweeps"),

@@ -129,7 +129,8 @@ fn continuation_drives_residual_to_zero_on_frozen_problem() {
 /// paper warns about); through `update` the recovery keeps v > 0 throughout.
 #[test]
 fn saturated_problem_stays_on_positive_branch_via_recovery() {
-    let mut c = PaperMpc::default();
+    // Held field: with a constant measured B the problem is then truly frozen.
+    let mut c = PaperMpc::new(settings(FieldModel::Hold));
     let mut f_last = f64::NAN;
     for k in 0..3000 {
         let o = c.update(&Measurement {
@@ -499,6 +500,18 @@ fn residual_evaluations_per_update_never_exceed_the_budget() {
         );
         assert_eq!(n, 150_000);
     }
+    // The flight default (DefaultMpc, N = 20) over a whole run.
+    let mut c = flight_core::mpc::DefaultMpc::default();
+    let budget = c.settings().max_residual_evals;
+    let mut worst = 0;
+    run_closed_loop(&mut c, 250.0, |o| {
+        assert!(usize::from(o.residual_evals) <= budget, "{o:?}");
+        worst = worst.max(usize::from(o.residual_evals));
+    });
+    println!(
+        "DefaultMpc: worst {worst} of {budget}, {} recoveries",
+        c.recovery_count()
+    );
 }
 
 /// With the recovery off (the paper's algorithm) a trigger is only counted.
@@ -536,7 +549,10 @@ fn recovery_off_only_counts_triggers() {
 /// `apply = previous` commands the U[0] of the update before (a one-period delay).
 #[test]
 fn previous_input_is_the_one_before_the_update() {
-    let mut a = PaperMpc::default();
+    let mut a = PaperMpc::new(MpcSettings {
+        apply: ApplyInput::Updated,
+        ..MpcSettings::default()
+    });
     let mut p = PaperMpc::new(MpcSettings {
         apply: ApplyInput::Previous,
         ..MpcSettings::default()

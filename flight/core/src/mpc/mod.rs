@@ -37,21 +37,32 @@
 //!    `U'`) on the forward-difference form of eq. 22-23 using the model
 //!    `x' = f(x, u_0)` and `t + h`, then `U += U' dt`.
 //!    `Output::f_norm` is `||F(U, x_k, t_k)||` before that step.
-//! 4. Recovery if `||F||` is non-finite or above `f_norm_bound`, or the new
-//!    `U` has a non-finite entry, any `v_i <= 0`, or is out of bounds. It
-//!    re-solves `F = 0` at the current sample (`Output::f_norm` is then the
-//!    residual after the re-solve) and zeroes `U'`.
+//! 4. Recovery trigger if `||F||` is non-finite or above `f_norm_bound`, or the new
+//!    `U` has a non-finite entry, any `v_i <= 0`, or is out of bounds. With
+//!    [`RecoveryMode::Resolve`] a re-solve of `F = 0` starts (projection sweeps, then
+//!    Newton-GMRES) and runs over as many updates as the budget needs, each at its own
+//!    sample; meanwhile the command is `m_x = 0` and `Output::recovered` is set.
+//!    `Output::f_norm` of the trigger update is the `||F||` that fired it
+//!    ([`Mpc::trigger_f_norm`]). With [`RecoveryMode::Off`] (the paper's algorithm) the
+//!    trigger is only counted ([`Mpc::trigger_count`]).
+//! 5. The command: `U[0]` after the update ([`ApplyInput::Updated`], as C/GMRES) or from
+//!    before it ([`ApplyInput::Previous`], a one-period delay).
 //!
-//! # Closed-loop tuning (examples/closed_loop.rs, 6 orbit phases)
-//! Defaults (Hold, Tf = 25 s, N = 10, K = 10, zeta = 10) detumbled all three
-//! axes below 0.1 deg/s in 39-111 min; `Tf = 10 s` did not detumble in
-//! 250 min; Predict detumbled in 64-86 min but needed 2-4x more recoveries
-//! and spun the satellite up with `Tf = 30 s` (Euler steps of 3 s rotate the
-//! predicted field by > 1 rad and inflate it), so Hold is the default.
-//! Almost all recoveries are `v <= 0` crossings while `m_x` is saturated
-//! (`v ~ 1e-5`), as the paper's formulation predicts.
+//! # Budget
+//! Every evaluation of `F` (one forward state and backward costate pass) is counted
+//! ([`Output::residual_evals`]); a projection sweep counts [`SWEEP_EVALS`]. An update never
+//! exceeds [`MpcSettings::max_residual_evals`]: the continuation uses
+//! `min(K, budget - 3)` GMRES iterations, a recovery's sweeps and Newton iterations
+//! (GMRES iterations cut to fit, line search resumed at the next update) are spread over
+//! updates. `tests/mpc.rs` asserts the bound over whole closed loops;
+//! `scripts/mcu-cycles` turns it into Cortex-M4F instructions.
+//!
+//! # Closed-loop tuning (docs/MPC_TUNING.md, `scripts/mpc-sweep`)
+//! Defaults: Tf = 30 s, N = 20, K = 10, R2 = 0.1, predicted field, previous `U[0]`
+//! applied, chosen on 8-seed 250-min ensembles of the full harness. The former default
+//! (Tf = 25 s, N = 10, R2 = 1e-5, held field) saturates the torquer with `v ~ 1e-5` and
+//! crosses `v = 0` in every member without a recovery.
 
-//!
 //! # Layout
 //! * this module: [`Mpc`], [`MpcSettings`] and the public update ([`Controller::update`]);
 //! * `problem`: the discretised optimal control problem (dynamics, costate, `F(U)`, cost);
@@ -85,7 +96,7 @@ pub type PaperMpc = Mpc<10, 10>;
 /// without a `[flight.mpc]` table and what `scripts/mcu-cycles` measures.
 pub type DefaultMpc = Mpc<DEFAULT_N, DEFAULT_K>;
 /// Horizon steps of [`DefaultMpc`].
-pub const DEFAULT_N: usize = 10;
+pub const DEFAULT_N: usize = 20;
 /// GMRES iterations of [`DefaultMpc`].
 pub const DEFAULT_K: usize = 10;
 
@@ -217,14 +228,11 @@ impl Default for MpcSettings {
         Self {
             n: DEFAULT_N,
             k_max: DEFAULT_K,
-            // Tuned in closed loop (examples/closed_loop.rs): Tf = 10 s
-            // barely drains w_x (it leaks through the weak w_y w_z coupling,
-            // a1 = (Jy-Jz)/Jx = 0.037, so the controller must see several
-            // seconds of pumped y/z motion); Tf = 20-30 s detumbled in
-            // ~40-170 min over 6 orbit phases, 25 s most consistently.
-            // Longer horizons with N = 10 make the 2.5 s Euler steps too
-            // coarse for rates of ~0.3 rad/s (and unstable with Predict).
-            tf_s: 25.0,
+            // Chosen by the seeded-ensemble sweep of docs/MPC_TUNING.md (scripts/mpc-sweep):
+            // Tf = 30 s, N = 20, R2 = 0.1, predicted field, previous U[0] applied detumbled
+            // 8/8 (median 75 min) with no v <= 0 and ||F|| < 0.83 in every member; the old
+            // Tf = 25 s, N = 10, R2 = 1e-5, held field needed ~85 recoveries per run.
+            tf_s: 30.0,
             // Horizon reaches 99 % of Tf after ~9 s: fast, but slow enough
             // for the continuation to track the growing problem.
             alpha: 0.5,
@@ -235,14 +243,16 @@ impl Default for MpcSettings {
             h: 1.0e-6,
             dt_s: 0.1,
             r1: 1.0e-2,
-            r2: 1.0e-5,
+            // The paper's R2 = 1e-5 keeps v ~ 1e-5 when m_x saturates: the continuation then
+            // crosses v = 0. 0.1 keeps v >= ~2 (docs/MPC_TUNING.md).
+            r2: 0.1,
             q1: [q_x, 1.0e-2, 1.0e-2],
             q2: [q_x, 10.0, 10.0],
             switch_threshold_rad_s: DEG_0_1_RAD_S,
             // Rate noise/nutation of ~0.01 deg/s would otherwise toggle the
             // weights every sample near the threshold.
             hysteresis_rad_s: 0.01 * core::f64::consts::PI / 180.0,
-            field_model: FieldModel::Hold,
+            field_model: FieldModel::Predict,
             m_max: 10.0,
             inertia: [0.004_587_0, 0.031_420, 0.031_249],
             // The paper reports ||F|| < 1.5 in normal operation.
@@ -255,11 +265,11 @@ impl Default for MpcSettings {
             // fits the per-update budget; a recovery then spreads over ~8 updates.
             recovery_gmres_restarts: 1,
             max_gap_s: 1.0,
-            apply: ApplyInput::Updated,
+            apply: ApplyInput::Previous,
             recovery: RecoveryMode::Resolve,
-            // K + 3 = 13 for the continuation step; the rest lets the trigger update start a
-            // recovery. 20 evaluations at N = 10 are ~3.1 M Cortex-M4F instructions (f64).
-            max_residual_evals: 20,
+            // K + 3 = 13: exactly one continuation step (or one Newton iteration of a
+            // recovery), whatever the state (scripts/mcu-cycles gives its instructions).
+            max_residual_evals: DEFAULT_K + 3,
             limits: MeasurementLimits::default(),
         }
     }
@@ -287,10 +297,11 @@ pub struct Mpc<const N: usize, const K: usize> {
     resolve: Option<recovery::Resolve>,
 }
 
-/// Cost of one projection sweep ([`Mpc::recover`], start of a recovery) in `F`
-/// evaluations: `N` bisections of 64 steps with `sin`/`cos`, measured at ~4 `F`
-/// evaluations on the host and on the Cortex-M4F (`scripts/mcu-cycles`), rounded up.
-pub const SWEEP_EVALS: usize = 5;
+/// Cost charged for one projection sweep (start of a recovery) in `F` evaluations: `N`
+/// bisections of 64 steps with one software-f64 `sqrt` each plus one forward/backward pass.
+/// An estimate (not measured separately; `scripts/mcu-cycles` measures the continuation);
+/// a sweep that does not fit the budget is skipped.
+pub const SWEEP_EVALS: usize = 8;
 
 impl<const N: usize, const K: usize> Mpc<N, K> {
     /// New controller; `settings.n`/`k_max` are overwritten with `N`/`K`.
@@ -363,9 +374,9 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     }
 
     /// The per-update budget in `F` evaluations actually enforced: the setting, but at
-    /// least 4 (one GMRES iteration) and, at the first update, one sweep plus `F`.
+    /// least 4 (one GMRES iteration).
     pub fn budget(&self) -> usize {
-        self.settings.max_residual_evals.max(4).max(SWEEP_EVALS + 1)
+        self.settings.max_residual_evals.max(4)
     }
 
     /// Current weight condition (1 or 2).
@@ -495,7 +506,7 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
                 2
             };
             self.u = [[0.0, self.settings.m_max, 0.0]; N];
-            // T(0) = 0: one projection sweep is the exact solution (eq. 21).
+            // T(0) = 0: one scalar solve is the exact solution (eq. 21).
             self.f_norm = self.initial_solve(w, b);
             self.initialized = true;
             return self.output(self.u[0], false, false, 0);

@@ -16,33 +16,31 @@ use crate::linalg::{axpy, gmres, norm};
 impl Problem {
     /// Exact per-step solve of `F_i = 0` for a given gain `g`, `v > 0`.
     ///
-    /// With `m_x = m_max sin(th)`, `v = m_max cos(th)` the constraint holds
-    /// identically, `rho = R2/(2v)` zeroes `dH/dv`, and `dH/dm_x` becomes
-    /// `m_max sin(th)(R1 + R2/v) + g`, strictly increasing on
-    /// `(-pi/2, pi/2)`, so bisection (fixed 64 steps) always converges.
+    /// With `v = sqrt(m_max^2 - m_x^2)` the constraint holds identically, `rho = R2/(2v)`
+    /// zeroes `dH/dv`, and `dH/dm_x` becomes `m_x (R1 + R2/v) + g`, strictly increasing on
+    /// `(-m_max, m_max)`, so bisection on `m_x` (fixed 64 steps, one `sqrt` each: cheap in
+    /// software f64, unlike `sin`/`cos`) always converges.
     fn solve_step(&self, g: f64) -> [f64; 3] {
         let (mm, r1, r2) = (self.m_max, self.r1, self.r2);
         if !g.is_finite() {
             return [0.0, mm, r2 / (2.0 * mm)];
         }
-        let half_pi = core::f64::consts::FRAC_PI_2;
-        let (mut lo, mut hi) = (-half_pi, half_pi);
+        let (mut lo, mut hi) = (-mm, mm);
         for _ in 0..64 {
-            let th = 0.5 * (lo + hi);
-            let v = mm * libm::cos(th);
+            let mx = 0.5 * (lo + hi);
+            let v = libm::sqrt(mm * mm - mx * mx);
             if v <= 0.0 {
                 break;
             }
-            let phi = mm * libm::sin(th) * (r1 + r2 / v) + g;
-            if phi > 0.0 {
-                hi = th;
+            if mx * (r1 + r2 / v) + g > 0.0 {
+                hi = mx;
             } else {
-                lo = th;
+                lo = mx;
             }
         }
-        let th = 0.5 * (lo + hi);
-        let v = (mm * libm::cos(th)).max(f64::MIN_POSITIVE);
-        [mm * libm::sin(th), v, r2 / (2.0 * v)]
+        let mx = 0.5 * (lo + hi);
+        let v = libm::sqrt(mm * mm - mx * mx).max(f64::MIN_POSITIVE);
+        [mx, v, r2 / (2.0 * v)]
     }
 
     /// Gauss-Seidel sweep: solve each step exactly with the costate frozen.
@@ -71,22 +69,33 @@ pub(super) struct Resolve {
     newton_left: usize,
     /// `U` sanitised already.
     started: bool,
+    /// First line-search step of the next Newton iteration: a line search cut short by the
+    /// budget goes on at the next update from where it stopped (halved `tried` times).
+    step: f64,
 }
 
 impl Resolve {
     pub(super) fn new(s: &MpcSettings) -> Self {
         Self {
-            sweeps_left: s.recovery_sweeps.max(1),
+            // A sweep that does not fit the budget is skipped (Newton from the sanitised U).
+            sweeps_left: if SWEEP_EVALS <= s.max_residual_evals {
+                s.recovery_sweeps.max(1)
+            } else {
+                0
+            },
             newton_left: s.recovery_newton_iters,
             started: false,
+            step: 1.0,
         }
     }
 }
 
 /// A recovery ends once `||F||` is this small (or the Newton iterations are used up).
 const RESOLVE_DONE: f64 = 1e-6;
-/// Line-search halvings per Newton iteration (at most).
+/// Line-search trials per Newton iteration and update (at most).
 const LINE_SEARCH: usize = 12;
+/// Smallest line-search step (12 halvings, as in [`Mpc::recover`]).
+const MIN_STEP: f64 = 1.0 / 4096.0;
 
 impl<const N: usize, const K: usize> Mpc<N, K> {
     /// `||F(U, x, t)||` of the current `U`, counted in the update's budget.
@@ -96,12 +105,15 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         self.residual_norm(&u, w, b, t)
     }
 
-    /// First update (`T = 0`): one projection sweep is the exact solution. Costs
-    /// `SWEEP_EVALS + 1`.
+    /// First update (`T = 0`): every step sees `x_0` and `lambda = [w; 0]`, so one scalar
+    /// solve copied to all steps is the exact solution (what a projection sweep computes,
+    /// at the cost of one step). Costs 2 `F` evaluations' worth (the solve, then `||F||`).
     pub(super) fn initial_solve(&mut self, w: &[f64; 3], b: &[f64; 3]) -> f64 {
         let p = self.problem();
-        p.project_steps(&mut self.u, &Self::state(w, b), 0.0);
-        self.evals += SWEEP_EVALS;
+        let x = Self::state(w, b);
+        let u0 = p.solve_step(p.gain(&x, &Problem::terminal_costate(&x)));
+        self.u = [u0; N];
+        self.evals += 1;
         self.udot = [[0.0; 3]; N];
         self.residual_norm_counted(w, b, 0.0)
     }
@@ -138,8 +150,12 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         }
         let mut fnorm = self.f_norm;
         let restarts = s.recovery_gmres_restarts.max(1);
-        // One Newton iteration needs F, restarts x (K + 1) GMRES evaluations and >= 1 trial.
-        let newton_cost = 1 + restarts * (K + 1) + 1;
+        // One Newton iteration needs F, restarts x (kr + 1) GMRES evaluations and >= 1 trial;
+        // kr <= K GMRES iterations so that it fits the budget.
+        let kr = K
+            .min((budget.saturating_sub(2) / restarts).saturating_sub(1))
+            .max(1);
+        let newton_cost = 1 + restarts * (kr + 1) + 1;
         let mut done = false;
         if r.sweeps_left == 0 && self.evals + newton_cost <= budget {
             let mut f = [[0.0; 3]; N];
@@ -174,14 +190,16 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                 let mut d = [[0.0; 3]; N];
                 let mut apply = apply;
                 for _ in 0..restarts {
-                    gmres::<N, K>(&mut apply, &rhs, &mut d, &mut self.basis, K);
+                    gmres::<N, K>(&mut apply, &rhs, &mut d, &mut self.basis, kr);
                 }
                 self.evals += evals;
-                r.newton_left -= 1;
-                let mut step = 1.0;
+                let mut step = r.step;
                 let mut accepted = false;
                 let trials = LINE_SEARCH.min(budget - self.evals);
                 for _ in 0..trials {
+                    if step < MIN_STEP {
+                        break;
+                    }
                     let mut ut = u;
                     axpy(ut.as_flattened_mut(), step, d.as_flattened());
                     if ut.iter().all(|ui| ui[1] > 0.0) {
@@ -199,8 +217,16 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                     }
                     step *= 0.5;
                 }
-                if !accepted {
+                if accepted {
+                    r.newton_left -= 1;
+                    r.step = 1.0;
+                } else if step < MIN_STEP {
+                    // The whole line search failed: F cannot decrease along this direction.
                     done = true;
+                    break;
+                } else {
+                    // Cut short by the budget: the next update goes on from `step`.
+                    r.step = step;
                     break;
                 }
             }
