@@ -229,8 +229,8 @@ impl Default for MpcSettings {
             n: DEFAULT_N,
             k_max: DEFAULT_K,
             // Chosen by the seeded-ensemble sweep of docs/MPC_TUNING.md (scripts/mpc-sweep):
-            // Tf = 30 s, N = 20, R2 = 0.1, predicted field, previous U[0] applied detumbled
-            // 8/8 (median 75 min) with no v <= 0 and ||F|| < 0.83 in every member; the old
+            // Tf = 30 s, N = 20, R2 = 0.1, predicted field, previous U[0] applied, budget 10
+            // detumbled 8/8 (median 83 min) with no v <= 0 and ||F|| < 0.83 in every member; the old
             // Tf = 25 s, N = 10, R2 = 1e-5, held field needed ~85 recoveries per run.
             tf_s: 30.0,
             // Horizon reaches 99 % of Tf after ~9 s: fast, but slow enough
@@ -267,9 +267,12 @@ impl Default for MpcSettings {
             max_gap_s: 1.0,
             apply: ApplyInput::Previous,
             recovery: RecoveryMode::Resolve,
-            // K + 3 = 13: exactly one continuation step (or one Newton iteration of a
-            // recovery), whatever the state (scripts/mcu-cycles gives its instructions).
-            max_residual_evals: DEFAULT_K + 3,
+            // 10: the continuation with 7 GMRES iterations (or one Newton iteration of a
+            // recovery), whatever the state. At N = 20 one F evaluation is ~0.38 M Cortex-M4F
+            // instructions (f64, predicted field): 13 (K = 10) is ~4.96 M, over 50 % of the
+            // period at 80 MHz; 10 keeps the update under 4 M and detumbled the sweep's
+            // ensemble 8/8 (docs/MPC_TUNING.md).
+            max_residual_evals: 10,
             limits: MeasurementLimits::default(),
         }
     }
