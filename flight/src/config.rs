@@ -504,12 +504,12 @@ mod tests {
                 "flight.mpc.max_residual_evals",
             ),
             (
-                "[mpc]\nmax_residual_evals = 12",
+                "[mpc]\nmax_residual_evals = 3",
                 "flight.mpc.max_residual_evals",
             ),
             (
-                "[mpc]\nn = 20\nk_max = 5\nmax_residual_evals = 7",
-                "flight.mpc.max_residual_evals",
+                "[mpc]\nmax_residual_evals = 8\nrecovery_gmres_restarts = 4",
+                "flight.mpc.recovery_gmres_restarts",
             ),
             ("[mpc]\napply = \"later\"", "flight.mpc.apply"),
             ("[mpc]\nrecovery = \"maybe\"", "flight.mpc.recovery"),

@@ -572,3 +572,25 @@ fn previous_input_is_the_one_before_the_update() {
         last = oa.m_x_am2;
     }
 }
+
+/// The flight default never triggers a recovery over a whole 250-min run of the test plant
+/// (counted with the recovery off, so the run is the paper's algorithm) and detumbles.
+#[test]
+fn default_never_triggers_a_recovery() {
+    let mut c = flight_core::mpc::DefaultMpc::new(MpcSettings {
+        recovery: RecoveryMode::Off,
+        ..MpcSettings::default()
+    });
+    let mut min_v = f64::INFINITY;
+    let p = run_closed_loop(&mut c, 250.0, |o| min_v = min_v.min(o.v));
+    println!("final w {:?}, min v {min_v}", p.w);
+    assert_eq!(
+        c.trigger_count(),
+        0,
+        "{:?} at ||F|| = {}",
+        c.last_recovery_reason(),
+        c.trigger_f_norm()
+    );
+    assert!(min_v > 0.0);
+    assert!(p.w.iter().all(|w| w.abs() < DEG_0_1_RAD_S), "{:?}", p.w);
+}

@@ -188,7 +188,7 @@ pub struct MpcSettings {
     pub m_max: f64,
     /// Principal inertia `[Jx, Jy, Jz]`, kg m^2 (paper Table 4).
     pub inertia: [f64; 3],
-    /// `||F||` above this (before an update) triggers a recovery. The
+    /// `||F||` above this (before an update, except at a weight switch) triggers a recovery. The
     /// continuation normally keeps `||F||` well below; 1.5 (the paper's
     /// reported maximum) also works and caps the reported residual there at
     /// the price of ~15 % more recoveries.
@@ -298,7 +298,13 @@ pub struct Mpc<const N: usize, const K: usize> {
     evals: usize,
     /// A recovery in progress (spread over updates), if any.
     resolve: Option<recovery::Resolve>,
+    /// Updates since the latest weight switch.
+    since_switch: u32,
 }
+
+/// Updates after a weight switch in which `||F|| > f_norm_bound` does not trigger a recovery
+/// (the harness likewise leaves 10 steps out of "||F|| away from switches").
+pub const SWITCH_GRACE: u32 = 10;
 
 /// Cost charged for one projection sweep (start of a recovery) in `F` evaluations: `N`
 /// bisections of 64 steps with one software-f64 `sqrt` each plus one forward/backward pass.
@@ -327,6 +333,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             trigger_f_norm: 0.0,
             evals: 0,
             resolve: None,
+            since_switch: u32::MAX,
         }
     }
 
@@ -521,6 +528,11 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
         self.t_last = m.t_s;
         let t = m.t_s - self.t0;
         let switched = self.update_phase(w[0].abs());
+        self.since_switch = if switched {
+            0
+        } else {
+            self.since_switch.saturating_add(1)
+        };
         if self.resolve.is_some() {
             // A recovery in progress: spend this update's budget on it.
             self.f_norm = self.resolve_step(w, b, t, budget);
@@ -540,7 +552,10 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
         self.f_norm = fnorm;
         let why = if !fnorm.is_finite() {
             Some(RecoveryReason::NonFinite)
-        } else if fnorm > self.settings.f_norm_bound {
+        } else if fnorm > self.settings.f_norm_bound && self.since_switch > SWITCH_GRACE {
+            // Not within SWITCH_GRACE updates of a weight switch: the new weights make F jump
+            // there by design (paper Fig. 4) and the continuation (zeta dt = 1) removes the
+            // jump in a few steps.
             Some(RecoveryReason::Residual)
         } else {
             self.check_u()
