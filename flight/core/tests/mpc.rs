@@ -197,7 +197,11 @@ fn v_positive_and_dipole_bounded_in_closed_loop() {
 /// Forcing U onto the v < 0 branch triggers a recovery that restores v > 0.
 #[test]
 fn recovery_restores_positive_branch() {
-    let mut c = PaperMpc::default();
+    // Budget 20: a Newton iteration with all K = 10 GMRES iterations and 8 line-search trials.
+    let mut c = PaperMpc::new(MpcSettings {
+        max_residual_evals: 20,
+        ..MpcSettings::default()
+    });
     let mut t = 0.0;
     for _ in 0..200 {
         c.update(&Measurement {
