@@ -82,8 +82,8 @@ use problem::Problem;
 /// Stored unknowns: one `[m_x, v, rho]` triple per horizon step.
 pub type UVec<const N: usize> = [[f64; 3]; N];
 
-/// Default configuration: `N = 10` horizon steps, `k_max = 10` GMRES
-/// iterations.
+/// The former default size (`N = 10` horizon steps, `k_max = 10` GMRES iterations), used by
+/// the tests; the flight default is [`DefaultMpc`].
 ///
 /// `k_max = 5` (the usual C/GMRES choice) was tried first: for the
 /// 3N = 30 unknowns here it stalls at `||F|| ~ 9` on a frozen problem started
@@ -188,10 +188,9 @@ pub struct MpcSettings {
     pub m_max: f64,
     /// Principal inertia `[Jx, Jy, Jz]`, kg m^2 (paper Table 4).
     pub inertia: [f64; 3],
-    /// `||F||` above this (before an update, except at a weight switch) triggers a recovery. The
-    /// continuation normally keeps `||F||` well below; 1.5 (the paper's
-    /// reported maximum) also works and caps the reported residual there at
-    /// the price of ~15 % more recoveries.
+    /// `||F||` above this (before an update, except within [`SWITCH_GRACE`] updates of a
+    /// weight switch) triggers a recovery. The default's ensemble stays below 0.83 away
+    /// from switches (docs/MPC_TUNING.md).
     pub f_norm_bound: f64,
     /// `|m_x|, |v|` above `u_bound_factor * m_max` trigger a recovery.
     pub u_bound_factor: f64,
