@@ -37,21 +37,32 @@
 //!    `U'`) on the forward-difference form of eq. 22-23 using the model
 //!    `x' = f(x, u_0)` and `t + h`, then `U += U' dt`.
 //!    `Output::f_norm` is `||F(U, x_k, t_k)||` before that step.
-//! 4. Recovery if `||F||` is non-finite or above `f_norm_bound`, or the new
-//!    `U` has a non-finite entry, any `v_i <= 0`, or is out of bounds. It
-//!    re-solves `F = 0` at the current sample (`Output::f_norm` is then the
-//!    residual after the re-solve) and zeroes `U'`.
+//! 4. Recovery trigger if `||F||` is non-finite or above `f_norm_bound`, or the new
+//!    `U` has a non-finite entry, any `v_i <= 0`, or is out of bounds. With
+//!    [`RecoveryMode::Resolve`] a re-solve of `F = 0` starts (projection sweeps, then
+//!    Newton-GMRES) and runs over as many updates as the budget needs, each at its own
+//!    sample; meanwhile the command is `m_x = 0` and `Output::recovered` is set.
+//!    `Output::f_norm` of the trigger update is the `||F||` that fired it
+//!    ([`Mpc::trigger_f_norm`]). With [`RecoveryMode::Off`] (the paper's algorithm) the
+//!    trigger is only counted ([`Mpc::trigger_count`]).
+//! 5. The command: `U[0]` after the update ([`ApplyInput::Updated`], as C/GMRES) or from
+//!    before it ([`ApplyInput::Previous`], a one-period delay).
 //!
-//! # Closed-loop tuning (examples/closed_loop.rs, 6 orbit phases)
-//! Defaults (Hold, Tf = 25 s, N = 10, K = 10, zeta = 10) detumbled all three
-//! axes below 0.1 deg/s in 39-111 min; `Tf = 10 s` did not detumble in
-//! 250 min; Predict detumbled in 64-86 min but needed 2-4x more recoveries
-//! and spun the satellite up with `Tf = 30 s` (Euler steps of 3 s rotate the
-//! predicted field by > 1 rad and inflate it), so Hold is the default.
-//! Almost all recoveries are `v <= 0` crossings while `m_x` is saturated
-//! (`v ~ 1e-5`), as the paper's formulation predicts.
+//! # Budget
+//! Every evaluation of `F` (one forward state and backward costate pass) is counted
+//! ([`Output::residual_evals`]); a projection sweep counts [`SWEEP_EVALS`]. An update never
+//! exceeds [`MpcSettings::max_residual_evals`]: the continuation uses
+//! `min(K, budget - 3)` GMRES iterations, a recovery's sweeps and Newton iterations
+//! (GMRES iterations cut to fit, line search resumed at the next update) are spread over
+//! updates. `tests/mpc.rs` asserts the bound over whole closed loops;
+//! `scripts/mcu-cycles` turns it into Cortex-M4F instructions.
+//!
+//! # Closed-loop tuning (docs/MPC_TUNING.md, `scripts/mpc-sweep`)
+//! Defaults: Tf = 30 s, N = 20, K = 10, R2 = 0.1, predicted field, previous `U[0]`
+//! applied, chosen on 8-seed 250-min ensembles of the full harness. The former default
+//! (Tf = 25 s, N = 10, R2 = 1e-5, held field) saturates the torquer with `v ~ 1e-5` and
+//! crosses `v = 0` in every member without a recovery.
 
-//!
 //! # Layout
 //! * this module: [`Mpc`], [`MpcSettings`] and the public update ([`Controller::update`]);
 //! * `problem`: the discretised optimal control problem (dynamics, costate, `F(U)`, cost);
@@ -71,8 +82,8 @@ use problem::Problem;
 /// Stored unknowns: one `[m_x, v, rho]` triple per horizon step.
 pub type UVec<const N: usize> = [[f64; 3]; N];
 
-/// Default configuration: `N = 10` horizon steps, `k_max = 10` GMRES
-/// iterations.
+/// The former default size (`N = 10` horizon steps, `k_max = 10` GMRES iterations), used by
+/// the tests; the flight default is [`DefaultMpc`].
 ///
 /// `k_max = 5` (the usual C/GMRES choice) was tried first: for the
 /// 3N = 30 unknowns here it stalls at `||F|| ~ 9` on a frozen problem started
@@ -80,6 +91,14 @@ pub type UVec<const N: usize> = [[f64; 3]; N];
 /// while 10 iterations converge to `1e-9`; the cost is ~13 `F` evaluations
 /// per update instead of ~8.
 pub type PaperMpc = Mpc<10, 10>;
+
+/// The size `MpcSettings::default()` asks for (`n`, `k_max`): what the flight software builds
+/// without a `[flight.mpc]` table and what `scripts/mcu-cycles` measures.
+pub type DefaultMpc = Mpc<DEFAULT_N, DEFAULT_K>;
+/// Horizon steps of [`DefaultMpc`].
+pub const DEFAULT_N: usize = 20;
+/// GMRES iterations of [`DefaultMpc`].
+pub const DEFAULT_K: usize = 10;
 
 /// How the body field evolves inside the prediction horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -89,6 +108,29 @@ pub enum FieldModel {
     Hold,
     /// `B` propagated with `B' = -w x B` (inertially fixed field).
     Predict,
+}
+
+/// Which `U[0]` is applied over `[t_k, t_k + dt)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ApplyInput {
+    /// `U[0]` after the update at `t_k` (as in C/GMRES: the update integrates `U` to `t_k`).
+    #[default]
+    Updated,
+    /// `U[0]` from before the update at `t_k`, i.e. the one computed at `t_{k-1}` (a
+    /// one-period command delay; the other common choice).
+    Previous,
+}
+
+/// What an update does when a recovery trigger fires.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum RecoveryMode {
+    /// Re-solve `F = 0` spread over as many updates as the budget
+    /// ([`MpcSettings::max_residual_evals`]) needs; `m_x = 0` meanwhile.
+    #[default]
+    Resolve,
+    /// The paper's algorithm as published: no recovery, the trigger is only counted
+    /// ([`Mpc::trigger_count`]) and the continuation goes on.
+    Off,
 }
 
 /// Why the latest recovery (re-solve of `F = 0`) was triggered.
@@ -146,10 +188,9 @@ pub struct MpcSettings {
     pub m_max: f64,
     /// Principal inertia `[Jx, Jy, Jz]`, kg m^2 (paper Table 4).
     pub inertia: [f64; 3],
-    /// `||F||` above this (before an update) triggers a recovery. The
-    /// continuation normally keeps `||F||` well below; 1.5 (the paper's
-    /// reported maximum) also works and caps the reported residual there at
-    /// the price of ~15 % more recoveries.
+    /// `||F||` above this (before an update, except within [`SWITCH_GRACE`] updates of a
+    /// weight switch) triggers a recovery. The default's ensemble stays below 0.83 away
+    /// from switches (docs/MPC_TUNING.md).
     pub f_norm_bound: f64,
     /// `|m_x|, |v|` above `u_bound_factor * m_max` trigger a recovery.
     pub u_bound_factor: f64,
@@ -163,6 +204,16 @@ pub struct MpcSettings {
     pub recovery_gmres_restarts: usize,
     /// Sample gaps longer than this re-solve instead of integrating, s.
     pub max_gap_s: f64,
+    /// Which `U[0]` is applied ([`ApplyInput`]).
+    pub apply: ApplyInput,
+    /// Recovery on or off ([`RecoveryMode`]).
+    pub recovery: RecoveryMode,
+    /// Hard budget of one update, in evaluations of `F(U, x, t)` (one forward state and
+    /// backward costate pass over the `N` steps; a projection sweep counts
+    /// [`SWEEP_EVALS`]). The continuation step uses `min(K, budget - 3) + 3`; a recovery
+    /// is spread over as many updates as it needs. Whatever the state, an update never
+    /// evaluates `F` more often ([`Output::residual_evals`]).
+    pub max_residual_evals: usize,
     /// Measurement screening limits.
     pub limits: MeasurementLimits,
 }
@@ -174,16 +225,13 @@ impl Default for MpcSettings {
     fn default() -> Self {
         let q_x = libm::pow(10.0, 3.5);
         Self {
-            n: 10,
-            k_max: 10,
-            // Tuned in closed loop (examples/closed_loop.rs): Tf = 10 s
-            // barely drains w_x (it leaks through the weak w_y w_z coupling,
-            // a1 = (Jy-Jz)/Jx = 0.037, so the controller must see several
-            // seconds of pumped y/z motion); Tf = 20-30 s detumbled in
-            // ~40-170 min over 6 orbit phases, 25 s most consistently.
-            // Longer horizons with N = 10 make the 2.5 s Euler steps too
-            // coarse for rates of ~0.3 rad/s (and unstable with Predict).
-            tf_s: 25.0,
+            n: DEFAULT_N,
+            k_max: DEFAULT_K,
+            // Chosen by the seeded-ensemble sweep of docs/MPC_TUNING.md (scripts/mpc-sweep):
+            // Tf = 30 s, N = 20, R2 = 0.1, predicted field, previous U[0] applied, budget 10
+            // detumbled 8/8 (median 83 min) with no v <= 0 and ||F|| < 0.83 in every member; the old
+            // Tf = 25 s, N = 10, R2 = 1e-5, held field needed ~85 recoveries per run.
+            tf_s: 30.0,
             // Horizon reaches 99 % of Tf after ~9 s: fast, but slow enough
             // for the continuation to track the growing problem.
             alpha: 0.5,
@@ -194,14 +242,16 @@ impl Default for MpcSettings {
             h: 1.0e-6,
             dt_s: 0.1,
             r1: 1.0e-2,
-            r2: 1.0e-5,
+            // The paper's R2 = 1e-5 keeps v ~ 1e-5 when m_x saturates: the continuation then
+            // crosses v = 0. 0.1 keeps v >= ~2 (docs/MPC_TUNING.md).
+            r2: 0.1,
             q1: [q_x, 1.0e-2, 1.0e-2],
             q2: [q_x, 10.0, 10.0],
             switch_threshold_rad_s: DEG_0_1_RAD_S,
             // Rate noise/nutation of ~0.01 deg/s would otherwise toggle the
             // weights every sample near the threshold.
             hysteresis_rad_s: 0.01 * core::f64::consts::PI / 180.0,
-            field_model: FieldModel::Hold,
+            field_model: FieldModel::Predict,
             m_max: 10.0,
             inertia: [0.004_587_0, 0.031_420, 0.031_249],
             // The paper reports ||F|| < 1.5 in normal operation.
@@ -210,8 +260,18 @@ impl Default for MpcSettings {
             rho_bound: 1.0e6,
             recovery_sweeps: 3,
             recovery_newton_iters: 6,
-            recovery_gmres_restarts: 4,
+            // One GMRES(K) pass per Newton iteration so an iteration (K + 3 evaluations of F)
+            // fits the per-update budget; a recovery then spreads over ~8 updates.
+            recovery_gmres_restarts: 1,
             max_gap_s: 1.0,
+            apply: ApplyInput::Previous,
+            recovery: RecoveryMode::Resolve,
+            // 10: the continuation with 7 GMRES iterations (or one Newton iteration of a
+            // recovery), whatever the state. At N = 20 one F evaluation is ~0.38 M Cortex-M4F
+            // instructions (f64, predicted field): 13 (K = 10) is ~4.96 M, over 50 % of the
+            // period at 80 MHz; 10 keeps the update under 4 M and detumbled the sweep's
+            // ensemble 8/8 (docs/MPC_TUNING.md).
+            max_residual_evals: 10,
             limits: MeasurementLimits::default(),
         }
     }
@@ -230,8 +290,26 @@ pub struct Mpc<const N: usize, const K: usize> {
     phase: u8,
     f_norm: f64,
     recoveries: u32,
+    triggers: u32,
     last_reason: RecoveryReason,
+    trigger_f_norm: f64,
+    /// `F(U)` evaluations (sweeps weighted) of the update in progress / the latest one.
+    evals: usize,
+    /// A recovery in progress (spread over updates), if any.
+    resolve: Option<recovery::Resolve>,
+    /// Updates since the latest weight switch.
+    since_switch: u32,
 }
+
+/// Updates after a weight switch in which `||F|| > f_norm_bound` does not trigger a recovery
+/// (the harness likewise leaves 10 steps out of "||F|| away from switches").
+pub const SWITCH_GRACE: u32 = 10;
+
+/// Cost charged for one projection sweep (start of a recovery) in `F` evaluations: `N`
+/// bisections of 64 steps with one software-f64 `sqrt` each plus one forward/backward pass.
+/// An estimate (not measured separately; `scripts/mcu-cycles` measures the continuation);
+/// a sweep that does not fit the budget is skipped.
+pub const SWEEP_EVALS: usize = 8;
 
 impl<const N: usize, const K: usize> Mpc<N, K> {
     /// New controller; `settings.n`/`k_max` are overwritten with `N`/`K`.
@@ -249,7 +327,12 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             phase: 1,
             f_norm: 0.0,
             recoveries: 0,
+            triggers: 0,
             last_reason: RecoveryReason::None,
+            trigger_f_norm: 0.0,
+            evals: 0,
+            resolve: None,
+            since_switch: u32::MAX,
         }
     }
 
@@ -277,6 +360,32 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// Number of recoveries (re-solves of `F = 0`) since construction/reset.
     pub fn recovery_count(&self) -> u32 {
         self.recoveries
+    }
+
+    /// Number of recovery triggers (with [`RecoveryMode::Off`] they re-solve nothing).
+    pub fn trigger_count(&self) -> u32 {
+        self.triggers
+    }
+
+    /// `||F||` that fired the latest trigger (before any re-solve).
+    pub fn trigger_f_norm(&self) -> f64 {
+        self.trigger_f_norm
+    }
+
+    /// `F` evaluations of the latest update (<= [`MpcSettings::max_residual_evals`]).
+    pub fn residual_evals(&self) -> usize {
+        self.evals
+    }
+
+    /// True while a recovery is spread over updates (the command is `m_x = 0`).
+    pub fn recovering(&self) -> bool {
+        self.resolve.is_some()
+    }
+
+    /// The per-update budget in `F` evaluations actually enforced: the setting, but at
+    /// least 4 (one GMRES iteration).
+    pub fn budget(&self) -> usize {
+        self.settings.max_residual_evals.max(4)
     }
 
     /// Current weight condition (1 or 2).
@@ -347,23 +456,34 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         changed
     }
 
-    fn output(&self, switched: bool, recovered: bool, iters: usize) -> Output {
+    /// Output applying `u0` (`m_x = 0` while a recovery is in progress).
+    fn output(&self, u0: [f64; 3], switched: bool, recovered: bool, iters: usize) -> Output {
+        let m_x = if self.resolve.is_some() { 0.0 } else { u0[0] };
         Output {
-            m_x_am2: sanitize_dipole(self.u[0][0], self.settings.m_max),
-            v: if self.u[0][1].is_finite() {
-                self.u[0][1]
-            } else {
-                0.0
-            },
+            m_x_am2: sanitize_dipole(m_x, self.settings.m_max),
+            v: if u0[1].is_finite() { u0[1] } else { 0.0 },
             f_norm: self.f_norm,
             phase: self.phase,
             switched,
             recovered,
             gmres_iterations: iters.min(u8::MAX as usize) as u8,
+            residual_evals: self.evals.min(u16::MAX as usize) as u16,
+        }
+    }
+
+    /// Start a recovery (or, with [`RecoveryMode::Off`], only count the trigger).
+    fn trigger(&mut self, why: RecoveryReason) {
+        self.triggers = self.triggers.saturating_add(1);
+        self.last_reason = why;
+        self.trigger_f_norm = self.f_norm;
+        if self.settings.recovery == RecoveryMode::Resolve {
+            self.recoveries = self.recoveries.saturating_add(1);
+            self.resolve = Some(recovery::Resolve::new(&self.settings));
         }
     }
 
     fn rejected(&self) -> Output {
+        // No F evaluation: `evals` was reset at the start of the update.
         Output {
             phase: if self.initialized { self.phase } else { 0 },
             f_norm: self.f_norm,
@@ -380,10 +500,12 @@ impl<const N: usize, const K: usize> Default for Mpc<N, K> {
 
 impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
     fn update(&mut self, m: &Measurement) -> Output {
+        self.evals = 0;
         if !self.settings.limits.accepts(m) {
             return self.rejected();
         }
         let (w, b) = (&m.omega_rad_s, &m.b_body_t);
+        let budget = self.budget();
         if !self.initialized {
             self.t0 = m.t_s;
             self.t_last = m.t_s;
@@ -393,10 +515,10 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
                 2
             };
             self.u = [[0.0, self.settings.m_max, 0.0]; N];
-            // T(0) = 0: the projection sweep is the exact solution (eq. 21).
-            self.f_norm = self.solve(w, b, 0.0);
+            // T(0) = 0: one scalar solve is the exact solution (eq. 21).
+            self.f_norm = self.initial_solve(w, b);
             self.initialized = true;
-            return self.output(false, false, 0);
+            return self.output(self.u[0], false, false, 0);
         }
         let dt = m.t_s - self.t_last;
         if dt.is_nan() || dt <= 0.0 {
@@ -405,24 +527,53 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
         self.t_last = m.t_s;
         let t = m.t_s - self.t0;
         let switched = self.update_phase(w[0].abs());
-        if dt > self.settings.max_gap_s {
-            self.f_norm = self.recover_because(w, b, t, RecoveryReason::Gap);
-            return self.output(switched, true, 0);
+        self.since_switch = if switched {
+            0
+        } else {
+            self.since_switch.saturating_add(1)
+        };
+        if self.resolve.is_some() {
+            // A recovery in progress: spend this update's budget on it.
+            self.f_norm = self.resolve_step(w, b, t, budget);
+            let u0 = self.u[0];
+            return self.output(u0, switched, true, 0);
         }
-        let (fnorm, iters) = self.continuation_step(w, b, t, dt, false);
+        if dt > self.settings.max_gap_s {
+            self.f_norm = self.residual_norm_counted(w, b, t);
+            self.trigger(RecoveryReason::Gap);
+            if self.resolve.is_some() {
+                self.f_norm = self.resolve_step(w, b, t, budget);
+            }
+            return self.output(self.u[0], switched, self.resolve.is_some(), 0);
+        }
+        let before = self.u[0];
+        let (fnorm, iters) = self.continuation_step(w, b, t, dt, false, budget - 3);
         self.f_norm = fnorm;
         let why = if !fnorm.is_finite() {
             Some(RecoveryReason::NonFinite)
-        } else if fnorm > self.settings.f_norm_bound {
+        } else if fnorm > self.settings.f_norm_bound && self.since_switch > SWITCH_GRACE {
+            // Not within SWITCH_GRACE updates of a weight switch: the new weights make F jump
+            // there by design (paper Fig. 4) and the continuation (zeta dt = 1) removes the
+            // jump in a few steps.
             Some(RecoveryReason::Residual)
         } else {
             self.check_u()
         };
+        let mut recovered = false;
         if let Some(why) = why {
-            self.f_norm = self.recover_because(w, b, t, why);
-            return self.output(switched, true, iters);
+            self.trigger(why);
+            if self.resolve.is_some() {
+                recovered = true;
+                // Whatever is left of the budget goes to the re-solve; `f_norm` stays the
+                // value that fired the trigger.
+                self.resolve_step(w, b, t, budget);
+            }
         }
-        self.output(switched, false, iters)
+        let u0 = match self.settings.apply {
+            ApplyInput::Updated => self.u[0],
+            ApplyInput::Previous => before,
+        };
+        self.output(u0, switched, recovered, iters)
     }
 
     fn reset(&mut self) {
