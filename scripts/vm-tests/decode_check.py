@@ -4,7 +4,8 @@ usage: decode_check.py DBC CANDUMP_LOG TRUTH_CSV
 
 Every frame must decode (known id, 8 bytes) and carry a good CRC-8/SAE-J1850 over the id (two
 bytes little-endian) and bytes 1..7; each Sync's time must be tick * 0.1 s; the gyro frame of
-step k (matched to its sync by the counter) must equal the truth rate at t_k within one LSB.
+step k (matched to its sync by the counter) must equal the truth rate at t_k within half an LSB
+(the encoder rounds to nearest).
 Prints figures; exit 1 on a failure.
 """
 import csv
@@ -81,7 +82,7 @@ def main():
         n += 1
     print(f"gyro vs truth: {n} rows compared, {missing} without a gyro frame (the final row has no step), "
           f"worst |gyro - truth| = {worst:.6f} deg/s = {worst / lsb:.3f} LSB")
-    if n == 0 or worst > lsb * (1 + 1e-9) or missing > 1:
+    if n == 0 or worst > 0.5 * lsb * (1 + 1e-9) or missing > 1:
         ok = False
     print("decode_check:", "ok" if ok else "FAILED")
     sys.exit(0 if ok else 1)

@@ -10,8 +10,9 @@ fn jobs() -> usize {
         .unwrap_or(1)
 }
 
-/// Paper Fig. 2: MPC detumbles all three axes within 250 min. Required: at least 7 of 8
-/// perturbed members (sigma 1e-3 rad/s per axis), v > 0 throughout.
+/// Paper Fig. 2: MPC detumbles all three axes within 250 min. Required, as the README says:
+/// all 8 perturbed members (sigma 1e-3 rad/s per axis), v > 0 throughout, no recovery, and
+/// ||F|| < 1.5 away from weight switches from the first update on.
 #[test]
 fn mpc_ensemble_detumbles_within_250_min() {
     let base = RunOptions::paper(ControllerChoice::Mpc);
@@ -23,14 +24,13 @@ fn mpc_ensemble_detumbles_within_250_min() {
     let r = run_members(&base, &p, &idx, jobs(), |_| {}).unwrap();
     let s = stats(&r);
     eprintln!("MPC ensemble: {s:?}");
-    assert!(s.detumbled >= 7, "{s:?}");
+    assert_eq!(s.detumbled, 8, "{s:?}");
     assert!(r.iter().all(|m| m.min_v_am2 > 0.0), "v must stay > 0");
-    // Paper Fig. 4: ||F|| < 1.5 apart from switch instants. Here it holds from the first
-    // 1.5 minutes on (the horizon grows, the torquer saturates and the solver recovers in that
-    // start-up); required from 2 minutes on, in every member.
+    // Paper Fig. 4: ||F|| < 1.5 apart from switch instants (the harness leaves out the 10
+    // steps after a switch): in every member, from the first update on.
     for m in &r {
         assert!(
-            m.last_f_norm_over_1_5_s.is_none_or(|t| t < 120.0),
+            m.last_f_norm_over_1_5_s.is_none(),
             "member {}: ||F|| > 1.5 at {:?} s",
             m.index,
             m.last_f_norm_over_1_5_s

@@ -56,7 +56,8 @@ fn injected_faults_are_all_detected() {
     }
 }
 
-/// With 5 % random frame loss on all ids, MPC still detumbles the paper's case (ensemble of 8).
+/// With 5 % random frame loss on all ids (fault seed 0), MPC still detumbles the paper's case:
+/// all 8 members (the README's figure; the run is deterministic, so this is exact).
 #[test]
 fn mpc_detumbles_with_5_percent_frame_loss() {
     let mut base = RunOptions::paper(ControllerChoice::Mpc);
@@ -78,7 +79,7 @@ fn mpc_detumbles_with_5_percent_frame_loss() {
     .unwrap();
     let st = stats(&r);
     eprintln!("5% loss ensemble: {st:?}");
-    assert!(st.detumbled >= 6, "{st:?}");
+    assert_eq!(st.detumbled, 8, "{st:?}");
 }
 
 /// The flight software goes to safe mode while the gyro is dead, and comes back after.

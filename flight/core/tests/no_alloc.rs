@@ -1,0 +1,93 @@
+//! Zero heap allocations per controller update, asserted (the README's claim): a counting
+//! global allocator wraps the system one for this test binary, and closed-loop runs of the
+//! MPC (default settings, both field models, a recovery forced) and B-dot on the test plant
+//! must not allocate between the first and the last update.
+
+mod common;
+
+use common::*;
+use flight_core::bdot::Bdot;
+use flight_core::mpc::{FieldModel, MpcSettings, PaperMpc};
+use flight_core::{Controller, Measurement};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards every call unchanged to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        System.alloc(l)
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        System.alloc_zeroed(l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        System.realloc(p, l, n)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `steps` updates of `c` in closed loop (the plant's own work included:
+/// it is stack-only too).
+fn allocations(c: &mut dyn Controller, steps: usize) -> (u64, u64) {
+    let mut p = Plant::paper();
+    let mut updates = 0;
+    let a0 = ALLOCS.load(Ordering::SeqCst);
+    for _ in 0..steps {
+        let b = p.b_body(&field_orbit);
+        let o = c.update(&Measurement {
+            t_s: p.t,
+            omega_rad_s: p.w,
+            b_body_t: b,
+        });
+        updates += 1;
+        let m = o.m_x_am2;
+        for _ in 0..5 {
+            p.step(0.02, &field_orbit, &|_, _| [m, 0.0, 0.0]);
+        }
+    }
+    (ALLOCS.load(Ordering::SeqCst) - a0, updates)
+}
+
+#[test]
+fn controller_updates_never_allocate() {
+    // The count must move when something allocates (so the assertions below can fail).
+    let before = ALLOCS.load(Ordering::SeqCst);
+    let v: Vec<u8> = Vec::with_capacity(16);
+    drop(v);
+    assert!(ALLOCS.load(Ordering::SeqCst) > before, "the counting allocator counts");
+
+    for fm in [FieldModel::Hold, FieldModel::Predict] {
+        let mut c = PaperMpc::new(MpcSettings {
+            field_model: fm,
+            ..MpcSettings::default()
+        });
+        let (a, n) = allocations(&mut c, 3000);
+        assert_eq!(a, 0, "MPC {fm:?}: {a} allocations in {n} updates");
+    }
+    // The old default regime (Tf 25 s, N 10, R2 1e-5) goes through recoveries: they must not
+    // allocate either.
+    let mut c = PaperMpc::new(MpcSettings {
+        tf_s: 25.0,
+        n: 10,
+        r2: 1e-5,
+        field_model: FieldModel::Hold,
+        ..MpcSettings::default()
+    });
+    let (a, n) = allocations(&mut c, 3000);
+    assert_eq!(a, 0, "MPC with recoveries: {a} allocations in {n} updates");
+    assert!(c.recovery_count() > 0, "this regime recovers (else the case tests nothing new)");
+    let mut b = Bdot::default();
+    let (a, n) = allocations(&mut b, 3000);
+    assert_eq!(a, 0, "B-dot: {a} allocations in {n} updates");
+}
