@@ -9,7 +9,8 @@
 //! - [`attitude`]: quaternion + Euler equations, RK4; [`disturbances`]: optional torques;
 //! - [`actuator`]: the x-axis magnetorquer; [`gyro`], [`magnetometer`] with [`quantise`] and
 //!   [`sample_clock`]: the sensors;
-//! - [`scenario`]: settings; [`truth_log`]: truth CSV; [`simulation`]: the whole plant.
+//! - [`scenario`]: settings; [`truth_log`]: truth CSV; [`simulation`]: the whole plant;
+//! - [`end`]: how a run ends (stop requests, divergence); [`output`]: output folders and files.
 
 #![warn(missing_docs)]
 
@@ -17,6 +18,7 @@ pub mod actuator;
 pub mod attitude;
 pub mod disturbances;
 pub mod earth_rotation;
+pub mod end;
 pub mod error;
 pub mod faults;
 pub mod field;
@@ -25,6 +27,7 @@ pub mod igrf;
 pub mod magnetometer;
 pub mod node;
 pub mod orbit;
+pub mod output;
 pub mod quantise;
 pub mod sample_clock;
 pub mod scenario;
