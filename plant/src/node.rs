@@ -11,6 +11,7 @@
 //!   during a period is applied for the next one, and a step without its own answer counts as
 //!   missed.
 
+use crate::end::{RunEnd, StopFlag};
 use crate::simulation::Simulation;
 use crate::truth_log::{TruthLog, TruthRow};
 use bus::candump;
@@ -101,6 +102,8 @@ pub struct PlantReport {
     pub detumble: DetumbleStats,
     /// Wall time of the run, s.
     pub wall_time_s: f64,
+    /// How the run ended (complete, interrupted, diverged).
+    pub end: RunEnd,
 }
 
 /// Rejected frames per checker verdict (`protocol::checker::Verdict`), as in `plant_report.json`.
@@ -137,6 +140,11 @@ impl From<&Counts> for RejectedByReason {
 /// The contents of `plant_report.json` (field names are an interface: scripts read them).
 #[derive(Debug, Clone, serde::Serialize)]
 struct ReportJson {
+    /// "complete", "interrupted" or "diverged" ([`RunEnd::status`]).
+    status: &'static str,
+    /// Why it did not complete, for people (absent when complete).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    status_detail: Option<String>,
     steps: u64,
     sim_time_s: f64,
     frames_sent: u64,
@@ -160,6 +168,8 @@ impl PlantReport {
     /// checker's verdict (`frames_rejected_by_reason`).
     pub fn to_json(&self) -> String {
         let r = ReportJson {
+            status: self.end.status(),
+            status_detail: self.end.describe(),
             steps: self.steps,
             sim_time_s: self.sim_time_s,
             frames_sent: self.frames_sent,
@@ -303,6 +313,7 @@ pub struct PlantNode {
     gaps: GapLog,
     answers: StepAnswers,
     log_sink: Option<LogSink>,
+    stop: Option<StopFlag>,
 }
 
 /// Where the node's log lines go instead of stderr (see [`PlantNode::with_log`]).
@@ -398,12 +409,20 @@ impl PlantNode {
             gaps: GapLog::default(),
             answers: StepAnswers::default(),
             log_sink: None,
+            stop: None,
         }
     }
 
     /// Calls `p` about once per simulated minute.
     pub fn with_progress(mut self, p: Progress) -> Self {
         self.progress = Some(p);
+        self
+    }
+
+    /// Ends the run early, the way its normal end does, once `stop` is requested (checked at
+    /// the start of every control step).
+    pub fn with_stop(mut self, stop: StopFlag) -> Self {
+        self.stop = Some(stop);
         self
     }
 
@@ -706,8 +725,17 @@ impl PlantNode {
         }
     }
 
-    fn log_truth(&mut self, force: bool) -> Result<TruthRow, PlantError> {
+    /// Logs the true state (`force`: whether due or not); `None`, logging nothing, if it is no
+    /// longer finite (the run has diverged: `report.end` says where).
+    fn log_truth(&mut self, force: bool) -> Result<Option<TruthRow>, PlantError> {
         let row = self.sim.truth();
+        if let Some(quantity) = crate::end::non_finite(&row) {
+            self.report.end = RunEnd::Diverged {
+                t_s: row.t_s,
+                quantity,
+            };
+            return Ok(None);
+        }
         if let Some(t) = self.outputs.truth.as_mut() {
             if force {
                 t.write_row(&row)?;
@@ -715,11 +743,37 @@ impl PlantNode {
                 t.log_if_due(&row)?;
             }
         }
-        Ok(row)
+        Ok(Some(row))
     }
 
-    /// Runs the scenario to its end on `bus`.
+    /// Runs the scenario to its end on `bus`, or until the stop flag is set or the state
+    /// diverges (see [`PlantReport::end`]). If a log or the bus fails, the plant still tells
+    /// the other nodes that the run is over (a `Finished` heartbeat, not logged), so that they
+    /// do not wait for it, and flushes what it can.
     pub async fn run<B: CanBus>(&mut self, bus: &mut B) -> Result<PlantReport, PlantError> {
+        let r = self.run_steps(bus).await;
+        if r.is_err() {
+            // Best effort: the bus log may be what failed, so this heartbeat is not logged.
+            let log = self.outputs.bus_log.take();
+            let _ = self
+                .heartbeat(
+                    bus,
+                    NodeState::Finished,
+                    (self.report.steps & 0xFFFF) as u16,
+                )
+                .await;
+            self.outputs.bus_log = log;
+            if let Some(t) = self.outputs.truth.as_mut() {
+                let _ = t.flush();
+            }
+            if let Some(w) = self.outputs.bus_log.as_mut() {
+                let _ = w.flush();
+            }
+        }
+        r
+    }
+
+    async fn run_steps<B: CanBus>(&mut self, bus: &mut B) -> Result<PlantReport, PlantError> {
         let wall = Instant::now();
         let sc = self.sim.scenario().clone();
         let dt = sc.sim.control_period_s;
@@ -729,9 +783,15 @@ impl PlantNode {
         let mut next_tick_at = Instant::now();
         self.heartbeat(bus, NodeState::Running, 0).await?;
         for k in 0..steps {
+            if let Some(signal) = self.stop.as_ref().and_then(StopFlag::requested) {
+                self.report.end = RunEnd::Interrupted { signal };
+                break;
+            }
             let tick = (k & 0xFFFF) as u16;
             let last = k + 1 == steps;
-            let row = self.log_truth(false)?;
+            let Some(row) = self.log_truth(false)? else {
+                break;
+            };
             self.report.detumble.update(row.t_s, row.w_rad_s);
             if k % progress_every == 0 {
                 if let Some(p) = self.progress.as_mut() {
@@ -790,13 +850,20 @@ impl PlantNode {
             self.sim.advance(dt)?;
             self.report.steps += 1;
         }
-        if let Some(m) = self.gaps.summary((steps & 0xFFFF) as u16, true) {
+        // The steps done: all of them, unless stopped or diverged.
+        let done = (self.report.steps & 0xFFFF) as u16;
+        if let Some(m) = self.gaps.summary(done, true) {
             self.log(&m);
         }
-        let row = self.log_truth(true)?;
-        self.report.detumble.update(row.t_s, row.w_rad_s);
-        self.heartbeat(bus, NodeState::Finished, (steps & 0xFFFF) as u16)
-            .await?;
+        if !matches!(self.report.end, RunEnd::Diverged { .. }) {
+            if let Some(row) = self.log_truth(true)? {
+                self.report.detumble.update(row.t_s, row.w_rad_s);
+            }
+        }
+        if let Some(m) = self.report.end.describe() {
+            self.log(&format!("{m} (after {} steps)", self.report.steps));
+        }
+        self.heartbeat(bus, NodeState::Finished, done).await?;
         // Collect what the flight software still says after the last step (its status frames).
         let drain_until = Instant::now() + Duration::from_millis(20);
         while let Some(f) = self.recv_until(bus, drain_until).await? {
