@@ -382,6 +382,10 @@ fn multiple_of_step(key: &str, v: f64, step: f64) -> Result<(), Error> {
     }
 }
 
+/// Largest |omega0| a scenario may start with, rad/s: the flight software's screening limit
+/// (`flight_core::MeasurementLimits::max_rate_rad_s`); faster is not a tumble a CubeSat survives.
+pub const MAX_OMEGA0_RAD_S: f64 = 20.0;
+
 impl Scenario {
     /// Parse and validate a TOML scenario.
     pub fn from_toml_str(text: &str) -> Result<Scenario, Error> {
@@ -462,6 +466,13 @@ impl Scenario {
 
         let ini = &self.initial;
         all("initial.omega0_rad_s", &ini.omega0_rad_s, finite)?;
+        let wn = ini.omega0_rad_s.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if wn > MAX_OMEGA0_RAD_S {
+            return Err(Error::invalid(
+                "initial.omega0_rad_s",
+                format!("|omega0| must be <= {MAX_OMEGA0_RAD_S} rad/s (the flight software's gyro screening limit), got {wn} rad/s"),
+            ));
+        }
         all("initial.q0_wxyz", &ini.q0_wxyz, finite)?;
         let qn = ini.q0_wxyz.iter().map(|x| x * x).sum::<f64>().sqrt();
         if (qn - 1.0).abs() > 1e-6 {
