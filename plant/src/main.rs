@@ -1,8 +1,9 @@
 //! `plant`: the satellite simulator as a process on a SocketCAN bus.
 use clap::Parser;
+use plant::end::{RunEnd, StopFlag};
 use plant::node::{Outputs, PlantNode, Timing};
+use plant::output;
 use plant::{Scenario, Simulation, TruthLog};
-use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -13,6 +14,13 @@ use std::time::Duration;
 /// a sync frame, publishes gyro and magnetometer frames and applies the dipole command it
 /// receives from whatever node answers (our `flight`, or a real OBC). Writes the truth log,
 /// the bus log (candump -l format) and a JSON report into --out.
+///
+/// --out must be new or empty; a folder an earlier run wrote, or any other non-empty one, is
+/// refused unless --force (which deletes its contents first) or --shared-out. A lock file
+/// (DIR/.hil.lock) stops two runs writing one folder at once. Ctrl-C or SIGTERM ends the run at
+/// the step reached, like its normal end (logs flushed, plant_report.json with
+/// "status": "interrupted"; exit status 130 or 143); a state that goes non-finite ends it with
+/// "status": "diverged" and exit status 1.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about)]
 struct Args {
@@ -25,6 +33,14 @@ struct Args {
     /// Output folder for truth.csv, bus.log and plant_report.json.
     #[arg(long, default_value = "out/plant")]
     out: PathBuf,
+    /// Use --out even if it is not empty: its contents are deleted first.
+    #[arg(long)]
+    force: bool,
+    /// --out also holds other processes' files (a flight status log, captured stderr): keep
+    /// them; refuse only if the plant's own outputs of an earlier run are there (--force
+    /// deletes just those).
+    #[arg(long)]
+    shared_out: bool,
     /// Pace on the wall clock instead of lockstep.
     #[arg(long)]
     realtime: bool,
@@ -42,13 +58,10 @@ struct Args {
     quiet: bool,
 }
 
-fn file(out: &std::path::Path, name: &str) -> Result<Box<dyn Write + Send>, String> {
-    let p = out.join(name);
-    let f = std::fs::File::create(&p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
-    Ok(Box::new(BufWriter::with_capacity(1 << 16, f)))
-}
+/// The plant's own files in --out.
+const OWN_FILES: [&str; 3] = ["truth.csv", "bus.log", "plant_report.json"];
 
-fn run(a: Args) -> Result<(), String> {
+fn run(a: Args) -> Result<RunEnd, String> {
     let mut sc = match &a.scenario {
         Some(p) => Scenario::from_path(p).map_err(|e| format!("{}: {e}", p.display()))?,
         None => Scenario::default(),
@@ -66,15 +79,7 @@ fn run(a: Args) -> Result<(), String> {
         return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
     }
     let sim = Simulation::new(&sc).map_err(|e| e.to_string())?;
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| format!("cannot create {}: {e}", a.out.display()))?;
-    let outputs = Outputs {
-        truth: Some(
-            TruthLog::new(file(&a.out, "truth.csv")?, sc.log.interval_s)
-                .map_err(|e| e.to_string())?,
-        ),
-        bus_log: Some(bus::candump::Writer::new(file(&a.out, "bus.log")?, &a.bus)),
-    };
+    let stop = StopFlag::on_signals().map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
     let timing = if a.realtime {
         Timing::Realtime { speed: a.speed }
     } else {
@@ -86,13 +91,50 @@ fn run(a: Args) -> Result<(), String> {
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the runtime: {e}"))?;
+    // The bus first: a bus that does not open leaves --out as it was.
+    let mut bus = rt
+        .block_on(async { bus::AnyBus::open_socketcan(&a.bus, &[]) })
+        .map_err(|e| e.to_string())?;
+    let _dir = if a.shared_out {
+        output::claim_shared(&a.out, &OWN_FILES, a.force, "plant")?
+    } else {
+        output::claim(&a.out, a.force, "plant")?
+    };
     let report = rt.block_on(async {
-        let mut bus = bus::AnyBus::open_socketcan(&a.bus, &[]).map_err(|e| e.to_string())?;
-        let mut node = PlantNode::new(sim, timing, outputs).quiet(a.quiet);
+        let outputs = Outputs {
+            truth: Some(
+                TruthLog::new(
+                    output::create_line_log(&a.out, "truth.csv")?,
+                    sc.log.interval_s,
+                )
+                .map_err(|e| e.to_string())?,
+            ),
+            bus_log: Some(bus::candump::Writer::new(
+                output::create_log(&a.out, "bus.log")?,
+                &a.bus,
+            )),
+        };
+        let mut node = PlantNode::new(sim, timing, outputs)
+            .quiet(a.quiet)
+            .with_stop(stop);
         node.run(&mut bus).await.map_err(|e| e.to_string())
-    })?;
-    let json = report.to_json();
-    std::fs::write(a.out.join("plant_report.json"), json).map_err(|e| e.to_string())?;
+    });
+    let path = a.out.join("plant_report.json");
+    let report = match report {
+        Ok(r) => r,
+        Err(e) => {
+            // The node and its writers are gone: cut the logs back to whole lines, and say
+            // what happened (best effort: the disk may be full).
+            for f in ["truth.csv", "bus.log"] {
+                let _ = output::trim_to_whole_lines(&a.out.join(f));
+            }
+            let failed = serde_json::json!({ "status": "failed", "error": e });
+            output::write_or_remove(&path, &format!("{failed}\n"));
+            return Err(e);
+        }
+    };
+    std::fs::write(&path, report.to_json())
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     if !a.quiet {
         eprintln!(
             "plant: {} steps, {} commands on time, {} late, {} missed, {} frames rejected, {} bus errors, {:.1} s wall",
@@ -105,12 +147,19 @@ fn run(a: Args) -> Result<(), String> {
             report.wall_time_s
         );
     }
-    Ok(())
+    if let Some(m) = report.end.describe() {
+        eprintln!(
+            "plant: {m} at t = {} s; the outputs in {} go up to there",
+            report.sim_time_s,
+            a.out.display()
+        );
+    }
+    Ok(report.end)
 }
 
 fn main() -> ExitCode {
     match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(end) => ExitCode::from(end.exit_code()),
         Err(e) => {
             eprintln!("plant: error: {e}");
             ExitCode::FAILURE
