@@ -49,6 +49,10 @@ pub struct MemberResult {
     pub frames_rejected: u64,
     /// Wall time, s.
     pub wall_time_s: f64,
+    /// The simulated state stopped being finite (the run ended there; its times and rates are
+    /// those of the last finite state).
+    #[serde(default)]
+    pub diverged: bool,
 }
 
 /// SplitMix64 then Box-Muller: a tiny, fixed generator so members repeat on any machine.
@@ -123,6 +127,7 @@ pub fn run_members(
                             min_v_am2: sum.min_v_am2,
                             frames_rejected: sum.frames_rejected,
                             wall_time_s: sum.wall_time_s,
+                            diverged: matches!(sum.end, plant::end::RunEnd::Diverged { .. }),
                         };
                         (sink.lock().unwrap_or_else(|e| e.into_inner()))(&r);
                         results.lock().unwrap_or_else(|e| e.into_inner()).push(r);
@@ -163,6 +168,8 @@ pub struct Stats {
     pub x_detumbled: usize,
     /// Median time of w_x alone, s.
     pub x_median_s: Option<f64>,
+    /// Members whose simulated state went non-finite (counted in `runs`, never as detumbled).
+    pub diverged: usize,
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
@@ -180,8 +187,9 @@ fn median(v: &mut [f64]) -> Option<f64> {
 
 /// Statistics over member results (from one run or merged shards).
 pub fn stats(results: &[MemberResult]) -> Stats {
-    let mut all: Vec<f64> = results.iter().filter_map(|r| r.detumble_all_s).collect();
-    let mut x: Vec<f64> = results.iter().filter_map(|r| r.detumble_x_s).collect();
+    let ok = || results.iter().filter(|r| !r.diverged);
+    let mut all: Vec<f64> = ok().filter_map(|r| r.detumble_all_s).collect();
+    let mut x: Vec<f64> = ok().filter_map(|r| r.detumble_x_s).collect();
     let runs = results.len();
     Stats {
         runs,
@@ -196,6 +204,7 @@ pub fn stats(results: &[MemberResult]) -> Stats {
         median_s: median(&mut all),
         x_detumbled: x.len(),
         x_median_s: median(&mut x),
+        diverged: results.iter().filter(|r| r.diverged).count(),
     }
 }
 
@@ -236,14 +245,24 @@ mod tests {
             min_v_am2: 0.0,
             frames_rejected: 0,
             wall_time_s: 0.0,
+            diverged: false,
+        };
+        let blown = MemberResult {
+            diverged: true,
+            ..m(4, Some(5.0))
         };
         let s = stats(&[
             m(0, Some(30.0)),
             m(1, None),
             m(2, Some(10.0)),
             m(3, Some(20.0)),
+            blown,
         ]);
-        assert_eq!((s.runs, s.detumbled, s.fraction), (4, 3, 0.75));
+        assert_eq!((s.runs, s.detumbled, s.fraction), (5, 3, 0.6));
+        assert_eq!(
+            s.diverged, 1,
+            "a diverged member is counted, never as detumbled"
+        );
         assert_eq!(
             (s.median_s, s.min_s, s.max_s),
             (Some(20.0), Some(10.0), Some(30.0))

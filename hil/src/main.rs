@@ -3,6 +3,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 use flight::{ControllerChoice, FlightConfig};
 use hil::ensemble::{self, MemberResult, Perturbation};
 use hil::run::{run_in_process, RunOptions};
+use plant::end::{RunEnd, StopFlag};
+use plant::output;
 use plant::scenario::Scenario;
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
@@ -15,6 +17,13 @@ use std::time::Duration;
 /// process on the in-process virtual bus (real encoded frames, any machine); with `--bus vcan0`
 /// as two processes on SocketCAN; with `--flight external` only the plant, waiting for an
 /// outside node (a real OBC) to answer.
+///
+/// Output folders are never silently mixed: `--out` must be new or empty; a folder an earlier
+/// run wrote, or any other non-empty one, is refused unless `--force`, which deletes its
+/// contents first. A lock file (DIR/.hil.lock) stops two runs writing one folder at once.
+/// summary.json's `status` says how the run ended: complete, interrupted (Ctrl-C or SIGTERM:
+/// the logs are flushed up to the time reached; exit status 130 or 143), diverged (the
+/// simulated state went non-finite; exit status 1) or failed (an error; exit status 1).
 #[derive(Parser)]
 #[command(version, about, long_about)]
 struct Cli {
@@ -76,9 +85,13 @@ enum Cmd {
     Run {
         #[command(flatten)]
         common: Common,
-        /// Output folder.
+        /// Output folder: new or empty (see --force).
         #[arg(long, default_value = "out/run")]
         out: PathBuf,
+        /// Use --out even if it is not empty (an earlier run's folder, or any other): its
+        /// contents are deleted first.
+        #[arg(long)]
+        force: bool,
         /// `virtual` (in-process) or a SocketCAN interface (vcan0, can0).
         #[arg(long, default_value = "virtual")]
         bus: String,
@@ -113,7 +126,7 @@ enum Cmd {
         /// Members.
         #[arg(long, default_value_t = 8)]
         runs: usize,
-        /// Standard deviation of the initial-rate perturbation per axis, rad/s.
+        /// Standard deviation of the initial-rate perturbation per axis, rad/s (at most 1).
         #[arg(long, default_value_t = 1e-3)]
         sigma_rad_s: f64,
         /// Also vary the noise seed per member.
@@ -125,9 +138,12 @@ enum Cmd {
         /// Parallel runs (default: all cores).
         #[arg(long)]
         jobs: Option<usize>,
-        /// JSON-lines output file (default: stdout).
+        /// JSON-lines output file (default: stdout); an existing one only with --force.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Overwrite an existing --out file.
+        #[arg(long)]
+        force: bool,
     },
     /// Draws the B-dot versus MPC comparison figure from two run folders.
     Compare {
@@ -135,9 +151,12 @@ enum Cmd {
         bdot: PathBuf,
         /// Output folder of an MPC run.
         mpc: PathBuf,
-        /// Where to write comparison.png/.svg.
+        /// Where to write comparison.png/.svg (existing ones only with --force).
         #[arg(long, default_value = "out")]
         out: PathBuf,
+        /// Overwrite an existing comparison.png/.svg.
+        #[arg(long)]
+        force: bool,
     },
     /// Replays a recorded candump log's sensor frames into flight software and compares its
     /// answers with the recorded commands (exit status 1 on a mismatch).
@@ -218,13 +237,18 @@ fn sibling(name: &str) -> PathBuf {
 }
 
 /// Two processes on SocketCAN: the `plant` and `flight` binaries, started from beside this one.
+/// Both in process groups of their own, so that a Ctrl-C reaches only this process, which
+/// passes it on to the plant once (the plant ends the run; its `Finished` heartbeat ends the
+/// flight process). The flight process's exit status counts: non-zero fails the run.
 fn run_two_processes(
     opts: &RunOptions,
     common: &Common,
     out: &Path,
     bus: &str,
     with_flight: bool,
-) -> Result<(), String> {
+    force: bool,
+) -> Result<RunEnd, String> {
+    use std::os::unix::process::CommandExt;
     let (realtime, quiet) = (opts.realtime_speed, opts.quiet);
     let timeout_ms = opts.command_timeout.as_millis();
     // One clear message up front rather than one from each child process.
@@ -234,12 +258,15 @@ fn run_two_processes(
         .map_err(|e| e.to_string())?
         .block_on(async { bus::AnyBus::open_socketcan(bus, &[]).map(drop) })
         .map_err(|e| e.to_string())?;
-    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    // Only now, with the bus known to open, touch the folder. The plant child sees the lock
+    // held by its parent and writes into the folder as it is.
+    let _dir = output::claim(out, force, "hil run")?;
     let scenario_file = out.join("scenario.toml");
     std::fs::write(&scenario_file, opts.scenario.to_toml_string()).map_err(|e| e.to_string())?;
     let mut flight_child = None;
     if with_flight {
         let mut c = std::process::Command::new(sibling("flight"));
+        c.process_group(0);
         c.arg("--bus")
             .arg(bus)
             .arg("--status-log")
@@ -287,6 +314,7 @@ fn run_two_processes(
         flight_child = Some(child);
     }
     let mut p = std::process::Command::new(sibling("plant"));
+    p.process_group(0);
     p.arg("--scenario")
         .arg(&scenario_file)
         .arg("--bus")
@@ -300,8 +328,8 @@ fn run_two_processes(
     if quiet {
         p.arg("--quiet");
     }
-    let status = match p.status() {
-        Ok(s) => s,
+    let mut plant = match p.spawn() {
+        Ok(c) => c,
         Err(e) => {
             if let Some(mut f) = flight_child {
                 let _ = f.kill();
@@ -310,30 +338,72 @@ fn run_two_processes(
             return Err(cannot_start("plant", &e));
         }
     };
+    let mut forwarded = false;
+    let status = loop {
+        if let Some(st) = plant.try_wait().map_err(|e| e.to_string())? {
+            break st;
+        }
+        if let Some(sig) = opts.stop.as_ref().and_then(StopFlag::requested) {
+            if !forwarded && sig > 0 {
+                // SAFETY: kill(2) on our own child's pid; it has not been waited for yet.
+                unsafe { libc::kill(plant.id() as libc::pid_t, sig) };
+                forwarded = true;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut flight_failed = None;
     if let Some(mut f) = flight_child {
-        // The flight process exits on the plant's last sync; give it a moment, then stop it.
+        // The flight process exits on the plant's last sync or its `Finished` heartbeat; give
+        // it a moment, then stop it.
+        let mut st = None;
         for _ in 0..50 {
-            if f.try_wait().map_err(|e| e.to_string())?.is_some() {
+            st = f.try_wait().map_err(|e| e.to_string())?;
+            if st.is_some() {
                 break;
             }
             std::thread::sleep(Duration::from_millis(100));
         }
-        if f.try_wait().map_err(|e| e.to_string())?.is_none() {
-            let _ = f.kill();
-            let _ = f.wait();
-        }
+        flight_failed = match st {
+            Some(st) if st.success() => None,
+            Some(st) => Some(format!("the flight process exited with {st}")),
+            None => {
+                let _ = f.kill();
+                let _ = f.wait();
+                Some("the flight process did not end within 5 s of the plant (stopped it)".into())
+            }
+        };
     }
-    if !status.success() {
-        return Err(format!("plant exited with {status}"));
+    let end = match status.code() {
+        Some(0) => Ok(RunEnd::Complete),
+        Some(c @ (130 | 143)) => Ok(RunEnd::Interrupted { signal: c - 128 }),
+        _ => Err(format!(
+            "plant exited with {status}{}",
+            match std::fs::read_to_string(out.join("plant_report.json")) {
+                Ok(r) if r.contains("\"diverged\"") =>
+                    " (the simulation diverged: see plant_report.json)",
+                _ => "",
+            }
+        )),
+    };
+    match (end, flight_failed) {
+        (Ok(RunEnd::Interrupted { signal }), _) => Ok(RunEnd::Interrupted { signal }),
+        (Ok(e), None) => Ok(e),
+        (Ok(_), Some(f)) => Err(f),
+        (Err(p), None) => Err(p),
+        (Err(p), Some(f)) => Err(format!("{p}; {f}")),
     }
-    Ok(())
 }
 
-fn run_cmd(cmd: Cmd) -> Result<(), String> {
+/// The exit status of a command that did not fail.
+type Exit = u8;
+
+fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
     match cmd {
         Cmd::Run {
             common,
             out,
+            force,
             bus,
             flight,
             realtime,
@@ -356,16 +426,49 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
                 return Err("--flight-bus-log logs our flight node, which --flight external does not start: record the bus with candump instead".into());
             }
             opts.flight_bus_log = flight_bus_log;
-            if bus == "virtual" {
-                if flight == FlightWhere::External {
-                    return Err("--flight external needs a real bus: an outside node cannot reach the in-process bus (use --bus vcan0 or can0)".into());
-                }
+            if bus == "virtual" && flight == FlightWhere::External {
+                return Err("--flight external needs a real bus: an outside node cannot reach the in-process bus (use --bus vcan0 or can0)".into());
+            }
+            // Ctrl-C and SIGTERM end the run like its normal end, at the step reached.
+            opts.stop = Some(
+                StopFlag::on_signals().map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?,
+            );
+            // The folder's lock is held until the figures are drawn.
+            let mut reached = None;
+            let (end, _dir) = if bus == "virtual" {
+                let dir = output::claim(&out, force, "hil run")?;
                 let s = run_in_process(&opts)?;
                 if !quiet {
                     print!("{}", s.table());
                 }
+                reached = Some(s.duration_s);
+                (s.end, Some(dir))
             } else {
-                run_two_processes(&opts, &common, &out, &bus, flight == FlightWhere::Internal)?;
+                let end = run_two_processes(
+                    &opts,
+                    &common,
+                    &out,
+                    &bus,
+                    flight == FlightWhere::Internal,
+                    force,
+                )?;
+                (end, None)
+            };
+            match (&end, end.describe()) {
+                (RunEnd::Diverged { .. }, Some(m)) => {
+                    return Err(format!(
+                        "{m}: see {} (the logs hold the states up to there)",
+                        out.join("summary.json").display()
+                    ))
+                }
+                (_, Some(m)) => eprintln!(
+                    "hil: {m}{}; the outputs in {} go up to there",
+                    reached
+                        .map(|t| format!(" at t = {t} s"))
+                        .unwrap_or_default(),
+                    out.display()
+                ),
+                _ => {}
             }
             if !no_plots && out.join("truth.csv").exists() {
                 match plot::plot_run(&out, &format!("{}", out.display())) {
@@ -384,7 +487,7 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
             if !quiet {
                 println!("output: {}", out.display());
             }
-            Ok(())
+            Ok(end.exit_code())
         }
         Cmd::Ensemble {
             common,
@@ -394,10 +497,18 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
             shard,
             jobs,
             out,
+            force,
         } => {
             let base = load(&common)?;
-            if !(sigma_rad_s.is_finite() && sigma_rad_s >= 0.0) {
-                return Err(format!("--sigma-rad-s must be >= 0, got {sigma_rad_s}"));
+            // A perturbation, not a new initial condition: 1 rad/s keeps every member (within
+            // 5 sigma) under the 20 rad/s limit of a scenario's initial rate.
+            if !(sigma_rad_s.is_finite() && (0.0..=1.0).contains(&sigma_rad_s)) {
+                return Err(format!(
+                    "--sigma-rad-s must be within 0..=1 rad/s, got {sigma_rad_s}"
+                ));
+            }
+            if let Some(path) = &out {
+                output::check_new_file(path, force)?;
             }
             let (i, n) = match &shard {
                 Some(s) => ensemble::parse_shard(s)?,
@@ -431,9 +542,23 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
                 "{}",
                 serde_json::to_string_pretty(&st).map_err(|e| e.to_string())?
             );
-            Ok(())
+            if st.diverged > 0 {
+                eprintln!(
+                    "hil: {} of {} members diverged (their state went non-finite; `\"diverged\": true` in their lines)",
+                    st.diverged, st.runs
+                );
+            }
+            Ok(0)
         }
-        Cmd::Compare { bdot, mpc, out } => {
+        Cmd::Compare {
+            bdot,
+            mpc,
+            out,
+            force,
+        } => {
+            for f in ["comparison.png", "comparison.svg"] {
+                output::check_new_file(&out.join(f), force)?;
+            }
             let files = plot::plot_comparison(&bdot, &mpc, &out).map_err(|e| e.to_string())?;
             println!(
                 "figures: {}",
@@ -443,9 +568,9 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
                     .collect::<Vec<_>>()
                     .join(", ")
             );
-            Ok(())
+            Ok(0)
         }
-        Cmd::Replay(args) => hil::replay::run_replay(args),
+        Cmd::Replay(args) => hil::replay::run_replay(args).map(|()| 0),
         Cmd::Merge { files } => {
             if files.is_empty() {
                 return Err("merge: give the JSON-lines files of the shards".into());
@@ -470,7 +595,7 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
                 "{}",
                 serde_json::to_string_pretty(&ensemble::stats(&all)).map_err(|e| e.to_string())?
             );
-            Ok(())
+            Ok(0)
         }
     }
 }
@@ -478,7 +603,7 @@ fn run_cmd(cmd: Cmd) -> Result<(), String> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run_cmd(cli.cmd) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("hil: error: {e}");
             ExitCode::FAILURE

@@ -4,14 +4,14 @@ use bus::candump;
 use bus::faults::{FaultCounts, FaultyBus};
 use bus::virtual_bus::VirtualBus;
 use flight::{ControllerChoice, FlightConfig, FlightNode, FlightReport};
+use plant::end::{RunEnd, StopFlag};
 use plant::node::{Outputs, PlantNode, PlantReport, Progress, Timing};
+use plant::output::{create_line_log, create_log as create, trim_to_whole_lines, write_or_remove};
 use plant::scenario::Scenario;
 use plant::simulation::Simulation;
 use plant::truth_log::TruthLog;
 use serde::Serialize;
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// How to run the loop.
@@ -33,6 +33,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Also write the flight node's own bus log, `flight_bus.log` (needs `out_dir`).
     pub flight_bus_log: bool,
+    /// Ends the run early (status "interrupted") once requested, e.g. by a signal.
+    pub stop: Option<StopFlag>,
 }
 
 impl RunOptions {
@@ -51,6 +53,7 @@ impl RunOptions {
             quiet: true,
             progress: false,
             flight_bus_log: false,
+            stop: None,
         }
     }
 }
@@ -121,14 +124,40 @@ impl From<(FaultCounts, FaultCounts)> for FaultsInjected {
     }
 }
 
+/// The log files of a run folder, cut back to whole lines after a failed run.
+pub const LOG_FILES: [&str; 4] = [
+    "truth.csv",
+    "bus.log",
+    "flight_status.csv",
+    "flight_bus.log",
+];
+
 /// `summary.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
+    /// How the run ended:
+    /// * "complete": it ran to `sim.duration_s`;
+    /// * "interrupted": stopped early (SIGINT, SIGTERM); the logs end, in whole lines, at
+    ///   `duration_s`, the simulated time reached;
+    /// * "diverged": the simulated state (omega, quaternion or position) stopped being finite
+    ///   at `duration_s`; the logs hold the last finite state;
+    /// * "failed": the run ended with an error (a log could not be written, the bus failed).
+    ///   Such a summary.json holds only `status` and `error` (best effort: the disk may be
+    ///   full).
+    pub status: String,
+    /// Why the run did not complete, for people (absent when complete).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub status_detail: Option<String>,
+    /// How the run ended, as the plant reported it.
+    #[serde(skip)]
+    pub end: RunEnd,
+    /// The scenario's `sim.duration_s`, s.
+    pub planned_duration_s: f64,
     /// "bdot" or "mpc".
     pub controller: String,
     /// Scenario seed.
     pub seed: u64,
-    /// Simulated duration, s.
+    /// Simulated duration reached, s (less than `planned_duration_s` when not complete).
     pub duration_s: f64,
     /// Detumble threshold, deg/s.
     pub threshold_deg_s: f64,
@@ -191,6 +220,10 @@ impl Summary {
             ControllerChoice::Mpc => format!("{:?}", opts.flight.mpc),
         };
         Self {
+            status: p.end.status().into(),
+            status_detail: p.end.describe(),
+            end: p.end.clone(),
+            planned_duration_s: opts.scenario.sim.duration_s,
             controller: match opts.flight.controller {
                 ControllerChoice::Bdot => "bdot".into(),
                 ControllerChoice::Mpc => "mpc".into(),
@@ -283,12 +316,6 @@ impl Summary {
     }
 }
 
-fn create(dir: &Path, name: &str) -> Result<Box<dyn Write + Send>, String> {
-    let p = dir.join(name);
-    let f = File::create(&p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
-    Ok(Box::new(BufWriter::with_capacity(1 << 16, f)))
-}
-
 fn progress_bar(opts: &RunOptions) -> Option<Progress> {
     if !opts.progress || opts.quiet {
         return None;
@@ -316,7 +343,24 @@ fn progress_bar(opts: &RunOptions) -> Option<Progress> {
 }
 
 /// Runs plant and flight in this process on the virtual bus and writes the output folder.
+///
+/// An interrupted or diverged run is not an error: its summary says so (`Summary::status`).
+/// An error (a log that cannot be written, a failed bus) ends both nodes; the logs are then
+/// cut back to whole lines and summary.json says "failed" with the error (both best effort).
 pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
+    let r = run_nodes(opts);
+    if let (Err(e), Some(dir)) = (&r, &opts.out_dir) {
+        // The nodes and their writers are gone by now: nothing is written after this.
+        for f in LOG_FILES {
+            let _ = trim_to_whole_lines(&dir.join(f));
+        }
+        let failed = serde_json::json!({ "status": "failed", "error": e });
+        write_or_remove(&dir.join("summary.json"), &format!("{failed:#}\n"));
+    }
+    r
+}
+
+fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
     let sim = Simulation::new(&opts.scenario).map_err(|e| e.to_string())?;
     let mut outputs = Outputs::default();
     let mut flight = FlightNode::new(opts.flight.clone())
@@ -326,8 +370,11 @@ pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
         std::fs::create_dir_all(dir)
             .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
         outputs.truth = Some(
-            TruthLog::new(create(dir, "truth.csv")?, opts.scenario.log.interval_s)
-                .map_err(|e| e.to_string())?,
+            TruthLog::new(
+                create_line_log(dir, "truth.csv")?,
+                opts.scenario.log.interval_s,
+            )
+            .map_err(|e| e.to_string())?,
         );
         outputs.bus_log = Some(candump::Writer::new(create(dir, "bus.log")?, "vcan0"));
         flight = flight
@@ -344,7 +391,12 @@ pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
             command_timeout: opts.command_timeout,
         },
     };
-    let mut plant = PlantNode::new(sim, timing, outputs).quiet(opts.quiet);
+    // Also set when the flight node fails, so that the plant ends the run rather than going on
+    // without answers.
+    let stop = opts.stop.clone().unwrap_or_default();
+    let mut plant = PlantNode::new(sim, timing, outputs)
+        .quiet(opts.quiet)
+        .with_stop(stop.clone());
     if let Some(p) = progress_bar(opts) {
         plant = plant.with_progress(p);
     }
@@ -366,14 +418,36 @@ pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
         // Bus faults on each node's transmit path, with separate seeded streams.
         let mut pb = FaultyBus::new(bus.connect(), spec_p);
         let mut fb = FaultyBus::new(bus.connect(), spec_f);
-        let (p, f) = tokio::join!(plant.run(&mut pb), flight.run(&mut fb));
+        let (p, f) = {
+        let pf = plant.run(&mut pb);
+        let ff = flight.run(&mut fb);
+        tokio::pin!(pf, ff);
+        // Whichever node ends first, the other one must end too: a node that waits for ever
+        // on a bus nobody else uses any more would hang the run.
+        let (p, f) = tokio::select! {
+            p = &mut pf => {
+                // The plant's `Finished` heartbeat (also sent after an error) ends the flight
+                // node; if it was lost, do not wait for ever.
+                let f = match tokio::time::timeout(Duration::from_secs(10), &mut ff).await {
+                    Ok(f) => f.map_err(|e| format!("the flight node failed: {e}")),
+                    Err(_) => Err("the flight node did not end after the plant's last step".into()),
+                };
+                (p, f)
+            }
+            f = &mut ff => {
+                if f.is_err() {
+                    stop.request(0);
+                }
+                (pf.await, f.map_err(|e| format!("the flight node failed: {e}")))
+            }
+        };
+        (p, f)
+        };
+        let p = p.map_err(|e| format!("the plant node failed: {e}"));
         let injected = (pb.counts(), fb.counts());
-        (
-            p.map_err(|e| e.to_string()),
-            f.map_err(|e| e.to_string()),
-            injected,
-        )
+        (p, f, injected)
     });
+    // The plant's error first: it usually causes the flight node's.
     let mut p = p?;
     let f = f?;
     p.wall_time_s = wall.elapsed().as_secs_f64();
@@ -382,7 +456,9 @@ pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
     if let Some(dir) = &opts.out_dir {
         drop(flight); // flushes flight_status.csv
         let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
-        std::fs::write(dir.join("summary.json"), json + "\n").map_err(|e| e.to_string())?;
+        let path = dir.join("summary.json");
+        std::fs::write(&path, json + "\n")
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     }
     Ok(summary)
 }
