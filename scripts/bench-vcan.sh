@@ -39,7 +39,7 @@ wait $E 2>/dev/null
 log "lockstep MPC, $MIN simulated minutes"
 start_candump $IF "$OUT/lockstep.candump.log"
 flight_mpc "$OUT/lockstep.flight.err"
-"$BIN/plant" --bus $IF --minutes "$MIN" --out "$OUT/lockstep" 2>"$OUT/lockstep.err" ||
+"$BIN/plant" --bus $IF --minutes "$MIN" --out "$OUT/lockstep" --force 2>"$OUT/lockstep.err" ||
   { log "plant failed: $(tail -n1 "$OUT/lockstep.err")"; kill $F 2>/dev/null; }
 wait $F 2>/dev/null
 stop_candump
@@ -64,7 +64,7 @@ for hz in 10 100; do
   canbusload -e "$IF@125000" >"$OUT/rt$hz.canbusload-exact" 2>&1 & CBL2=$!
   flight_mpc "$OUT/rt$hz.flight.err"
   "$BIN/plant" --bus $IF --scenario "$sc" --minutes "$("$PY" -c "print($RT/60)")" --realtime --speed 1 \
-    --out "$OUT/rt$hz" 2>"$OUT/rt$hz.err" || { log "plant failed: $(tail -n1 "$OUT/rt$hz.err")"; kill $F 2>/dev/null; }
+    --out "$OUT/rt$hz" --force 2>"$OUT/rt$hz.err" || { log "plant failed: $(tail -n1 "$OUT/rt$hz.err")"; kill $F 2>/dev/null; }
   wait $F 2>/dev/null
   kill -INT $CBL1 $CBL2 2>/dev/null; wait $CBL1 $CBL2 2>/dev/null
   stop_candump

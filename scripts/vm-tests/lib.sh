@@ -64,7 +64,8 @@ stop_candump() {
 report() { grep -o "\"$2\":[^,}]*" "$1" | head -n1 | cut -d: -f2; }
 
 # A lockstep run of plant + flight as two processes on $1 into folder $2, controller $3,
-# minutes $4; extra arguments go to the plant. stderr of each into $2/{plant,flight}.err;
+# minutes $4; extra arguments go to the plant. stderr of each into $2/{plant,flight}.err
+# (the plant shares the folder: --shared-out; --force replaces its files of an earlier call);
 # exit codes in PLANT_RC and FLIGHT_RC.
 two_process_run() {
   local ifc=$1 out=$2 ctl=$3 min=$4; shift 4
@@ -72,7 +73,7 @@ two_process_run() {
   start_flight "$out/flight.err" --bus "$ifc" --controller "$ctl" --reproducible \
     --status-log "$out/flight_status.csv"
   local fpid=$FLIGHT_PID
-  timeout -k 5 240 "$BIN/plant" --bus "$ifc" --minutes "$min" --out "$out" "$@" 2>"$out/plant.err"
+  timeout -k 5 240 "$BIN/plant" --bus "$ifc" --minutes "$min" --out "$out" --shared-out --force "$@" 2>"$out/plant.err"
   PLANT_RC=$?
   wait_for "$fpid" 20; FLIGHT_RC=$?
 }

@@ -5,7 +5,7 @@ MIN=${VM_TEST_MINUTES:-3}
 ok=1
 for ctl in bdot mpc; do
   log "$ctl: in-process (virtual bus)"
-  "$BIN/hil" run --controller $ctl --minutes "$MIN" --out "$T/$ctl-virtual" --no-plots -q --flight-bus-log \
+  "$BIN/hil" run --controller $ctl --minutes "$MIN" --out "$T/$ctl-virtual" --force --no-plots -q --flight-bus-log \
     || { echo "  $ctl: hil run (virtual) failed"; ok=0; continue; }
   log "$ctl: plant + flight processes on vcan0 (candump recording)"
   start_candump vcan0 "$T/$ctl-vcan.candump.log"
@@ -19,7 +19,7 @@ for ctl in bdot mpc; do
   [ "$PLANT_RC" = 0 ] && [ "$FLIGHT_RC" = 0 ] || { echo "  $ctl: a process failed"; ok=0; }
   log "$ctl: hil run --bus vcan0"
   timeout -k 5 240 "$BIN/hil" run --bus vcan0 --controller $ctl --minutes "$MIN" \
-    --out "$T/$ctl-hil-vcan" --no-plots --flight-bus-log 2>"$T/$ctl-hil-vcan.err" \
+    --out "$T/$ctl-hil-vcan" --force --no-plots --flight-bus-log 2>"$T/$ctl-hil-vcan.err" \
     || { echo "  $ctl: hil run --bus vcan0 failed: $(tail -n3 "$T/$ctl-hil-vcan.err")"; ok=0; }
   for v in vcan hil-vcan; do
     a="$T/$ctl-virtual/truth.csv" b="$T/$ctl-$v/truth.csv"

@@ -6,7 +6,7 @@ MIN=${VM_TEST_MINUTES:-3}
 mkdir -p "$T/run"
 start_flight "$T/run/flight.err" --bus vcan0 --controller mpc --reproducible --status-log "$T/run/flight_status.csv"
 fpid=$FLIGHT_PID
-"$BIN/plant" --bus vcan0 --minutes "$MIN" --out "$T/run" 2>"$T/run/plant.err" &
+"$BIN/plant" --bus vcan0 --minutes "$MIN" --out "$T/run" --shared-out --force 2>"$T/run/plant.err" &
 ppid=$!
 wait_socket $ppid || fail "plant did not start"
 sent=0

@@ -9,7 +9,7 @@ run_with_outage() {
   local ctl=$1; shift
   start_flight "$d/flight.err" --bus vcan0 --controller $ctl --reproducible --status-log "$d/flight_status.csv"
   local fpid=$FLIGHT_PID
-  "$BIN/plant" --bus vcan0 --minutes "$minutes" --out "$d" "$@" 2>"$d/plant.err" &
+  "$BIN/plant" --bus vcan0 --minutes "$minutes" --out "$d" --shared-out --force "$@" 2>"$d/plant.err" &
   local ppid=$!
   wait_socket $ppid || fail "plant did not start"
   sleep "$before"

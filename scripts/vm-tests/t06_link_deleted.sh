@@ -4,7 +4,7 @@ source "$ROOT/scripts/vm-tests/lib.sh"
 d="$T/run"; mkdir -p "$d"
 start_flight "$d/flight.err" --bus vcan1 --controller bdot --reproducible
 fpid=$FLIGHT_PID
-"$BIN/plant" --bus vcan1 --minutes 10 --out "$d" 2>"$d/plant.err" &
+"$BIN/plant" --bus vcan1 --minutes 10 --out "$d" --shared-out --force 2>"$d/plant.err" &
 ppid=$!
 wait_socket $ppid || fail "plant did not start"
 sleep 1.5
