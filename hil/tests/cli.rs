@@ -27,6 +27,8 @@ fn bad_input_gives_one_clear_message() {
     std::fs::write(&bad_value, "[actuator]\nm_max_am2 = -1\n").unwrap();
     let bad_fault = dir.join("bad_fault.toml");
     std::fs::write(&bad_fault, "[faults.bus]\ndrop = 1.5\n").unwrap();
+    let fast = dir.join("fast.toml");
+    std::fs::write(&fast, "[initial]\nomega0_rad_s = [1e6, 1e6, 1e6]\n").unwrap();
     let broken = dir.join("broken.toml");
     std::fs::write(&broken, "[sim\nduration_s = 1").unwrap();
     let out = dir.join("o").display().to_string();
@@ -71,6 +73,14 @@ fn bad_input_gives_one_clear_message() {
         ),
         (vec!["run", "--minutes=-3", "--out", &out], "--minutes"),
         (
+            vec!["run", "--scenario", fast.to_str().unwrap(), "--out", &out],
+            "initial.omega0_rad_s",
+        ),
+        (
+            vec!["ensemble", "--sigma-rad-s", "1e6", "--runs", "1"],
+            "--sigma-rad-s",
+        ),
+        (
             vec!["run", "--flight", "external", "--out", &out],
             "external",
         ),
@@ -105,5 +115,230 @@ fn bad_input_gives_one_clear_message() {
             "{args:?} panicked: {text}"
         );
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("hil-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn summary(dir: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&text).unwrap()
+}
+
+/// The time of the last row of a CSV file whose first column is a time, and that the file ends
+/// with a whole line.
+fn last_time(path: &std::path::Path) -> f64 {
+    let text = std::fs::read_to_string(path).unwrap();
+    assert!(
+        text.ends_with('\n'),
+        "{} ends inside a line",
+        path.display()
+    );
+    let last = text.lines().last().unwrap();
+    last.split(',').next().unwrap().parse().unwrap()
+}
+
+/// SIGTERM (and SIGINT) end an in-process run like its normal end: exit 128 + signal, the logs
+/// flushed in whole lines up to one common time, summary.json says "interrupted" and when.
+#[test]
+fn a_signal_ends_the_run_cleanly() {
+    for (sig, code) in [(libc::SIGTERM, 143), (libc::SIGINT, 130)] {
+        let dir = tmp(&format!("sig{sig}"));
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_hil"))
+            .args(["run", "--realtime", "--speed", "50", "--minutes", "5"])
+            .args(["--no-plots", "--quiet", "--out", dir.to_str().unwrap()])
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        // SAFETY: a signal to our own child.
+        assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, sig) }, 0);
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(out.status.code(), Some(code), "signal {sig}");
+        let s = summary(&dir);
+        assert_eq!(s["status"], "interrupted", "{s}");
+        let t = s["duration_s"].as_f64().unwrap();
+        assert!(t > 0.0 && t < 300.0, "time reached {t}");
+        assert_eq!(
+            last_time(&dir.join("truth.csv")),
+            t,
+            "truth.csv ends at the time reached"
+        );
+        // The flight node's last step is the plant's last one (the state logged at t is the one
+        // after the step that started at t - 0.1 s).
+        let f = last_time(&dir.join("flight_status.csv"));
+        assert!(
+            (t - f - 0.1).abs() < 1e-6,
+            "flight_status.csv ends at {f}, truth at {t}"
+        );
+        assert!(std::fs::read_to_string(dir.join("bus.log"))
+            .unwrap()
+            .ends_with('\n'));
+        assert!(!dir.join(".hil.lock").exists(), "the lock is removed");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+/// An output folder is never silently mixed: an earlier run's folder, or any other non-empty
+/// one, is refused without --force; --force clears it; a live lock refuses even --force; two
+/// runs at once: one of them is refused.
+#[test]
+fn output_folders_are_never_silently_mixed() {
+    let dir = tmp("mixed");
+    let d = dir.to_str().unwrap();
+    let run = |extra: &[&str]| {
+        let mut a = vec![
+            "run",
+            "--minutes",
+            "0.2",
+            "--no-plots",
+            "--quiet",
+            "--out",
+            d,
+        ];
+        a.extend_from_slice(extra);
+        hil(&a)
+    };
+    let (code, text) = run(&[]);
+    assert_eq!(code, 0, "{text}");
+    std::fs::write(dir.join("residual.png"), "of an older MPC run").unwrap();
+    let (code, text) = run(&[]);
+    assert_ne!(code, 0);
+    assert!(
+        text.contains("earlier run") && text.contains("--force"),
+        "{text}"
+    );
+    assert!(
+        dir.join("residual.png").exists(),
+        "a refused run deletes nothing"
+    );
+    let (code, text) = run(&["--force"]);
+    assert_eq!(code, 0, "{text}");
+    assert!(
+        !dir.join("residual.png").exists(),
+        "--force clears the folder first"
+    );
+    assert_eq!(summary(&dir)["status"], "complete");
+    // A live lock (our own pid): refused, --force or not.
+    std::fs::write(
+        dir.join(".hil.lock"),
+        format!("{} test\n", std::process::id()),
+    )
+    .unwrap();
+    let (code, text) = run(&["--force"]);
+    assert_ne!(code, 0);
+    assert!(text.contains("another run"), "{text}");
+    std::fs::remove_file(dir.join(".hil.lock")).unwrap();
+    // Not a run folder.
+    let other = tmp("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    let (code, text) = hil(&["run", "--minutes", "0.1", "--out", other.to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(text.contains("not written by a run"), "{text}");
+    assert!(other.join("notes.txt").exists());
+    // Files: ensemble --out and compare's figures are not overwritten without --force.
+    let jsonl = other.join("notes.txt");
+    let (code, text) = hil(&["ensemble", "--runs", "1", "--out", jsonl.to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(text.contains("--force"), "{text}");
+    std::fs::write(other.join("comparison.png"), "old").unwrap();
+    let (code, text) = hil(&["compare", d, d, "--out", other.to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(
+        text.contains("comparison.png") && text.contains("--force"),
+        "{text}"
+    );
+    // Two runs at once into one folder: one is refused by the lock (--force does not override
+    // it).
+    let spawn = || {
+        std::process::Command::new(env!("CARGO_BIN_EXE_hil"))
+            .args([
+                "run",
+                "--minutes",
+                "2",
+                "--no-plots",
+                "--quiet",
+                "--force",
+                "--out",
+                d,
+            ])
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn(), spawn());
+    let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    let ok = [&a, &b].iter().filter(|o| o.status.success()).count();
+    assert_eq!(ok, 1, "{a:?} {b:?}");
+    let refused = if a.status.success() { &b } else { &a };
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("another run"),
+        "{refused:?}"
+    );
+    assert_eq!(summary(&dir)["status"], "complete");
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&other);
+}
+
+/// A state that goes non-finite ends the run at once: exit 1, status "diverged", the time and
+/// the quantity named, and no NaN in truth.csv.
+#[test]
+fn a_diverging_run_says_so() {
+    let dir = tmp("diverge");
+    std::fs::create_dir_all(&dir).unwrap();
+    // RK4 with a 2 s step at 19 rad/s is unstable: the rates blow up within seconds.
+    let paper = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/paper.toml"
+    ))
+    .unwrap();
+    let sc: String = paper
+        .lines()
+        .map(|l| {
+            let key = l.split('=').next().unwrap_or("").trim();
+            match key {
+                "omega0_rad_s" => "omega0_rad_s = [19.0, 5.0, 3.0]".to_string(),
+                "control_period_s" | "integrator_step_s" | "sample_period_s" => {
+                    format!("{key} = 2.0")
+                }
+                _ => l.to_string(),
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let file = dir.join("unstable.toml");
+    std::fs::write(&file, sc).unwrap();
+    let out = dir.join("run");
+    let (code, text) = hil(&[
+        "run",
+        "--scenario",
+        file.to_str().unwrap(),
+        "--minutes",
+        "5",
+        "--no-plots",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1, "{text}");
+    assert!(
+        text.contains("diverged") && text.contains("omega") && text.contains("t = "),
+        "{text}"
+    );
+    let s = summary(&out);
+    assert_eq!(s["status"], "diverged", "{s}");
+    assert!(
+        s["status_detail"].as_str().unwrap().contains("omega"),
+        "{s}"
+    );
+    let truth = std::fs::read_to_string(out.join("truth.csv")).unwrap();
+    assert!(
+        !truth.contains("NaN") && !truth.contains("inf"),
+        "truth.csv holds only finite states"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
