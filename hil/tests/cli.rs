@@ -129,9 +129,13 @@ fn summary(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&text).unwrap()
 }
 
-/// The time of the last row of a CSV file whose first column is a time, and that the file ends
-/// with a whole line.
+/// The time of the last row of a CSV file whose first column is a time.
 fn last_time(path: &std::path::Path) -> f64 {
+    last_column(path, 0)
+}
+
+/// Column `k` of the last row of a CSV file, which must end with a whole line.
+fn last_column(path: &std::path::Path, k: usize) -> f64 {
     let text = std::fs::read_to_string(path).unwrap();
     assert!(
         text.ends_with('\n'),
@@ -139,7 +143,7 @@ fn last_time(path: &std::path::Path) -> f64 {
         path.display()
     );
     let last = text.lines().last().unwrap();
-    last.split(',').next().unwrap().parse().unwrap()
+    last.split(',').nth(k).unwrap().parse().unwrap()
 }
 
 /// SIGTERM (and SIGINT) end an in-process run like its normal end: exit 128 + signal, the logs
@@ -169,7 +173,7 @@ fn a_signal_ends_the_run_cleanly() {
         );
         // The flight node's last step is the plant's last one (the state logged at t is the one
         // after the step that started at t - 0.1 s).
-        let f = last_time(&dir.join("flight_status.csv"));
+        let f = last_column(&dir.join("flight_status.csv"), 1);
         assert!(
             (t - f - 0.1).abs() < 1e-6,
             "flight_status.csv ends at {f}, truth at {t}"
@@ -222,16 +226,25 @@ fn output_folders_are_never_silently_mixed() {
         "--force clears the folder first"
     );
     assert_eq!(summary(&dir)["status"], "complete");
-    // A live lock (our own pid): refused, --force or not.
-    std::fs::write(
-        dir.join(".hil.lock"),
-        format!("{} test\n", std::process::id()),
-    )
-    .unwrap();
+    // A live lock (of a running process that is not hil's parent): refused, --force or not.
+    let mut holder = std::process::Command::new("sleep")
+        .arg("60")
+        .spawn()
+        .unwrap();
+    std::fs::write(dir.join(".hil.lock"), format!("{} test\n", holder.id())).unwrap();
     let (code, text) = run(&["--force"]);
+    let _ = holder.kill();
+    let _ = holder.wait();
     assert_ne!(code, 0);
     assert!(text.contains("another run"), "{text}");
-    std::fs::remove_file(dir.join(".hil.lock")).unwrap();
+    assert!(
+        dir.join(".hil.lock").exists(),
+        "another run's lock is left alone"
+    );
+    // Once that process is gone, its lock is stale and taken over.
+    let (code, text) = run(&["--force"]);
+    assert_eq!(code, 0, "{text}");
+    assert!(text.contains("stale lock"), "{text}");
     // Not a run folder.
     let other = tmp("other");
     std::fs::create_dir_all(&other).unwrap();
