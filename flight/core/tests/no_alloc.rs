@@ -65,7 +65,10 @@ fn controller_updates_never_allocate() {
     let before = ALLOCS.load(Ordering::SeqCst);
     let v: Vec<u8> = Vec::with_capacity(16);
     drop(v);
-    assert!(ALLOCS.load(Ordering::SeqCst) > before, "the counting allocator counts");
+    assert!(
+        ALLOCS.load(Ordering::SeqCst) > before,
+        "the counting allocator counts"
+    );
 
     for fm in [FieldModel::Hold, FieldModel::Predict] {
         let mut c = PaperMpc::new(MpcSettings {
@@ -86,7 +89,10 @@ fn controller_updates_never_allocate() {
     });
     let (a, n) = allocations(&mut c, 3000);
     assert_eq!(a, 0, "MPC with recoveries: {a} allocations in {n} updates");
-    assert!(c.recovery_count() > 0, "this regime recovers (else the case tests nothing new)");
+    assert!(
+        c.recovery_count() > 0,
+        "this regime recovers (else the case tests nothing new)"
+    );
     let mut b = Bdot::default();
     let (a, n) = allocations(&mut b, 3000);
     assert_eq!(a, 0, "B-dot: {a} allocations in {n} updates");
