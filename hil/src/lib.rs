@@ -5,7 +5,9 @@
 //! folder (truth log, bus log, flight status, summary.json, figures). Its own crate (library +
 //! the `hil` binary); the workspace's integration tests in `tests/` drive this library.
 
+pub mod cli;
 pub mod ensemble;
+mod processes;
 pub mod replay;
 pub mod run;
 
