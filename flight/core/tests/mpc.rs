@@ -150,29 +150,6 @@ fn saturated_problem_stays_on_positive_branch_via_recovery() {
     assert!(c.u().iter().all(|u| u[1] > 0.0));
 }
 
-fn run_closed_loop(
-    c: &mut dyn Controller,
-    minutes: f64,
-    mut each: impl FnMut(&flight_core::Output),
-) -> Plant {
-    let mut p = Plant::paper();
-    let steps = (minutes * 600.0) as usize;
-    for _ in 0..steps {
-        let b = p.b_body(&field_orbit);
-        let o = c.update(&Measurement {
-            t_s: p.t,
-            omega_rad_s: p.w,
-            b_body_t: b,
-        });
-        each(&o);
-        let m = o.m_x_am2;
-        for _ in 0..5 {
-            p.step(0.02, &field_orbit, &|_, _| [m, 0.0, 0.0]);
-        }
-    }
-    p
-}
-
 /// On a closed-loop run v stays > 0 and |m_x| <= m_max at every output.
 #[test]
 fn v_positive_and_dipole_bounded_in_closed_loop() {

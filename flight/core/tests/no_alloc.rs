@@ -8,7 +8,7 @@ mod common;
 use common::*;
 use flight_core::bdot::Bdot;
 use flight_core::mpc::{FieldModel, MpcSettings, PaperMpc};
-use flight_core::{Controller, Measurement};
+use flight_core::Controller;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -37,25 +37,12 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-/// Allocations made by `steps` updates of `c` in closed loop (the plant's own work included:
-/// it is stack-only too).
-fn allocations(c: &mut dyn Controller, steps: usize) -> (u64, u64) {
-    let mut p = Plant::paper();
+/// Allocations made by 5 minutes (3000 updates) of `c` in closed loop (the test plant is
+/// stack-only too).
+fn allocations(c: &mut dyn Controller) -> (u64, u64) {
     let mut updates = 0;
     let a0 = ALLOCS.load(Ordering::SeqCst);
-    for _ in 0..steps {
-        let b = p.b_body(&field_orbit);
-        let o = c.update(&Measurement {
-            t_s: p.t,
-            omega_rad_s: p.w,
-            b_body_t: b,
-        });
-        updates += 1;
-        let m = o.m_x_am2;
-        for _ in 0..5 {
-            p.step(0.02, &field_orbit, &|_, _| [m, 0.0, 0.0]);
-        }
-    }
+    run_closed_loop(c, 5.0, |_| updates += 1);
     (ALLOCS.load(Ordering::SeqCst) - a0, updates)
 }
 
@@ -75,7 +62,7 @@ fn controller_updates_never_allocate() {
             field_model: fm,
             ..MpcSettings::default()
         });
-        let (a, n) = allocations(&mut c, 3000);
+        let (a, n) = allocations(&mut c);
         assert_eq!(a, 0, "MPC {fm:?}: {a} allocations in {n} updates");
     }
     // The old default regime (Tf 25 s, N 10, R2 1e-5) goes through recoveries: they must not
@@ -87,13 +74,13 @@ fn controller_updates_never_allocate() {
         field_model: FieldModel::Hold,
         ..MpcSettings::default()
     });
-    let (a, n) = allocations(&mut c, 3000);
+    let (a, n) = allocations(&mut c);
     assert_eq!(a, 0, "MPC with recoveries: {a} allocations in {n} updates");
     assert!(
         c.recovery_count() > 0,
         "this regime recovers (else the case tests nothing new)"
     );
     let mut b = Bdot::default();
-    let (a, n) = allocations(&mut b, 3000);
+    let (a, n) = allocations(&mut b);
     assert_eq!(a, 0, "B-dot: {a} allocations in {n} updates");
 }

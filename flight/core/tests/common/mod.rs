@@ -128,3 +128,28 @@ impl Plant {
         self.t += h;
     }
 }
+
+/// `minutes` of closed loop on the paper's case: `c` updated at 10 Hz from exact rates and the
+/// orbit field, its m_x held over five 0.02 s RK4 steps; `each` sees every output.
+pub fn run_closed_loop(
+    c: &mut dyn flight_core::Controller,
+    minutes: f64,
+    mut each: impl FnMut(&flight_core::Output),
+) -> Plant {
+    let mut p = Plant::paper();
+    let steps = (minutes * 600.0) as usize;
+    for _ in 0..steps {
+        let b = p.b_body(&field_orbit);
+        let o = c.update(&flight_core::Measurement {
+            t_s: p.t,
+            omega_rad_s: p.w,
+            b_body_t: b,
+        });
+        each(&o);
+        let m = o.m_x_am2;
+        for _ in 0..5 {
+            p.step(0.02, &field_orbit, &|_, _| [m, 0.0, 0.0]);
+        }
+    }
+    p
+}
