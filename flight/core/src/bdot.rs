@@ -132,7 +132,7 @@ impl Default for Bdot {
 impl Controller for Bdot {
     fn update(&mut self, m: &Measurement) -> Output {
         if !self.settings.limits.accepts(m) {
-            return Output::ZERO;
+            return Output::REJECTED;
         }
         let (t_prev, b_prev) = match self.prev {
             None => {
@@ -145,7 +145,7 @@ impl Controller for Bdot {
         if dt <= 0.0 {
             // Duplicate or reordered sample: no usable difference; keep the
             // older sample so the next good one differences against it.
-            return Output::ZERO;
+            return Output::REJECTED;
         }
         self.prev = Some((m.t_s, m.b_body_t));
         if dt > self.settings.max_gap_s {

@@ -34,7 +34,8 @@
 //!   projection sweeps, then Jacobian-free Newton-GMRES with a line search
 //!   that keeps `v > 0`).
 //! * Invalid measurements (non-finite, |w| or |B| absurd, time not
-//!   increasing) produce `m_x = 0` and leave the controller state untouched.
+//!   increasing) produce `m_x = 0` with [`Output::rejected`] set and leave
+//!   the controller state untouched.
 //!
 //! * Defaults not in the paper (see [`mpc::MpcSettings`]): control period
 //!   0.1 s, `Tf = 25 s`, `N = 10`, `alpha = 0.5 1/s`, `zeta = 10 1/s`
@@ -78,10 +79,16 @@ pub struct Output {
     pub recovered: bool,
     /// GMRES iterations used by the continuation step (0 for B-dot).
     pub gmres_iterations: u8,
+    /// The controller refused this sample (screened out as non-finite or absurd, or its time
+    /// did not advance past the previous one): `m_x_am2` is 0 because there is no command, not
+    /// because the law says 0. False for the priming first sample (a fresh start or after
+    /// [`Controller::reset`]), whose 0 is the law's. The bus glue reports a rejected sample as
+    /// invalid sensor data (safe mode).
+    pub rejected: bool,
 }
 
 impl Output {
-    /// All-zero command, used for rejected samples and start-up.
+    /// All-zero command, used for start-up (priming) and as the base of other outputs.
     pub const ZERO: Output = Output {
         m_x_am2: 0.0,
         v: 0.0,
@@ -90,6 +97,13 @@ impl Output {
         switched: false,
         recovered: false,
         gmres_iterations: 0,
+        rejected: false,
+    };
+
+    /// All-zero command for a sample the controller refused ([`Output::rejected`] set).
+    pub const REJECTED: Output = Output {
+        rejected: true,
+        ..Output::ZERO
     };
 }
 

@@ -360,6 +360,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             switched,
             recovered,
             gmres_iterations: iters.min(u8::MAX as usize) as u8,
+            rejected: false,
         }
     }
 
@@ -367,7 +368,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         Output {
             phase: if self.initialized { self.phase } else { 0 },
             f_norm: self.f_norm,
-            ..Output::ZERO
+            ..Output::REJECTED
         }
     }
 }
