@@ -28,6 +28,12 @@ pub struct FlightToml {
     pub max_sample_age_s: Option<f64>,
     /// Wall-clock wait for a step's sensor frames after its sync, ms.
     pub step_deadline_ms: Option<f64>,
+    /// Wall-clock silence after which the node gives up on a running plant, s: no Sync that
+    /// fits the step sequence for this long ends the run with an error.
+    pub peer_timeout_s: Option<f64>,
+    /// Wall-clock wait for the plant's first Sync after the node starts, s (an OBC may be
+    /// started before the plant).
+    pub wait_start_s: Option<f64>,
     /// `[flight.bdot]`.
     pub bdot: Option<BdotToml>,
     /// `[flight.mpc]`.
@@ -130,6 +136,12 @@ pub struct FlightConfig {
     pub max_sample_age_s: f64,
     /// Wall-clock wait for a step's frames after its sync, s.
     pub step_deadline_s: f64,
+    /// Wall-clock wait for the next step once the plant has started, s: longer without a Sync
+    /// that fits the step sequence and the node ends with [`crate::node::FlightError::PeerLost`].
+    pub peer_timeout_s: f64,
+    /// Wall-clock wait for the plant's first Sync, s, from the start of
+    /// [`crate::FlightNode::run`]; then [`crate::node::FlightError::NoPlant`].
+    pub wait_start_s: f64,
 }
 
 impl Default for FlightConfig {
@@ -142,8 +154,26 @@ impl Default for FlightConfig {
             max_sample_age_s: 0.25,
             // Generous for a loaded 2-core machine; only waited out when frames are lost.
             step_deadline_s: 0.2,
+            // 100 control periods, 5 x the harness's lockstep command timeout (2 s): only a
+            // plant that stopped or a bus that lost everything is this quiet.
+            peer_timeout_s: 10.0,
+            // Time to start the plant by hand after the OBC (scripts use --ready-file instead).
+            wait_start_s: 60.0,
         }
     }
+}
+
+/// Upper bounds of the node's own (non-MPC) settings. A larger value would overflow a
+/// `Duration` or an `Instant` (a panic), or make a wait that is effectively endless.
+pub mod limits {
+    /// `flight.max_sample_age_s`: an hour (beyond it the staleness check means nothing).
+    pub const MAX_SAMPLE_AGE_S: f64 = 3600.0;
+    /// `flight.step_deadline_ms`: 10 s for one step's frames.
+    pub const STEP_DEADLINE_MS: f64 = 10_000.0;
+    /// `flight.peer_timeout_s`: an hour.
+    pub const PEER_TIMEOUT_S: f64 = 3600.0;
+    /// `flight.wait_start_s`: a day.
+    pub const WAIT_START_S: f64 = 86_400.0;
 }
 
 fn positive(key: &'static str, v: Option<f64>) -> Result<Option<f64>, ConfigError> {
@@ -151,6 +181,16 @@ fn positive(key: &'static str, v: Option<f64>) -> Result<Option<f64>, ConfigErro
         Some(x) if !(x.is_finite() && x > 0.0) => Err(ConfigError::Value {
             key,
             why: format!("must be a finite number > 0, got {x}"),
+        }),
+        other => Ok(other),
+    }
+}
+
+fn bounded(key: &'static str, v: Option<f64>, max: f64) -> Result<Option<f64>, ConfigError> {
+    match positive(key, v)? {
+        Some(x) if x > max => Err(ConfigError::Value {
+            key,
+            why: format!("must be at most {max}, got {x}"),
         }),
         other => Ok(other),
     }
@@ -201,12 +241,37 @@ impl FlightConfig {
         if let Some(x) = t.controller {
             c.controller = x;
         }
-        if let Some(x) = positive("flight.max_sample_age_s", t.max_sample_age_s)? {
+        if let Some(x) = bounded(
+            "flight.max_sample_age_s",
+            t.max_sample_age_s,
+            limits::MAX_SAMPLE_AGE_S,
+        )? {
             c.max_sample_age_s = x;
         }
-        if let Some(x) = positive("flight.step_deadline_ms", t.step_deadline_ms)? {
+        if let Some(x) = bounded(
+            "flight.step_deadline_ms",
+            t.step_deadline_ms,
+            limits::STEP_DEADLINE_MS,
+        )? {
             c.step_deadline_s = x / 1000.0;
         }
+        if let Some(x) = bounded(
+            "flight.peer_timeout_s",
+            t.peer_timeout_s,
+            limits::PEER_TIMEOUT_S,
+        )? {
+            c.peer_timeout_s = x;
+        }
+        if c.peer_timeout_s <= c.step_deadline_s {
+            return Err(ConfigError::Value {
+                key: "flight.peer_timeout_s",
+                why: format!(
+                    "must be longer than flight.step_deadline_ms ({} s), got {} s",
+                    c.step_deadline_s, c.peer_timeout_s
+                ),
+            });
+        }
+        c.set_wait_start_s(t.wait_start_s)?;
         if let Some(b) = t.bdot {
             if let Some(l) = b.law {
                 c.bdot.law = match l.as_str() {
@@ -342,6 +407,14 @@ impl FlightConfig {
         Ok(c)
     }
 
+    /// Sets `flight.wait_start_s` (also the `flight` binary's `--wait-start-s`), checked.
+    pub fn set_wait_start_s(&mut self, v: Option<f64>) -> Result<(), ConfigError> {
+        if let Some(x) = bounded("flight.wait_start_s", v, limits::WAIT_START_S)? {
+            self.wait_start_s = x;
+        }
+        Ok(())
+    }
+
     /// The configured controller, sized by (N, k_max).
     pub fn build_controller(&self) -> Box<dyn Controller + Send> {
         use flight_core::bdot::Bdot;
@@ -415,6 +488,38 @@ mod tests {
             let e = FlightConfig::from_toml_str(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");
         }
+        for (text, key) in [
+            ("step_deadline_ms = 1e300", "flight.step_deadline_ms"),
+            ("step_deadline_ms = 10001", "flight.step_deadline_ms"),
+            ("max_sample_age_s = 1e300", "flight.max_sample_age_s"),
+            ("peer_timeout_s = 1e300", "flight.peer_timeout_s"),
+            ("peer_timeout_s = inf", "flight.peer_timeout_s"),
+            ("peer_timeout_s = 0", "flight.peer_timeout_s"),
+            ("wait_start_s = 1e300", "flight.wait_start_s"),
+            ("wait_start_s = -1", "flight.wait_start_s"),
+            // The idle timeout must outlast one step's wait.
+            (
+                "step_deadline_ms = 5000\npeer_timeout_s = 5",
+                "flight.peer_timeout_s",
+            ),
+        ] {
+            let e = FlightConfig::from_toml_str(text).unwrap_err().to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
+        let c = FlightConfig::from_toml_str(
+            "step_deadline_ms = 10000\npeer_timeout_s = 3600\nwait_start_s = 86400\nmax_sample_age_s = 3600",
+        )
+        .unwrap();
+        assert_eq!(
+            (c.step_deadline_s, c.peer_timeout_s, c.wait_start_s),
+            (10.0, 3600.0, 86400.0)
+        );
+        let mut c = FlightConfig::default();
+        let e = c.set_wait_start_s(Some(1e300)).unwrap_err().to_string();
+        assert!(
+            e.contains("flight.wait_start_s") && e.contains("at most"),
+            "{e}"
+        );
         let e = FlightConfig::from_toml_str("[mpc]\nhorizon = 3")
             .unwrap_err()
             .to_string();
