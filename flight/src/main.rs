@@ -8,7 +8,9 @@ use std::process::ExitCode;
 ///
 /// Listens for the plant's sync, gyro and magnetometer frames on a CAN interface, runs B-dot
 /// or C/GMRES MPC each step and answers with the x-axis dipole command and status frames.
-/// Exits when the plant ends the run. For a loop in one process, use `hil run` instead.
+/// Exits when the plant ends the run; exits with an error when no plant starts within
+/// --wait-start-s, or a running plant goes quiet for flight.peer_timeout_s (default 10 s). For a
+/// loop in one process, use `hil run` instead.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about)]
 struct Args {
@@ -39,6 +41,10 @@ struct Args {
     /// start the plant only then (a sync sent before would go unanswered).
     #[arg(long)]
     ready_file: Option<PathBuf>,
+    /// Longest wait for the plant's first Sync, s (overrides flight.wait_start_s, default 60;
+    /// at most 86400). Once the plant runs, flight.peer_timeout_s bounds every silence.
+    #[arg(long)]
+    wait_start_s: Option<f64>,
 }
 
 fn run(args: Args) -> Result<(), String> {
@@ -49,6 +55,8 @@ fn run(args: Args) -> Result<(), String> {
     if let Some(c) = args.controller {
         cfg.controller = c;
     }
+    cfg.set_wait_start_s(args.wait_start_s)
+        .map_err(|e| format!("--wait-start-s: {e}"))?;
     if args.bus == "virtual" {
         return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
     }

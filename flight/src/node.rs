@@ -5,6 +5,11 @@
 //! frame counts for a step only if its counter equals the step's tick modulo 16; a sample older
 //! than `max_sample_age_s`, or one the controller screens out, puts the node in safe mode
 //! (torquer off, `enable = false`), with a log line on entry and on exit.
+//!
+//! A plant that restarts (its step sequence starts again, time going backwards) is followed:
+//! the controller, the held samples and the heartbeat schedule are reset, with a log line.
+//! Every wait is bounded: the node ends with an error after `wait_start_s` without a first
+//! Sync, or `peer_timeout_s` without a next one (the plant stopped, or its frames are lost).
 
 use crate::config::{ControllerChoice, FlightConfig};
 use bus::{candump, BusError, CanBus, CanFrame};
@@ -86,6 +91,10 @@ pub struct FlightReport {
     pub bus_errors: u64,
     /// Sync frames dropped because they did not fit the step sequence.
     pub implausible_syncs: u64,
+    /// Restarts of the plant followed (a new step sequence with time going backwards).
+    pub plant_restarts: u64,
+    /// Samples the controller refused (screened out, time not advancing): safe-mode steps.
+    pub rejected_samples: u64,
     /// Largest ||F|| over all steps, and over steps that were not a weight switch.
     pub max_f_norm: f64,
     /// Largest ||F|| excluding switch instants (and the step right after).
@@ -109,6 +118,30 @@ pub enum FlightError {
     /// The per-step log or the bus log could not be written.
     #[error("writing the flight's log: {0}")]
     Log(#[from] std::io::Error),
+    /// No Sync that starts a step sequence arrived within `wait_start_s` of starting.
+    #[error("no Sync from the plant within {waited_s} s of starting (flight.wait_start_s): is the plant running on this bus?")]
+    NoPlant {
+        /// The time waited, s.
+        waited_s: f64,
+    },
+    /// The plant had been running but no Sync fitting its step sequence came for
+    /// `peer_timeout_s`.
+    #[error("no step from the plant for {waited_s} s (flight.peer_timeout_s) since the Sync of tick {tick} (t = {t_s} s): the plant stopped, or its frames (its Finished heartbeat too) were lost")]
+    PeerLost {
+        /// The time waited, s.
+        waited_s: f64,
+        /// Tick of the last step.
+        tick: u16,
+        /// Simulated time of the last step, s.
+        t_s: f64,
+    },
+}
+
+/// `x` seconds as a wait, within [0, `max`]: the config checks the bounds already, this keeps a
+/// `FlightConfig` built by hand (its fields are public) from panicking in `Duration` or
+/// `Instant` arithmetic.
+fn wait_s(x: f64, max: f64) -> Duration {
+    Duration::from_secs_f64(if x > 0.0 { x.min(max) } else { 0.0 })
 }
 
 struct OpenStep {
@@ -164,6 +197,21 @@ struct SyncTrack {
     candidate: Option<(u16, f64)>,
 }
 
+/// What [`SyncTrack::accept`] made of a Sync.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Track {
+    /// It does not fit the sequence: dropped.
+    Dropped,
+    /// The next step of the sequence, or the first Sync of all.
+    Next,
+    /// It continues a Sync dropped before: a new sequence is adopted; the old one had got to
+    /// `from` (tick, time). With time going backwards, the plant restarted.
+    Resync {
+        /// The last (tick, time) of the old sequence.
+        from: (u16, f64),
+    },
+}
+
 impl SyncTrack {
     fn fits(&self, from: (u16, f64), s: &Sync) -> bool {
         let d = s.tick.wrapping_sub(from.0);
@@ -175,22 +223,26 @@ impl SyncTrack {
                 .is_none_or(|p| (dt - d as f64 * p).abs() <= 0.5 * p)
     }
 
-    fn accept(&mut self, s: &Sync) -> bool {
-        let ok = match self.last {
-            None => true,
-            Some(last) => self.fits(last, s) || self.candidate.is_some_and(|c| self.fits(c, s)),
+    fn accept(&mut self, s: &Sync) -> Track {
+        let track = match self.last {
+            None => Track::Next,
+            Some(last) if self.fits(last, s) => Track::Next,
+            Some(last) if self.candidate.is_some_and(|c| self.fits(c, s)) => {
+                Track::Resync { from: last }
+            }
+            Some(_) => Track::Dropped,
         };
-        if ok {
+        if track == Track::Dropped {
+            self.candidate = Some((s.tick, s.time_s));
+        } else {
             if let Some(last) = self.last.filter(|l| self.fits(*l, s)) {
                 let d = s.tick.wrapping_sub(last.0) as f64;
                 self.period.get_or_insert((s.time_s - last.1) / d);
             }
             self.last = Some((s.tick, s.time_s));
             self.candidate = None;
-        } else {
-            self.candidate = Some((s.tick, s.time_s));
         }
-        ok
+        track
     }
 }
 
@@ -224,6 +276,13 @@ impl FlightNode {
             quiet: false,
             syncs: SyncTrack::default(),
         }
+    }
+
+    /// Runs `controller` instead of the one `cfg` describes (`cfg.controller` still selects
+    /// the frames and modes reported: MPC or B-dot).
+    pub fn with_controller(mut self, controller: Box<dyn Controller + Send>) -> Self {
+        self.controller = controller;
+        self
     }
 
     /// Writes every step to `out` as CSV ([`STEP_CSV_HEADER`]).
@@ -295,6 +354,12 @@ impl FlightNode {
 
     /// Runs until the plant ends the run (a sync with `last`, or a `Finished` heartbeat) or
     /// the bus fails for good. Transient bus errors are logged, counted and survived.
+    ///
+    /// Every wait is bounded: without a first Sync within `wait_start_s` of this call the run
+    /// ends with [`FlightError::NoPlant`]; once steps have come, `peer_timeout_s` without a
+    /// next Sync that fits the sequence (frames of other kinds do not count: a plant sending
+    /// only stray or implausible frames is not running a loop) ends it with
+    /// [`FlightError::PeerLost`]. On a bus with virtual time the wait costs no wall time.
     pub async fn run<B: CanBus>(&mut self, bus: &mut B) -> Result<FlightReport, FlightError> {
         let r = self.run_steps(bus).await;
         // Whatever ended the run, keep what the logs hold.
@@ -317,11 +382,16 @@ impl FlightNode {
 
     async fn run_steps<B: CanBus>(&mut self, bus: &mut B) -> Result<FlightReport, FlightError> {
         let mut open: Option<OpenStep> = None;
+        // When the last step opened (a Sync accepted), or the run started.
+        let mut last_step = Instant::now();
         loop {
             let received = match &open {
                 Some(step) => {
-                    let deadline = Duration::from_secs_f64(self.cfg.step_deadline_s)
-                        .saturating_sub(step.opened.elapsed());
+                    let deadline = wait_s(
+                        self.cfg.step_deadline_s,
+                        crate::config::limits::STEP_DEADLINE_MS / 1e3,
+                    )
+                    .saturating_sub(step.opened.elapsed());
                     match bus.recv_timeout(deadline).await {
                         Ok(Some(f)) => Ok(f),
                         Err(e) => Err(e),
@@ -335,7 +405,31 @@ impl FlightNode {
                         }
                     }
                 }
-                None => bus.recv().await,
+                None => {
+                    use crate::config::limits::{PEER_TIMEOUT_S, WAIT_START_S};
+                    let (limit, max) = match self.syncs.last {
+                        None => (self.cfg.wait_start_s, WAIT_START_S),
+                        Some(_) => (self.cfg.peer_timeout_s, PEER_TIMEOUT_S),
+                    };
+                    let left = wait_s(limit, max).saturating_sub(last_step.elapsed());
+                    // Ran out (on the wall clock, or the bus's virtual time fired it).
+                    let silent = match self.syncs.last {
+                        None => FlightError::NoPlant { waited_s: limit },
+                        Some((tick, t_s)) => FlightError::PeerLost {
+                            waited_s: limit,
+                            tick,
+                            t_s,
+                        },
+                    };
+                    if left.is_zero() {
+                        return Err(silent);
+                    }
+                    match bus.recv_timeout(left).await {
+                        Ok(Some(f)) => Ok(f),
+                        Ok(None) => return Err(silent),
+                        Err(e) => Err(e),
+                    }
+                }
             };
             let frame = match received {
                 Ok(f) => f,
@@ -356,17 +450,25 @@ impl FlightNode {
             };
             let counter = d.counter;
             match d.message {
-                Message::Sync(s) if !self.syncs.accept(&s) => {
-                    self.report.unmatched += 1;
-                    self.report.implausible_syncs += 1;
-                    if self.report.implausible_syncs <= 3 {
-                        self.log(&format!("dropped a Sync that does not fit the step sequence (tick {}, t = {} s)", s.tick, s.time_s));
-                    }
-                }
                 Message::Sync(s) => {
+                    let track = self.syncs.accept(&s);
+                    if track == Track::Dropped {
+                        self.report.unmatched += 1;
+                        self.report.implausible_syncs += 1;
+                        if self.report.implausible_syncs <= 3 {
+                            self.log(&format!("dropped a Sync that does not fit the step sequence (tick {}, t = {} s)", s.tick, s.time_s));
+                        }
+                        continue;
+                    }
+                    last_step = Instant::now();
                     if let Some(prev) = open.take() {
                         if self.finish_step(bus, prev).await? {
                             return Ok(self.report());
+                        }
+                    }
+                    if let Track::Resync { from } = track {
+                        if s.time_s < from.1 {
+                            self.plant_restarted(from, &s);
                         }
                     }
                     let step = OpenStep {
@@ -411,6 +513,23 @@ impl FlightNode {
         }
     }
 
+    /// The plant started its run again (a new step sequence, time going backwards): what the
+    /// node holds from the old run would be misread as from the future (sample ages < 0, the
+    /// controller's dt < 0, the next heartbeat due far ahead), so it starts afresh. The E2E
+    /// checker needs nothing: it re-synchronises on each id by itself after one frame, and
+    /// resetting it would let one replayed frame per id through.
+    fn plant_restarted(&mut self, from: (u16, f64), s: &Sync) {
+        self.report.plant_restarts += 1;
+        self.controller.reset();
+        self.last_gyro = None;
+        self.last_mag = None;
+        self.next_heartbeat_s = f64::NEG_INFINITY;
+        self.log(&format!(
+            "plant restarted at tick {}, t = {} s (its run had got to tick {}, t = {} s): controller, held samples and heartbeat schedule reset",
+            s.tick, s.time_s, from.0, from.1
+        ));
+    }
+
     /// Computes and sends the answer of one step. Returns whether the run ends here.
     async fn finish_step<B: CanBus>(
         &mut self,
@@ -430,8 +549,10 @@ impl FlightNode {
             }
         }
         let mut faults = 0u8;
-        let age_ok =
-            |s: Option<f64>| s.is_some_and(|ts| t - ts <= self.cfg.max_sample_age_s + 1e-9);
+        // A sample from after this step (a negative age) is no better than a stale one.
+        let age_ok = |s: Option<f64>| {
+            s.is_some_and(|ts| (-1e-9..=self.cfg.max_sample_age_s + 1e-9).contains(&(t - ts)))
+        };
         let needs_gyro = self.cfg.controller == ControllerChoice::Mpc;
         if needs_gyro && !age_ok(self.last_gyro.map(|x| x.0)) {
             faults |= fault::GYRO_STALE;
@@ -471,9 +592,13 @@ impl FlightNode {
                 compute = start.elapsed().as_secs_f64();
             }
             if !output.m_x_am2.is_finite() {
-                output = Output::ZERO;
+                output = Output::REJECTED;
+            }
+            if output.rejected {
+                // No command from the law: say so rather than send a 0 as if it were one.
                 valid = false;
                 faults |= fault::SENSOR_INVALID;
+                self.report.rejected_samples += 1;
             }
         }
         if valid == self.safe {
@@ -483,8 +608,13 @@ impl FlightNode {
                 ));
             } else {
                 self.report.safe_entries += 1;
+                let why = if stale {
+                    "sensor data stale"
+                } else {
+                    "the controller rejected the sample"
+                };
                 self.log(&format!(
-                    "t={t:.1} s: entering safe mode (torquer off): faults 0x{faults:02X}"
+                    "t={t:.1} s: entering safe mode (torquer off): {why}, faults 0x{faults:02X}"
                 ));
             }
             self.safe = !valid;
@@ -643,16 +773,251 @@ mod tests {
     #[test]
     fn a_stray_sync_is_dropped_and_a_restarted_plant_is_followed() {
         let mut t = SyncTrack::default();
-        assert!(t.accept(&sync(10, 1.0)));
-        assert!(t.accept(&sync(11, 1.1)));
-        assert!(t.accept(&sync(13, 1.3)), "a lost sync in between is fine");
-        assert!(!t.accept(&sync(14, 184_806.0)), "time far off");
-        assert!(!t.accept(&sync(200, 1.4)), "tick far off");
-        assert!(t.accept(&sync(14, 1.4)), "the real sequence goes on");
-        assert!(!t.accept(&sync(15, 1.4)), "time does not advance");
-        // The plant restarts from tick 0: the first sync is dropped, the second continues it.
-        assert!(!t.accept(&sync(0, 0.0)));
-        assert!(t.accept(&sync(1, 0.1)));
-        assert!(t.accept(&sync(2, 0.2)));
+        assert_eq!(t.accept(&sync(10, 1.0)), Track::Next);
+        assert_eq!(t.accept(&sync(11, 1.1)), Track::Next);
+        assert_eq!(
+            t.accept(&sync(13, 1.3)),
+            Track::Next,
+            "a lost sync in between is fine"
+        );
+        assert_eq!(
+            t.accept(&sync(14, 184_806.0)),
+            Track::Dropped,
+            "time far off"
+        );
+        assert_eq!(t.accept(&sync(200, 1.4)), Track::Dropped, "tick far off");
+        assert_eq!(
+            t.accept(&sync(14, 1.4)),
+            Track::Next,
+            "the real sequence goes on"
+        );
+        assert_eq!(
+            t.accept(&sync(15, 1.4)),
+            Track::Dropped,
+            "time does not advance"
+        );
+        // The plant restarts from tick 0: the first sync is dropped, the second continues it
+        // and is reported as a new sequence, from where the old one had got to.
+        assert_eq!(t.accept(&sync(0, 0.0)), Track::Dropped);
+        assert_eq!(t.accept(&sync(1, 0.1)), Track::Resync { from: (14, 1.4) });
+        assert_eq!(t.accept(&sync(2, 0.2)), Track::Next);
+    }
+}
+
+#[cfg(test)]
+mod bus_tests {
+    //! The node on the virtual bus against a scripted plant.
+    use super::*;
+    use bus::virtual_bus::{Node, VirtualBus};
+    use flight_core::Measurement;
+    use protocol::decode;
+
+    fn rt() -> tokio::runtime::Runtime {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap()
+    }
+
+    async fn send(bus: &mut Node, m: Message, counter: u8) {
+        bus.send(&encode(&m, counter).unwrap()).await.unwrap();
+    }
+
+    /// Sends step `tick` (Sync, Gyro, Mag) and returns the node's DipoleCommand and
+    /// FlightStatus for it.
+    async fn step(bus: &mut Node, tick: u16, last: bool) -> (DipoleCommand, FlightStatus) {
+        let c = (tick & 0x0F) as u8;
+        let sync = Sync {
+            tick,
+            time_s: 0.1 * tick as f64,
+            gyro_follows: true,
+            mag_follows: true,
+            last,
+        };
+        send(bus, Message::Sync(sync), c).await;
+        let gyro = Gyro {
+            rate_rad_s: [0.1, 0.05, -0.05],
+            saturated: [false; 3],
+            fresh: true,
+        };
+        send(bus, Message::Gyro(gyro), c).await;
+        let mag = Mag {
+            field_t: [2e-5, -1e-5 + 1e-7 * tick as f64, 3e-5],
+            saturated: [false; 3],
+            fresh: true,
+        };
+        send(bus, Message::Mag(mag), c).await;
+        let (mut cmd, mut status) = (None, None);
+        while cmd.is_none() || status.is_none() {
+            let f = bus
+                .recv_timeout(Duration::from_secs(5))
+                .await
+                .unwrap()
+                .expect("the node answers every step");
+            match decode(&f).unwrap().message {
+                Message::DipoleCommand(d) if d.tick == tick => cmd = Some(d),
+                Message::FlightStatus(s) if s.tick == tick => status = Some(s),
+                _ => {}
+            }
+        }
+        (cmd.unwrap(), status.unwrap())
+    }
+
+    /// Silent, but waiting (so that virtual time can fire the node's timeout) until `done`.
+    async fn stay_silent(bus: &mut Node, done: tokio::sync::oneshot::Receiver<()>) {
+        let wait =
+            async { while let Ok(Some(_)) = bus.recv_timeout(Duration::from_secs(3600)).await {} };
+        tokio::select! {
+            _ = wait => {}
+            _ = done => {}
+        }
+    }
+
+    /// Commands 1 A m^2, but refuses every odd sample.
+    struct RejectsOdd(u32);
+
+    impl Controller for RejectsOdd {
+        fn update(&mut self, _: &Measurement) -> Output {
+            self.0 += 1;
+            if self.0 % 2 == 0 {
+                Output::REJECTED
+            } else {
+                Output {
+                    m_x_am2: 1.0,
+                    ..Output::ZERO
+                }
+            }
+        }
+        fn reset(&mut self) {
+            self.0 = 0;
+        }
+    }
+
+    #[test]
+    fn a_rejected_sample_is_reported_as_safe_with_sensor_invalid() {
+        let cfg = FlightConfig {
+            controller: ControllerChoice::Bdot,
+            ..FlightConfig::default()
+        };
+        let bus = VirtualBus::with_virtual_time();
+        let (mut pb, mut fb) = (bus.connect(), bus.connect());
+        let mut node = FlightNode::new(cfg)
+            .with_controller(Box::new(RejectsOdd(0)))
+            .quiet(true);
+        let (r, answers) = rt().block_on(async {
+            let plant = async {
+                let mut a = vec![];
+                for tick in 0..6 {
+                    a.push(step(&mut pb, tick, tick == 5).await);
+                }
+                a
+            };
+            tokio::join!(node.run(&mut fb), plant)
+        });
+        let r = r.unwrap();
+        for (k, (cmd, status)) in answers.iter().enumerate() {
+            if k % 2 == 1 {
+                assert!(!cmd.enable && cmd.m_x_am2 == 0.0, "step {k}: {cmd:?}");
+                assert_eq!(status.mode, FlightMode::Safe, "step {k}");
+                assert_ne!(status.faults & fault::SENSOR_INVALID, 0, "step {k}");
+            } else {
+                assert!(cmd.enable && cmd.m_x_am2 == 1.0, "step {k}: {cmd:?}");
+                assert_eq!(status.mode, FlightMode::Detumble, "step {k}");
+                assert_eq!(status.faults & fault::SENSOR_INVALID, 0, "step {k}");
+            }
+        }
+        assert_eq!(
+            (r.rejected_samples, r.safe_steps, r.safe_entries),
+            (3, 3, 3)
+        );
+    }
+
+    #[test]
+    fn a_plant_that_goes_silent_ends_the_run_with_an_error() {
+        // Default peer timeout (10 s): virtual time fires it at once.
+        let bus = VirtualBus::with_virtual_time();
+        let (mut pb, mut fb) = (bus.connect(), bus.connect());
+        let mut node = FlightNode::new(FlightConfig::default()).quiet(true);
+        let wall = Instant::now();
+        let (r, _) = rt().block_on(async {
+            let (tx, rx) = tokio::sync::oneshot::channel();
+            let flight = async {
+                let r = node.run(&mut fb).await;
+                let _ = tx.send(());
+                r
+            };
+            let plant = async {
+                for tick in 0..3 {
+                    step(&mut pb, tick, false).await;
+                }
+                // The last Sync and the Finished heartbeat are lost: nothing more comes.
+                stay_silent(&mut pb, rx).await;
+            };
+            tokio::join!(flight, plant)
+        });
+        let e = r.unwrap_err();
+        assert!(
+            matches!(e, FlightError::PeerLost { waited_s, tick: 2, .. } if waited_s == 10.0),
+            "{e:?}"
+        );
+        let msg = e.to_string();
+        assert!(
+            msg.contains("10 s") && msg.contains("flight.peer_timeout_s"),
+            "{msg}"
+        );
+        assert!(wall.elapsed() < Duration::from_secs(5), "virtual time");
+        assert_eq!(node.report().steps, 3);
+    }
+
+    #[test]
+    fn no_plant_at_all_ends_the_run_after_wait_start_s() {
+        let bus = VirtualBus::with_virtual_time();
+        let (mut pb, mut fb) = (bus.connect(), bus.connect());
+        let mut node = FlightNode::new(FlightConfig::default()).quiet(true);
+        let wall = Instant::now();
+        let (r, _) = rt().block_on(async {
+            let (tx, rx) = tokio::sync::oneshot::channel();
+            let flight = async {
+                let r = node.run(&mut fb).await;
+                let _ = tx.send(());
+                r
+            };
+            tokio::join!(flight, stay_silent(&mut pb, rx))
+        });
+        assert!(wall.elapsed() < Duration::from_secs(5), "virtual time");
+        let e = r.unwrap_err();
+        assert!(
+            matches!(e, FlightError::NoPlant { waited_s } if waited_s == 60.0),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("flight.wait_start_s"), "{e}");
+    }
+
+    #[test]
+    fn the_peer_timeout_runs_on_the_wall_clock_too() {
+        // A bus without virtual time, and a peer that is not even waiting.
+        let cfg = FlightConfig {
+            peer_timeout_s: 0.3,
+            ..FlightConfig::default()
+        };
+        let bus = VirtualBus::new();
+        let (mut pb, mut fb) = (bus.connect(), bus.connect());
+        let mut node = FlightNode::new(cfg).quiet(true);
+        let wall = Instant::now();
+        let r = rt().block_on(async {
+            let plant = async {
+                step(&mut pb, 0, false).await;
+                pb
+            };
+            let (r, pb) = tokio::join!(node.run(&mut fb), plant);
+            drop(pb);
+            r
+        });
+        let waited = wall.elapsed();
+        assert!(matches!(r, Err(FlightError::PeerLost { .. })), "{r:?}");
+        assert!(
+            waited >= Duration::from_millis(300) && waited < Duration::from_secs(3),
+            "{waited:?}"
+        );
     }
 }
