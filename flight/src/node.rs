@@ -879,7 +879,7 @@ mod bus_tests {
     impl Controller for RejectsOdd {
         fn update(&mut self, _: &Measurement) -> Output {
             self.0 += 1;
-            if self.0 % 2 == 0 {
+            if self.0.is_multiple_of(2) {
                 Output::REJECTED
             } else {
                 Output {
