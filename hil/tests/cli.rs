@@ -355,3 +355,35 @@ fn a_diverging_run_says_so() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `hil run --drop 1`: the flight node hears nothing, so it gives up after flight.wait_start_s
+/// and the run ends with a message and a non-zero exit code (it used to hang for good).
+#[test]
+fn hil_run_with_every_frame_lost_ends() {
+    let dir = std::env::temp_dir().join(format!("hil-restart-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let settings = dir.join("flight.toml");
+    std::fs::write(&settings, "wait_start_s = 1\npeer_timeout_s = 1\n").unwrap();
+    let out = dir.join("o").display().to_string();
+    let start = std::time::Instant::now();
+    let (code, text) = hil(&[
+        "run",
+        "--drop",
+        "1",
+        "--minutes",
+        "0.02",
+        "--flight-settings",
+        settings.to_str().unwrap(),
+        "--no-plots",
+        "--out",
+        &out,
+    ]);
+    let took = start.elapsed();
+    eprintln!("{text}");
+    assert_ne!(code, 0, "{text}");
+    assert_ne!(code, -1, "killed by a signal: {text}");
+    assert!(text.contains("flight.wait_start_s"), "{text}");
+    assert!(!text.contains("panicked"), "{text}");
+    assert!(took < std::time::Duration::from_secs(30), "{took:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

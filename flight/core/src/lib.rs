@@ -34,7 +34,8 @@
 //!   projection sweeps, then Jacobian-free Newton-GMRES with a line search
 //!   that keeps `v > 0`).
 //! * Invalid measurements (non-finite, |w| or |B| absurd, time not
-//!   increasing) produce `m_x = 0` and leave the controller state untouched.
+//!   increasing) produce `m_x = 0` with [`Output::rejected`] set and leave
+//!   the controller state untouched.
 //!
 //! * Defaults not in the paper (see [`mpc::MpcSettings`]): control period
 //!   0.1 s, `Tf = 30 s`, `N = 20`, `R2 = 0.1` (the paper's 1e-5 lets `v` cross 0),
@@ -82,10 +83,16 @@ pub struct Output {
     /// Evaluations of the MPC's optimality residual `F` in this update (a projection sweep
     /// counts `mpc::SWEEP_EVALS`); never above `MpcSettings::max_residual_evals` (0 for B-dot).
     pub residual_evals: u16,
+    /// The controller refused this sample (screened out as non-finite or absurd, or its time
+    /// did not advance past the previous one): `m_x_am2` is 0 because there is no command, not
+    /// because the law says 0. False for the priming first sample (a fresh start or after
+    /// [`Controller::reset`]), whose 0 is the law's. The bus glue reports a rejected sample as
+    /// invalid sensor data (safe mode).
+    pub rejected: bool,
 }
 
 impl Output {
-    /// All-zero command, used for rejected samples and start-up.
+    /// All-zero command, used for start-up (priming) and as the base of other outputs.
     pub const ZERO: Output = Output {
         m_x_am2: 0.0,
         v: 0.0,
@@ -95,6 +102,13 @@ impl Output {
         recovered: false,
         gmres_iterations: 0,
         residual_evals: 0,
+        rejected: false,
+    };
+
+    /// All-zero command for a sample the controller refused ([`Output::rejected`] set).
+    pub const REJECTED: Output = Output {
+        rejected: true,
+        ..Output::ZERO
     };
 }
 

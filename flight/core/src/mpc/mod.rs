@@ -468,6 +468,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             recovered,
             gmres_iterations: iters.min(u8::MAX as usize) as u8,
             residual_evals: self.evals.min(u16::MAX as usize) as u16,
+            rejected: false,
         }
     }
 
@@ -487,7 +488,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         Output {
             phase: if self.initialized { self.phase } else { 0 },
             f_norm: self.f_norm,
-            ..Output::ZERO
+            ..Output::REJECTED
         }
     }
 }
