@@ -13,6 +13,7 @@
 
 use crate::config::{ControllerChoice, FlightConfig};
 use bus::{candump, BusError, CanBus, CanFrame, Sent};
+use flight_core::mpc::RecoveryReason;
 use flight_core::{Controller, Measurement, Output};
 use protocol::checker::Checker;
 use protocol::{
@@ -45,13 +46,13 @@ pub struct StepRecord {
 }
 
 /// Header of the per-step CSV.
-pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,faults,compute_time_us";
+pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,residual_evals,trigger,faults,compute_time_us";
 
 impl StepRecord {
     /// The record as a CSV row matching [`STEP_CSV_HEADER`].
     pub fn csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{:?},{},{},{},{},{},{:.3}",
+            "{},{},{},{},{},{:?},{},{},{},{},{},{},{},{:.3}",
             self.tick,
             self.t_s,
             self.m_x_am2,
@@ -62,6 +63,8 @@ impl StepRecord {
             self.output.switched as u8,
             self.output.recovered as u8,
             self.output.gmres_iterations,
+            self.output.residual_evals,
+            RecoveryReason::from_code(self.output.trigger).name(),
             self.faults,
             self.compute_time_s * 1e6
         )
@@ -85,8 +88,14 @@ pub struct FlightReport {
     pub checker: protocol::checker::Counts,
     /// Sensor frames that passed E2E but belonged to no open step (late, misaligned).
     pub unmatched: u64,
-    /// Controller recoveries (MPC re-solves).
+    /// Controller recoveries started (MPC re-solves; a recovery spread over several updates
+    /// counts once).
     pub recoveries: u64,
+    /// Recovery triggers by reason, indexed by [`RecoveryReason::code`] (with the recovery
+    /// off, triggers are counted but start nothing).
+    pub recovery_triggers: [u64; 7],
+    /// Most evaluations of the optimality residual in one update (MPC; 0 for B-dot).
+    pub max_residual_evals: u16,
     /// Transient bus errors survived.
     pub bus_errors: u64,
     /// Sync frames dropped because they did not fit the step sequence.
@@ -621,8 +630,25 @@ impl FlightNode {
         }
         if output.recovered {
             faults |= fault::SOLVER_RECOVERED;
-            self.report.recoveries += 1;
         }
+        if output.trigger != 0 {
+            let k = usize::from(output.trigger).min(self.report.recovery_triggers.len() - 1);
+            self.report.recovery_triggers[k] += 1;
+            if output.recovered {
+                self.report.recoveries += 1;
+            }
+            self.log(&format!(
+                "t={t:.1} s: MPC recovery trigger: {} (||F|| = {:.3e}){}",
+                RecoveryReason::from_code(output.trigger).name(),
+                output.f_norm,
+                if output.recovered {
+                    ", re-solving"
+                } else {
+                    " (recovery off)"
+                }
+            ));
+        }
+        self.report.max_residual_evals = self.report.max_residual_evals.max(output.residual_evals);
         let mode = if !valid {
             FlightMode::Safe
         } else {

@@ -53,6 +53,12 @@ pub struct MemberResult {
     /// those of the last finite state).
     #[serde(default)]
     pub diverged: bool,
+    /// MPC recoveries started (a re-solve spread over several updates counts once).
+    #[serde(default)]
+    pub recoveries: u64,
+    /// MPC recovery triggers by reason (as in summary.json).
+    #[serde(default)]
+    pub recovery_triggers: std::collections::BTreeMap<String, u64>,
 }
 
 /// SplitMix64 then Box-Muller: a tiny, fixed generator so members repeat on any machine.
@@ -128,6 +134,8 @@ pub fn run_members(
                             frames_rejected: sum.frames_rejected,
                             wall_time_s: sum.wall_time_s,
                             diverged: matches!(sum.end, plant::end::RunEnd::Diverged { .. }),
+                            recoveries: sum.recoveries,
+                            recovery_triggers: sum.recovery_triggers.clone(),
                         };
                         (sink.lock().unwrap_or_else(|e| e.into_inner()))(&r);
                         results.lock().unwrap_or_else(|e| e.into_inner()).push(r);
@@ -246,6 +254,8 @@ mod tests {
             frames_rejected: 0,
             wall_time_s: 0.0,
             diverged: false,
+            recoveries: 0,
+            recovery_triggers: Default::default(),
         };
         let blown = MemberResult {
             diverged: true,

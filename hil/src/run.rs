@@ -181,8 +181,14 @@ pub struct Summary {
     pub min_v_am2: f64,
     /// Largest |m_x| commanded.
     pub max_abs_m_x_am2: f64,
-    /// MPC recoveries.
+    /// MPC recoveries started (a re-solve spread over several updates counts once).
     pub recoveries: u64,
+    /// MPC recovery triggers by reason (`non_finite`, `negative_v`, `out_of_bounds`,
+    /// `residual`, `gap`, `commanded`); with the recovery off they are counted and ignored.
+    pub recovery_triggers: std::collections::BTreeMap<String, u64>,
+    /// Most evaluations of the optimality residual F in one update (the per-update budget
+    /// bounds it; 0 for B-dot).
+    pub max_residual_evals: u16,
     /// Steps in safe mode.
     pub safe_steps: u64,
     /// Frames sent by the plant and the flight software.
@@ -242,6 +248,13 @@ impl Summary {
             min_v_am2: f.min_v,
             max_abs_m_x_am2: f.max_abs_m_x,
             recoveries: f.recoveries,
+            recovery_triggers: (1..f.recovery_triggers.len())
+                .map(|k| {
+                    let name = flight_core::mpc::RecoveryReason::from_code(k as u8).name();
+                    (name.to_string(), f.recovery_triggers[k])
+                })
+                .collect(),
+            max_residual_evals: f.max_residual_evals,
             safe_steps: f.safe_steps,
             frames_sent: p.frames_sent + f.frames_sent,
             frames_rejected: (p.checker.rejected() + f.checker.rejected()) as u64,

@@ -37,7 +37,7 @@ for ctl in bdot mpc; do
     else
       echo "  $ctl: bus.log of $v differs from virtual: $(cmp "$T/$ctl-virtual/bus.log" "$T/$ctl-$v/bus.log" 2>&1 | head -n1)"; ok=0
     fi
-    if cmp -s <(cut -d, -f1-11 "$T/$ctl-virtual/flight_status.csv") <(cut -d, -f1-11 "$T/$ctl-$v/flight_status.csv"); then
+    if cmp -s <(sed "s/,[^,]*$//" "$T/$ctl-virtual/flight_status.csv") <(sed "s/,[^,]*$//" "$T/$ctl-$v/flight_status.csv"); then
       log "$ctl: flight_status.csv of $v == virtual (all but compute_time_us)"
     else
       echo "  $ctl: flight_status.csv of $v differs from virtual (compute time aside)"; ok=0

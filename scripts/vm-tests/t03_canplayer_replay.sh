@@ -19,7 +19,7 @@ log "replay took $(awk -v a="$s" -v b="$EPOCHREALTIME" 'BEGIN { printf "%.1f", b
 f="$VM_OUT/t01_lockstep/mpc-vcan/flight_status.csv"
 if [ -f "$f" ]; then
   # Everything but the compute time (measured, so it differs from run to run).
-  cmp -s <(cut -d, -f1-11 "$f") <(cut -d, -f1-11 "$T/flight_status.csv") \
+  cmp -s <(sed "s/,[^,]*$//" "$f") <(sed "s/,[^,]*$//" "$T/flight_status.csv") \
     && log "flight_status.csv of the replay == the recorded run's (all but compute_time_us)" \
     || fail "flight_status.csv of the replay differs from the recorded run's (compute time aside)"
 fi

@@ -120,3 +120,49 @@ fn flight_bus_log_sees_the_frames_the_plant_logged() {
     assert_eq!(only_plant[0].0, u32::from(protocol::id::PLANT_HEARTBEAT));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// What triggers a recovery is logged (issue 13): the old default regime (Tf 25 s, N 10,
+/// R2 1e-5) leaves the v > 0 branch in the saturated start-up; every trigger appears in
+/// flight_status.csv with its reason and in summary.json's counts, and no update spends more
+/// than the budget of F evaluations.
+#[test]
+fn recovery_triggers_are_logged_with_their_reason() {
+    let dir = std::env::temp_dir().join(format!("hil-trig-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut o = RunOptions::paper(ControllerChoice::Mpc);
+    o.scenario.sim.duration_s = 300.0;
+    o.flight.mpc.tf_s = 25.0;
+    o.flight.mpc.n = 10;
+    o.flight.mpc.r2 = 1e-5;
+    o.flight.mpc.field_model = flight_core::mpc::FieldModel::Hold;
+    o.out_dir = Some(dir.clone());
+    let s = run_in_process(&o).unwrap();
+    let triggers: u64 = s.recovery_triggers.values().sum();
+    assert!(s.recoveries > 0, "this regime recovers: {s:?}");
+    assert_eq!(
+        triggers, s.recoveries,
+        "every trigger started a recovery: {s:?}"
+    );
+    assert!(s.max_residual_evals as usize <= o.flight.mpc.max_residual_evals.max(4));
+    let csv = std::fs::read_to_string(dir.join("flight_status.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "trigger")
+        .expect("trigger column");
+    let mut logged = std::collections::BTreeMap::<String, u64>::new();
+    for line in csv.lines().skip(1) {
+        let reason = line.split(',').nth(col).unwrap();
+        if reason != "none" {
+            *logged.entry(reason.to_string()).or_default() += 1;
+        }
+    }
+    let nonzero: std::collections::BTreeMap<String, u64> = s
+        .recovery_triggers
+        .iter()
+        .filter(|(_, n)| **n > 0)
+        .map(|(k, n)| (k.clone(), *n))
+        .collect();
+    assert_eq!(logged, nonzero, "CSV and summary.json agree");
+    let _ = std::fs::remove_dir_all(&dir);
+}

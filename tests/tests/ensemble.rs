@@ -25,6 +25,11 @@ fn mpc_ensemble_detumbles_within_250_min() {
     let s = stats(&r);
     eprintln!("MPC ensemble: {s:?}");
     assert_eq!(s.detumbled, 8, "{s:?}");
+    assert!(
+        r.iter()
+            .all(|m| m.recoveries == 0 && m.recovery_triggers.values().all(|n| *n == 0)),
+        "no member may recover or trigger: {r:?}"
+    );
     assert!(r.iter().all(|m| m.min_v_am2 > 0.0), "v must stay > 0");
     // Paper Fig. 4: ||F|| < 1.5 apart from switch instants (the harness leaves out the 10
     // steps after a switch): in every member, from the first update on.

@@ -83,6 +83,9 @@ pub struct Output {
     /// Evaluations of the MPC's optimality residual `F` in this update (a projection sweep
     /// counts `mpc::SWEEP_EVALS`); never above `MpcSettings::max_residual_evals` (0 for B-dot).
     pub residual_evals: u16,
+    /// A recovery trigger fired at this update (with the recovery off too): its reason's
+    /// [`mpc::RecoveryReason::code`], 0 for none. `f_norm` is then the value that fired it.
+    pub trigger: u8,
     /// The controller refused this sample (screened out as non-finite or absurd, or its time
     /// did not advance past the previous one): `m_x_am2` is 0 because there is no command, not
     /// because the law says 0. False for the priming first sample (a fresh start or after
@@ -102,6 +105,7 @@ impl Output {
         recovered: false,
         gmres_iterations: 0,
         residual_evals: 0,
+        trigger: 0,
         rejected: false,
     };
 

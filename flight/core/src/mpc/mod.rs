@@ -153,6 +153,40 @@ pub enum RecoveryReason {
     Commanded,
 }
 
+impl RecoveryReason {
+    /// Code in [`Output::trigger`]: 0 none, 1 non-finite, 2 v <= 0, 3 out of bounds,
+    /// 4 residual, 5 gap, 6 commanded.
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The reason of a code of [`Output::trigger`] (`None` for 0 or an unknown code).
+    pub fn from_code(code: u8) -> Self {
+        match code {
+            1 => Self::NonFinite,
+            2 => Self::NegativeV,
+            3 => Self::OutOfBounds,
+            4 => Self::Residual,
+            5 => Self::Gap,
+            6 => Self::Commanded,
+            _ => Self::None,
+        }
+    }
+
+    /// Short name for logs and summaries (`non_finite`, `negative_v`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::NonFinite => "non_finite",
+            Self::NegativeV => "negative_v",
+            Self::OutOfBounds => "out_of_bounds",
+            Self::Residual => "residual",
+            Self::Gap => "gap",
+            Self::Commanded => "commanded",
+        }
+    }
+}
+
 /// Tuning of [`Mpc`]. Paper values where given; the rest is documented.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MpcSettings {
@@ -297,6 +331,8 @@ pub struct Mpc<const N: usize, const K: usize> {
     evals: usize,
     /// A recovery in progress (spread over updates), if any.
     resolve: Option<recovery::Resolve>,
+    /// What triggered a recovery at the update in progress (reported once, in its output).
+    triggered_now: RecoveryReason,
     /// Updates since the latest weight switch.
     since_switch: u32,
 }
@@ -332,6 +368,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             trigger_f_norm: 0.0,
             evals: 0,
             resolve: None,
+            triggered_now: RecoveryReason::None,
             since_switch: u32::MAX,
         }
     }
@@ -468,6 +505,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             recovered,
             gmres_iterations: iters.min(u8::MAX as usize) as u8,
             residual_evals: self.evals.min(u16::MAX as usize) as u16,
+            trigger: self.triggered_now.code(),
             rejected: false,
         }
     }
@@ -476,6 +514,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     fn trigger(&mut self, why: RecoveryReason) {
         self.triggers = self.triggers.saturating_add(1);
         self.last_reason = why;
+        self.triggered_now = why;
         self.trigger_f_norm = self.f_norm;
         if self.settings.recovery == RecoveryMode::Resolve {
             self.recoveries = self.recoveries.saturating_add(1);
@@ -502,6 +541,7 @@ impl<const N: usize, const K: usize> Default for Mpc<N, K> {
 impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
     fn update(&mut self, m: &Measurement) -> Output {
         self.evals = 0;
+        self.triggered_now = RecoveryReason::None;
         if !self.settings.limits.accepts(m) {
             return self.rejected();
         }
