@@ -223,6 +223,12 @@ fn load(common: &Common) -> Result<RunOptions, String> {
     })
 }
 
+/// "figures: a.png, a.svg, ..." for the files drawn.
+fn figures_line(files: &[PathBuf]) -> String {
+    let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    format!("figures: {}", names.join(", "))
+}
+
 /// The exit status of a command that did not fail.
 type Exit = u8;
 
@@ -300,14 +306,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             }
             if !no_plots && out.join("truth.csv").exists() {
                 match plot::plot_run(&out, &format!("{}", out.display())) {
-                    Ok(files) if !quiet => println!(
-                        "figures: {}",
-                        files
-                            .iter()
-                            .map(|f| f.display().to_string())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
+                    Ok(files) if !quiet => println!("{}", figures_line(&files)),
                     Ok(_) => {}
                     Err(e) => eprintln!("hil: warning: figures not drawn: {e}"),
                 }
@@ -388,14 +387,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                 output::check_new_file(&out.join(f), force)?;
             }
             let files = plot::plot_comparison(&bdot, &mpc, &out).map_err(|e| e.to_string())?;
-            println!(
-                "figures: {}",
-                files
-                    .iter()
-                    .map(|f| f.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
+            println!("{}", figures_line(&files));
             Ok(0)
         }
         Cmd::Replay(args) => crate::replay::run_replay(args).map(|()| 0),

@@ -114,17 +114,25 @@ fn too_precious_to_clear(dir: &Path) -> bool {
     d.parent().is_none() || cwd.is_ok_and(|c| c.starts_with(&d)) || home.is_some_and(|h| h == d)
 }
 
-/// Claims `dir` for the outputs of `program` (see the module's rules).
-pub fn claim(dir: &Path, force: bool, program: &str) -> Result<OutDir, String> {
+/// Creates `dir` and takes its lock for `program`: `None` when this process's parent already
+/// holds it (the folder is then used as it is).
+fn lock_dir(dir: &Path, program: &str) -> Result<Option<OutDir>, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let owned = take_lock(dir, program)?;
-    let out = OutDir {
+    Ok(owned.then(|| OutDir {
         path: dir.to_path_buf(),
-        lock: owned.then(|| dir.join(LOCK)),
+        lock: Some(dir.join(LOCK)),
+    }))
+}
+
+/// Claims `dir` for the outputs of `program` (see the module's rules).
+pub fn claim(dir: &Path, force: bool, program: &str) -> Result<OutDir, String> {
+    let Some(out) = lock_dir(dir, program)? else {
+        return Ok(OutDir {
+            path: dir.to_path_buf(),
+            lock: None,
+        });
     };
-    if !owned {
-        return Ok(out);
-    }
     let entries: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| format!("cannot read {}: {e}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -184,15 +192,12 @@ pub fn claim_shared(
     force: bool,
     program: &str,
 ) -> Result<OutDir, String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-    let owned = take_lock(dir, program)?;
-    let out = OutDir {
-        path: dir.to_path_buf(),
-        lock: owned.then(|| dir.join(LOCK)),
+    let Some(out) = lock_dir(dir, program)? else {
+        return Ok(OutDir {
+            path: dir.to_path_buf(),
+            lock: None,
+        });
     };
-    if !owned {
-        return Ok(out);
-    }
     let present: Vec<&str> = own
         .iter()
         .copied()
