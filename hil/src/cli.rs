@@ -11,7 +11,6 @@ use plant::scenario::Scenario;
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 /// Hardware-in-the-loop detumbling bench for the Q-Li CubeSat (one x-axis magnetorquer).
 ///
@@ -100,15 +99,8 @@ enum Cmd {
         /// Who answers the plant.
         #[arg(long, value_enum, default_value = "internal")]
         flight: FlightWhere,
-        /// Pace on the wall clock instead of lockstep.
-        #[arg(long)]
-        realtime: bool,
-        /// Speed factor of --realtime.
-        #[arg(long, default_value_t = 1.0)]
-        speed: f64,
-        /// Lockstep: longest wait for a command in a step, ms.
-        #[arg(long, default_value_t = 2000)]
-        command_timeout_ms: u64,
+        #[command(flatten)]
+        pacing: plant::pacing::PacingArgs,
         /// Do not draw the figures.
         #[arg(long)]
         no_plots: bool,
@@ -240,20 +232,20 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             force,
             bus,
             flight,
-            realtime,
-            speed,
-            command_timeout_ms,
+            pacing,
             no_plots,
             flight_bus_log,
             quiet,
         } => {
-            if realtime && !(speed.is_finite() && speed > 0.0) {
-                return Err(format!("--speed must be > 0, got {speed}"));
-            }
             let mut opts = load(&common)?;
             opts.out_dir = Some(out.clone());
-            opts.realtime_speed = realtime.then_some(speed);
-            opts.command_timeout = Duration::from_millis(command_timeout_ms);
+            match pacing.timing()? {
+                plant::node::Timing::Realtime { speed } => opts.realtime_speed = Some(speed),
+                plant::node::Timing::Lockstep { command_timeout } => {
+                    opts.realtime_speed = None;
+                    opts.command_timeout = command_timeout;
+                }
+            }
             opts.quiet = quiet;
             opts.progress = !quiet;
             if flight_bus_log && flight == FlightWhere::External {

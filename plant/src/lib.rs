@@ -28,6 +28,7 @@ pub mod magnetometer;
 pub mod node;
 pub mod orbit;
 pub mod output;
+pub mod pacing;
 pub mod quantise;
 pub mod sample_clock;
 pub mod scenario;

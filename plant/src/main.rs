@@ -1,12 +1,11 @@
 //! `plant`: the satellite simulator as a process on a SocketCAN bus.
 use clap::Parser;
 use plant::end::{RunEnd, StopFlag};
-use plant::node::{Outputs, PlantNode, Timing};
+use plant::node::{Outputs, PlantNode};
 use plant::output;
 use plant::{Scenario, Simulation, TruthLog};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 /// Satellite plant of the Q-Li detumbling HIL bench.
 ///
@@ -41,15 +40,8 @@ struct Args {
     /// deletes just those).
     #[arg(long)]
     shared_out: bool,
-    /// Pace on the wall clock instead of lockstep.
-    #[arg(long)]
-    realtime: bool,
-    /// Speed factor of --realtime.
-    #[arg(long, default_value_t = 1.0)]
-    speed: f64,
-    /// Lockstep: longest wait for each step's command, ms.
-    #[arg(long, default_value_t = 2000)]
-    command_timeout_ms: u64,
+    #[command(flatten)]
+    pacing: plant::pacing::PacingArgs,
     /// Simulated duration in minutes (overrides sim.duration_s).
     #[arg(long)]
     minutes: Option<f64>,
@@ -72,21 +64,12 @@ fn run(a: Args) -> Result<RunEnd, String> {
         }
         sc.sim.duration_s = m * 60.0;
     }
-    if a.realtime && !(a.speed.is_finite() && a.speed > 0.0) {
-        return Err(format!("--speed must be > 0, got {}", a.speed));
-    }
+    let timing = a.pacing.timing()?;
     if a.bus == "virtual" {
         return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
     }
     let sim = Simulation::new(&sc).map_err(|e| e.to_string())?;
     let stop = StopFlag::on_signals().map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
-    let timing = if a.realtime {
-        Timing::Realtime { speed: a.speed }
-    } else {
-        Timing::Lockstep {
-            command_timeout: Duration::from_millis(a.command_timeout_ms),
-        }
-    };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
