@@ -8,8 +8,14 @@
 //! * lockstep: after publishing step k the plant waits for the command of tick k (or a
 //!   wall-clock timeout), then advances. Deterministic, as fast as the loop allows.
 //! * real time: steps follow the wall clock (period / speed); the newest command received
-//!   during a period is applied for the next one, and a step without its own answer counts as
-//!   missed.
+//!   during a period whose tick echo is the current tick (or the previous one, answered late,
+//!   as long as the current one has not arrived) is applied for the next period, and a step
+//!   without its own answer counts as missed.
+//!
+//! In both modes a command that passed the E2E checker but echoes any other tick is counted
+//! (`commands_foreign_tick`) and never applied: the CRC is public and the counter window is
+//! +-4, so a foreign node's random frames do pass the checker now and then (about 1 in 8000),
+//! and one that computes the CRC passes it often; only the tick echo ties a command to a step.
 
 use crate::simulation::Simulation;
 use crate::truth_log::{TruthLog, TruthRow};
@@ -87,8 +93,12 @@ pub struct PlantReport {
     pub checker: Counts,
     /// Commands applied in their own step.
     pub commands_on_time: u64,
-    /// Commands that arrived for an older tick (real time: applied; lockstep: ignored).
+    /// Commands for the previous tick (real time: applied if the step's own command has not
+    /// arrived yet, else ignored; lockstep: ignored).
     pub commands_late: u64,
+    /// Commands that passed the checker but echo neither the current nor the previous tick
+    /// (a foreign node, or a board echoing the wrong tick): never applied.
+    pub commands_foreign_tick: u64,
     /// Steps with no command of their own.
     pub commands_missed: u64,
     /// DipoleCommand frames (id 0x010) the E2E checker rejected (also in `checker`).
@@ -146,6 +156,7 @@ struct ReportJson {
     frames_lost: u32,
     commands_on_time: u64,
     commands_late: u64,
+    commands_foreign_tick: u64,
     commands_missed: u64,
     commands_rejected: u64,
     actuator_timeout_steps: u64,
@@ -169,6 +180,7 @@ impl PlantReport {
             frames_lost: self.checker.lost,
             commands_on_time: self.commands_on_time,
             commands_late: self.commands_late,
+            commands_foreign_tick: self.commands_foreign_tick,
             commands_missed: self.commands_missed,
             commands_rejected: self.commands_rejected,
             actuator_timeout_steps: self.actuator_timeout_steps,
@@ -258,6 +270,17 @@ struct StepAnswers {
     rejected_n: u32,
     /// The tick echo of the last accepted command for another tick.
     other_tick: Option<u16>,
+}
+
+/// Which step an accepted DipoleCommand's tick echo belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CommandTick {
+    /// The current step's: applied.
+    Current,
+    /// The previous step's, late: applied in real time only while the current one is missing.
+    Previous,
+    /// Any other tick: never applied.
+    Foreign,
 }
 
 /// Where the plant's outputs go.
@@ -640,6 +663,22 @@ impl PlantNode {
         }
     }
 
+    /// Classifies the tick echo `t` of an accepted command received in step `k` (tick `tick`)
+    /// and counts it if it is not the current one.
+    fn command_tick(&mut self, t: u16, tick: u16, k: u64) -> CommandTick {
+        if t == tick {
+            return CommandTick::Current;
+        }
+        self.answers.other_tick = Some(t);
+        if k > 0 && t == tick.wrapping_sub(1) {
+            self.report.commands_late += 1;
+            CommandTick::Previous
+        } else {
+            self.report.commands_foreign_tick += 1;
+            CommandTick::Foreign
+        }
+    }
+
     /// Applies the command through the actuator faults, then to the simulation.
     fn command(&mut self, m: f64) {
         let sc = self.sim.scenario();
@@ -740,14 +779,13 @@ impl PlantNode {
                     let mut answered = false;
                     while let Some(f) = self.recv_until(bus, deadline).await? {
                         if let Some((t, m)) = self.receive(&f)? {
-                            if t == tick {
+                            // Only this step's own command: a late one is not applied.
+                            if self.command_tick(t, tick, k) == CommandTick::Current {
                                 self.command(m);
                                 self.report.commands_on_time += 1;
                                 answered = true;
                                 break;
                             }
-                            self.report.commands_late += 1;
-                            self.answers.other_tick = Some(t);
                         }
                     }
                     self.note_answer(answered, tick, Some(command_timeout));
@@ -757,13 +795,19 @@ impl PlantNode {
                     let mut answered = false;
                     while let Some(f) = self.recv_until(bus, next_tick_at).await? {
                         if let Some((t, m)) = self.receive(&f)? {
-                            self.command(m);
-                            if t == tick {
-                                self.report.commands_on_time += 1;
-                                answered = true;
-                            } else {
-                                self.report.commands_late += 1;
-                                self.answers.other_tick = Some(t);
+                            // The newest command of this step, or the previous step's answer
+                            // arriving late while this step's has not come yet. Anything else
+                            // (counted in `command_tick`) is not applied.
+                            match self.command_tick(t, tick, k) {
+                                CommandTick::Current => {
+                                    self.command(m);
+                                    if !answered {
+                                        self.report.commands_on_time += 1;
+                                    }
+                                    answered = true;
+                                }
+                                CommandTick::Previous if !answered => self.command(m),
+                                CommandTick::Previous | CommandTick::Foreign => {}
                             }
                         }
                     }
