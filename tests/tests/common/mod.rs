@@ -29,6 +29,21 @@ impl Shared {
 /// A quiet lockstep plant for `sc` whose truth log (every `interval_s`) goes to the returned
 /// buffer.
 pub fn plant_with_truth(sc: &Scenario, interval_s: f64) -> (PlantNode, Shared) {
+    plant_with_truth_timed(
+        sc,
+        interval_s,
+        Timing::Lockstep {
+            command_timeout: Duration::from_secs(2),
+        },
+    )
+}
+
+/// The same, paced as `timing`.
+pub fn plant_with_truth_timed(
+    sc: &Scenario,
+    interval_s: f64,
+    timing: Timing,
+) -> (PlantNode, Shared) {
     let truth = Shared::default();
     let log = TruthLog::new(
         Box::new(truth.clone()) as Box<dyn std::io::Write + Send>,
@@ -39,13 +54,6 @@ pub fn plant_with_truth(sc: &Scenario, interval_s: f64) -> (PlantNode, Shared) {
         truth: Some(log),
         bus_log: None,
     };
-    let plant = PlantNode::new(
-        Simulation::new(sc).unwrap(),
-        Timing::Lockstep {
-            command_timeout: Duration::from_secs(2),
-        },
-        outputs,
-    )
-    .quiet(true);
+    let plant = PlantNode::new(Simulation::new(sc).unwrap(), timing, outputs).quiet(true);
     (plant, truth)
 }
