@@ -41,7 +41,7 @@ impl Rng {
 /// counter, tick outside 0..=1000, dipole), else 8 random bytes (random CRC, counter, tick).
 fn forged(r: &mut Rng) -> CanFrame {
     let x = r.next();
-    let bytes = if x % 4 != 0 {
+    let bytes = if !x.is_multiple_of(4) {
         let cmd = DipoleCommand {
             tick: 1001 + (x >> 8) as u16 % (u16::MAX - 1001),
             m_x_am2: ((x >> 32) % 20_001) as f64 * 1e-3 - 10.0,
@@ -75,7 +75,7 @@ fn run(timing: Timing, inject: bool) -> Outcome {
         let injector = async {
             let mut r = Rng(0x9E37_79B9_7F4A_7C15);
             let mut sent = 0u64;
-            while inject {
+            while inject && sent < u64::MAX {
                 let Ok(Ok(frame)) =
                     tokio::time::timeout(Duration::from_millis(500), xb.recv()).await
                 else {
