@@ -116,37 +116,6 @@ pub struct PlantReport {
     pub end: RunEnd,
 }
 
-/// Rejected frames per checker verdict (`protocol::checker::Verdict`), as in `plant_report.json`.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
-pub struct RejectedByReason {
-    /// `Repeated`: the same counter as the last accepted frame of the id.
-    pub repeated: u32,
-    /// `WrongSequence`: the counter jumped by more than 4, or went backwards.
-    pub wrong_sequence: u32,
-    /// `CrcError`: byte 0 does not match the id and bytes 1..7.
-    pub crc_error: u32,
-    /// `WrongLength`: DLC other than 8.
-    pub wrong_length: u32,
-    /// `UnknownId`: an id the protocol does not define, or a 29-bit id.
-    pub unknown_id: u32,
-    /// `Invalid`: reserved flag, undefined enum, NaN, remote frame, enable = 0 with m_x != 0,
-    /// or a frame under one of the plant's own ids.
-    pub invalid: u32,
-}
-
-impl From<&Counts> for RejectedByReason {
-    fn from(c: &Counts) -> Self {
-        Self {
-            repeated: c.repeated,
-            wrong_sequence: c.wrong_sequence,
-            crc_error: c.crc_error,
-            wrong_length: c.wrong_length,
-            unknown_id: c.unknown_id,
-            invalid: c.invalid,
-        }
-    }
-}
-
 /// The contents of `plant_report.json` (field names are an interface: scripts read them).
 #[derive(Debug, Clone, serde::Serialize)]
 struct ReportJson {
@@ -160,7 +129,8 @@ struct ReportJson {
     frames_sent: u64,
     frames_received: u64,
     frames_rejected: u32,
-    frames_rejected_by_reason: RejectedByReason,
+    /// The checker's verdicts (`Counts::rejected_by_reason`; keys sorted).
+    frames_rejected_by_reason: serde_json::Map<String, serde_json::Value>,
     frames_lost: u32,
     commands_on_time: u64,
     commands_late: u64,
@@ -186,7 +156,12 @@ impl PlantReport {
             frames_sent: self.frames_sent,
             frames_received: self.frames_received,
             frames_rejected: self.checker.rejected(),
-            frames_rejected_by_reason: (&self.checker).into(),
+            frames_rejected_by_reason: self
+                .checker
+                .rejected_by_reason()
+                .iter()
+                .map(|(k, n)| (k.to_string(), (*n).into()))
+                .collect(),
             frames_lost: self.checker.lost,
             commands_on_time: self.commands_on_time,
             commands_late: self.commands_late,
@@ -578,30 +553,21 @@ impl PlantNode {
             mag_follows: mag_on,
             last,
         };
-        self.send(bus, &Message::Sync(sync), counter).await?;
-        if gyro_on {
-            self.send(
-                bus,
-                &Message::Gyro(Gyro {
-                    rate_rad_s: g.rate_rad_s,
-                    saturated: g.saturated,
-                    fresh: g.fresh,
-                }),
-                counter,
-            )
-            .await?;
-        }
-        if mag_on {
-            self.send(
-                bus,
-                &Message::Mag(Mag {
-                    field_t: m.field_t,
-                    saturated: m.saturated,
-                    fresh: m.fresh,
-                }),
-                counter,
-            )
-            .await?;
+        let gyro = Message::Gyro(Gyro {
+            rate_rad_s: g.rate_rad_s,
+            saturated: g.saturated,
+            fresh: g.fresh,
+        });
+        let mag = Message::Mag(Mag {
+            field_t: m.field_t,
+            saturated: m.saturated,
+            fresh: m.fresh,
+        });
+        // Sync first, then the step's samples of the sensors that are alive.
+        for (msg, on) in [(Message::Sync(sync), true), (gyro, gyro_on), (mag, mag_on)] {
+            if on {
+                self.send(bus, &msg, counter).await?;
+            }
         }
         Ok(())
     }

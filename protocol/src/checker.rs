@@ -68,12 +68,20 @@ pub struct Counts {
 impl Counts {
     /// All rejected frames.
     pub fn rejected(&self) -> u32 {
-        self.repeated
-            + self.wrong_sequence
-            + self.crc_error
-            + self.wrong_length
-            + self.unknown_id
-            + self.invalid
+        self.rejected_by_reason().iter().map(|(_, n)| n).sum()
+    }
+
+    /// The rejected frames by verdict, named as the fields (`repeated`, `wrong_sequence`,
+    /// `crc_error`, `wrong_length`, `unknown_id`, `invalid`), in the checker's order.
+    pub fn rejected_by_reason(&self) -> [(&'static str, u32); 6] {
+        [
+            ("repeated", self.repeated),
+            ("wrong_sequence", self.wrong_sequence),
+            ("crc_error", self.crc_error),
+            ("wrong_length", self.wrong_length),
+            ("unknown_id", self.unknown_id),
+            ("invalid", self.invalid),
+        ]
     }
 }
 
