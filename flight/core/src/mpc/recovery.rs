@@ -135,12 +135,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         let s = self.settings;
         let x = Self::state(w, b);
         if !r.started {
-            for ui in self.u.iter_mut() {
-                if !ui.iter().all(|v| v.is_finite()) {
-                    *ui = [0.0, s.m_max, s.r2 / (2.0 * s.m_max)];
-                }
-                ui[0] = ui[0].max(-s.m_max).min(s.m_max);
-            }
+            self.sanitise_u();
             r.started = true;
         }
         while r.sweeps_left > 0 && self.evals + SWEEP_EVALS <= budget {
@@ -162,7 +157,6 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             p.residual(&self.u, &x, t, &mut f);
             self.evals += 1;
             fnorm = norm(f.as_flattened());
-            let h = s.h;
             loop {
                 if fnorm.is_nan() || fnorm <= RESOLVE_DONE || r.newton_left == 0 {
                     done = true;
@@ -172,26 +166,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                     break;
                 }
                 let u = self.u;
-                let f0 = f;
-                let mut evals = 0;
-                let apply = |v: &UVec<N>, out: &mut UVec<N>| {
-                    evals += 1;
-                    let mut up = u;
-                    axpy(up.as_flattened_mut(), h, v.as_flattened());
-                    p.residual(&up, &x, t, out);
-                    for (o, c) in out.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
-                        *o = (*o - c) / h;
-                    }
-                };
-                let mut rhs = f0;
-                for v in rhs.as_flattened_mut() {
-                    *v = -*v;
-                }
-                let mut d = [[0.0; 3]; N];
-                let mut apply = apply;
-                for _ in 0..restarts {
-                    gmres::<N, K>(&mut apply, &rhs, &mut d, &mut self.basis, kr);
-                }
+                let (d, evals) = self.newton_direction(&p, &x, t, &f, restarts, kr);
                 self.evals += evals;
                 let mut step = r.step;
                 let mut accepted = false;
@@ -241,6 +216,52 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             self.resolve = Some(r);
         }
         fnorm
+    }
+
+    /// Replace non-finite horizon steps by `[0, m_max, R2 / (2 m_max)]` and clip `m_x` into
+    /// `[-m_max, m_max]`: the start of every re-solve.
+    fn sanitise_u(&mut self) {
+        let s = &self.settings;
+        for ui in self.u.iter_mut() {
+            if !ui.iter().all(|v| v.is_finite()) {
+                *ui = [0.0, s.m_max, s.r2 / (2.0 * s.m_max)];
+            }
+            ui[0] = ui[0].max(-s.m_max).min(s.m_max);
+        }
+    }
+
+    /// Newton direction `d` with `J d = -F(U)` by `restarts` runs of `kr`-step matrix-free
+    /// GMRES (forward differences of `F` with step `h` around the current `U`, whose residual
+    /// is `f0`). Returns `d` and the `F` evaluations spent.
+    fn newton_direction(
+        &mut self,
+        p: &Problem,
+        x: &[f64; 6],
+        t: f64,
+        f0: &UVec<N>,
+        restarts: usize,
+        kr: usize,
+    ) -> (UVec<N>, usize) {
+        let (u, h) = (self.u, self.settings.h);
+        let mut evals = 0;
+        let mut apply = |v: &UVec<N>, out: &mut UVec<N>| {
+            evals += 1;
+            let mut up = u;
+            axpy(up.as_flattened_mut(), h, v.as_flattened());
+            p.residual(&up, x, t, out);
+            for (o, c) in out.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
+                *o = (*o - c) / h;
+            }
+        };
+        let mut rhs = *f0;
+        for v in rhs.as_flattened_mut() {
+            *v = -*v;
+        }
+        let mut d = [[0.0; 3]; N];
+        for _ in 0..restarts {
+            gmres::<N, K>(&mut apply, &rhs, &mut d, &mut self.basis, kr);
+        }
+        (d, evals)
     }
 
     /// Classify `U`: `None` if usable, else why not (non-finite, `v <= 0`,
@@ -295,41 +316,20 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         let p = self.problem();
         let s = self.settings;
         let x = Self::state(w, b);
-        for ui in self.u.iter_mut() {
-            if !ui.iter().all(|v| v.is_finite()) {
-                *ui = [0.0, s.m_max, s.r2 / (2.0 * s.m_max)];
-            }
-            ui[0] = ui[0].max(-s.m_max).min(s.m_max);
-        }
+        self.sanitise_u();
         for _ in 0..s.recovery_sweeps.max(1) {
             p.project_steps(&mut self.u, &x, t);
         }
         let mut f = [[0.0; 3]; N];
         p.residual(&self.u, &x, t, &mut f);
         let mut fnorm = norm(f.as_flattened());
-        let h = s.h;
         for _ in 0..s.recovery_newton_iters {
             if fnorm.is_nan() || fnorm <= 1e-10 {
                 break;
             }
             let u = self.u;
-            let f0 = f;
-            let apply = |v: &UVec<N>, out: &mut UVec<N>| {
-                let mut up = u;
-                axpy(up.as_flattened_mut(), h, v.as_flattened());
-                p.residual(&up, &x, t, out);
-                for (o, c) in out.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
-                    *o = (*o - c) / h;
-                }
-            };
-            let mut rhs = f0;
-            for r in rhs.as_flattened_mut() {
-                *r = -*r;
-            }
-            let mut d = [[0.0; 3]; N];
-            for _ in 0..s.recovery_gmres_restarts.max(1) {
-                gmres::<N, K>(apply, &rhs, &mut d, &mut self.basis, K);
-            }
+            let restarts = s.recovery_gmres_restarts.max(1);
+            let (d, _) = self.newton_direction(&p, &x, t, &f, restarts, K);
             let mut step = 1.0;
             let mut accepted = false;
             for _ in 0..12 {
