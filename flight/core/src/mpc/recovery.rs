@@ -60,6 +60,27 @@ impl Problem {
     }
 }
 
+/// One line-search trial `U + step d`: `None` if it leaves `v > 0` (no `F` evaluated), else
+/// the trial `U`, its `F` and `||F||` (one evaluation).
+fn trial_step<const N: usize>(
+    p: &Problem,
+    x: &[f64; 6],
+    t: f64,
+    u: &UVec<N>,
+    d: &UVec<N>,
+    step: f64,
+) -> Option<(UVec<N>, UVec<N>, f64)> {
+    let mut ut = *u;
+    axpy(ut.as_flattened_mut(), step, d.as_flattened());
+    if !ut.iter().all(|ui| ui[1] > 0.0) {
+        return None;
+    }
+    let mut ft = [[0.0; 3]; N];
+    p.residual(&ut, x, t, &mut ft);
+    let n = norm(ft.as_flattened());
+    Some((ut, ft, n))
+}
+
 /// Progress of a recovery spread over updates.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Resolve {
@@ -175,18 +196,10 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                     if step < MIN_STEP {
                         break;
                     }
-                    let mut ut = u;
-                    axpy(ut.as_flattened_mut(), step, d.as_flattened());
-                    if ut.iter().all(|ui| ui[1] > 0.0) {
-                        let mut ft = [[0.0; 3]; N];
-                        p.residual(&ut, &x, t, &mut ft);
+                    if let Some((ut, ft, n)) = trial_step(&p, &x, t, &u, &d, step) {
                         self.evals += 1;
-                        let n = norm(ft.as_flattened());
                         if n.is_finite() && n < fnorm {
-                            self.u = ut;
-                            f = ft;
-                            fnorm = n;
-                            accepted = true;
+                            (self.u, f, fnorm, accepted) = (ut, ft, n, true);
                             break;
                         }
                     }
@@ -333,17 +346,9 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             let mut step = 1.0;
             let mut accepted = false;
             for _ in 0..12 {
-                let mut ut = u;
-                axpy(ut.as_flattened_mut(), step, d.as_flattened());
-                if ut.iter().all(|ui| ui[1] > 0.0) {
-                    let mut ft = [[0.0; 3]; N];
-                    p.residual(&ut, &x, t, &mut ft);
-                    let n = norm(ft.as_flattened());
+                if let Some((ut, ft, n)) = trial_step(&p, &x, t, &u, &d, step) {
                     if n.is_finite() && n < fnorm {
-                        self.u = ut;
-                        f = ft;
-                        fnorm = n;
-                        accepted = true;
+                        (self.u, f, fnorm, accepted) = (ut, ft, n, true);
                         break;
                     }
                 }
