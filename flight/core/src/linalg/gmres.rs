@@ -20,9 +20,24 @@ pub(crate) fn gmres<const N: usize, const K: usize>(
     basis: &mut [Triples<N>; K],
     iters: usize,
 ) -> (usize, f64) {
+    let mut ax = [[0.0; 3]; N];
+    apply(x, &mut ax);
+    gmres_from(apply, b, &ax, x, basis, iters)
+}
+
+/// [`gmres`] with the operator applied to the initial guess already: `ax = A x` on entry
+/// (the continuation step evaluates it together with the right-hand side).
+#[inline]
+pub(crate) fn gmres_from<const N: usize, const K: usize>(
+    mut apply: impl FnMut(&Triples<N>, &mut Triples<N>),
+    b: &Triples<N>,
+    ax: &Triples<N>,
+    x: &mut Triples<N>,
+    basis: &mut [Triples<N>; K],
+    iters: usize,
+) -> (usize, f64) {
     let iters = iters.min(K);
-    let mut r = [[0.0; 3]; N];
-    apply(x, &mut r);
+    let mut r = *ax;
     for (ri, bi) in r.as_flattened_mut().iter_mut().zip(b.as_flattened()) {
         *ri = bi - *ri;
     }

@@ -1,8 +1,9 @@
 //! The C/GMRES continuation step: `U' = -F_U^{-1} (zeta F + F_x x' + F_t)` by forward
 //! differences and GMRES, then `U += U' dt` (paper eq. 20-23).
 
+use super::problem::Problem;
 use super::{Mpc, UVec};
-use crate::linalg::{axpy, gmres, norm};
+use crate::linalg::{axpy, gmres, gmres_from, norm};
 
 impl<const N: usize, const K: usize> Mpc<N, K> {
     /// One continuation step (eq. 20-23) at state `(w, b)` and horizon time
@@ -21,6 +22,9 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         max_iters: usize,
     ) -> (f64, usize) {
         let p = self.problem();
+        if p.held() && !frozen {
+            return self.continuation_step_held(&p, w, b, t, dt, max_iters);
+        }
         let s = &self.settings;
         let (h, zeta) = (s.h, s.zeta);
         let x = Self::state(w, b);
@@ -63,6 +67,72 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         };
         let mut udot = self.udot;
         let (it, _) = gmres::<N, K>(apply, &rhs, &mut udot, &mut self.basis, max_iters);
+        self.evals += evals;
+        if udot.as_flattened().iter().all(|v| v.is_finite()) {
+            self.udot = udot;
+            axpy(self.u.as_flattened_mut(), dt, self.udot.as_flattened());
+        } else {
+            self.udot = [[0.0; 3]; N];
+        }
+        (fnorm, it)
+    }
+
+    /// [`Mpc::continuation_step`] for the held field (3-state `F`, [`Problem::residual_held`]),
+    /// the same algorithm with the per-update constants computed once (`dtau` at `t` and
+    /// `t + h`, the input gains `B/J`) and the three evaluations that do not depend on GMRES
+    /// (`F(U, x, t)`, `F(U, x + h x', t + h)`, `F(U + h U', x + h x', t + h)`, the last
+    /// GMRES's first product) run as lanes of one sweep.
+    fn continuation_step_held(
+        &mut self,
+        p: &Problem,
+        w: &[f64; 3],
+        b: &[f64; 3],
+        t: f64,
+        dt: f64,
+        max_iters: usize,
+    ) -> (f64, usize) {
+        let s = &self.settings;
+        let (h, zeta) = (s.h, s.zeta);
+        let c = p.held_gains(b);
+        let (dt0, dt1) = (p.dtau::<N>(t), p.dtau::<N>(t + h));
+        let xd = p.f_held(w, self.u[0][0], &c);
+        let w1 = [w[0] + h * xd[0], w[1] + h * xd[1], w[2] + h * xd[2]];
+        let u = self.u;
+        let mut udot = self.udot;
+        let mut up = u;
+        axpy(up.as_flattened_mut(), h, udot.as_flattened());
+        let (mut f0, mut fxt, mut ax) = ([[0.0; 3]; N], [[0.0; 3]; N], [[0.0; 3]; N]);
+        p.residual_held::<N, 3>(
+            [&u, &u, &up],
+            [*w, w1, w1],
+            [dt0, dt1, dt1],
+            &c,
+            [&mut f0, &mut fxt, &mut ax],
+        );
+        let mut evals = 3;
+        let fnorm = norm(f0.as_flattened());
+        // b = -zeta F - (F(U, x+h x', t+h) - F(U, x, t)) / h; A U' = (ax - fxt) / h.
+        let mut rhs = [[0.0; 3]; N];
+        for (((r, a), c1), d) in rhs
+            .as_flattened_mut()
+            .iter_mut()
+            .zip(f0.as_flattened())
+            .zip(fxt.as_flattened())
+            .zip(ax.as_flattened_mut())
+        {
+            *r = -zeta * a - (c1 - a) / h;
+            *d = (*d - c1) / h;
+        }
+        let apply = |v: &UVec<N>, out: &mut UVec<N>| {
+            evals += 1;
+            let mut up = u;
+            axpy(up.as_flattened_mut(), h, v.as_flattened());
+            p.residual_held::<N, 1>([&up], [w1], [dt1], &c, [out]);
+            for (o, c) in out.as_flattened_mut().iter_mut().zip(fxt.as_flattened()) {
+                *o = (*o - c) / h;
+            }
+        };
+        let (it, _) = gmres_from::<N, K>(apply, &rhs, &ax, &mut udot, &mut self.basis, max_iters);
         self.evals += evals;
         if udot.as_flattened().iter().all(|v| v.is_finite()) {
             self.udot = udot;

@@ -38,11 +38,88 @@ impl Problem {
         }
     }
 
+    /// True with [`FieldModel::Hold`]: `F` takes the 3-state path ([`Problem::residual_held`]).
+    pub(super) fn held(&self) -> bool {
+        !self.predict
+    }
+
     pub(super) fn horizon(&self, t: f64) -> f64 {
         self.tf * (1.0 - libm::exp(-self.alpha * t.max(0.0)))
     }
 
+    /// Horizon step `dtau = T(t) / N`.
+    pub(super) fn dtau<const N: usize>(&self, t: f64) -> f64 {
+        self.horizon(t) / N as f64
+    }
+
+    /// The held field's input gains `[B_z / J_y, B_y / J_z]` (constant over the horizon).
+    pub(super) fn held_gains(&self, b: &[f64; 3]) -> [f64; 2] {
+        [b[2] / self.j[1], b[1] / self.j[2]]
+    }
+
+    /// Model `w' = f(w, m_x)` of the held field (3 states) with `c` = [`Problem::held_gains`].
+    #[inline(always)]
+    pub(super) fn f_held(&self, w: &[f64; 3], mx: f64, c: &[f64; 2]) -> [f64; 3] {
+        let a = &self.a;
+        [
+            a[0] * w[1] * w[2],
+            a[1] * w[2] * w[0] - c[0] * mx,
+            a[2] * w[0] * w[1] + c[1] * mx,
+        ]
+    }
+
+    /// `F` for the held field ([`FieldModel::Hold`]): `L` independent evaluations (lanes)
+    /// interleaved in one forward and one backward sweep, each `(U, w, dtau)` of its own with
+    /// the common input gains `c` ([`Problem::held_gains`]). The state and costate are the
+    /// rates only (the field rows of `f` and `H_x` are zero); lanes are independent chains,
+    /// so their latencies overlap. Every lane computes exactly what `L = 1` computes.
+    #[inline(always)]
+    pub(super) fn residual_held<const N: usize, const L: usize>(
+        &self,
+        u: [&UVec<N>; L],
+        w0: [[f64; 3]; L],
+        dtau: [f64; L],
+        c: &[f64; 2],
+        out: [&mut UVec<N>; L],
+    ) {
+        let (a, q) = (&self.a, &self.q);
+        let (r1, r2, mm) = (self.r1, self.r2, self.m_max * self.m_max);
+        let mut xs = [[[0.0; 3]; L]; N];
+        let mut w = w0;
+        for i in 0..N {
+            xs[i] = w;
+            for k in 0..L {
+                let d = self.f_held(&w[k], u[k][i][0], c);
+                for j in 0..3 {
+                    w[k][j] += d[j] * dtau[k];
+                }
+            }
+        }
+        // l_N = w_N; l_i = l_{i+1} + H_w(w_i, l_{i+1}) dtau.
+        let mut l = w;
+        for i in (0..N).rev() {
+            for k in 0..L {
+                let (x, ui, lk) = (&xs[i][k], &u[k][i], l[k]);
+                let (mx, v, rho) = (ui[0], ui[1], ui[2]);
+                out[k][i] = [
+                    r1 * mx + 2.0 * rho * mx + (-lk[1] * c[0] + lk[2] * c[1]),
+                    -r2 + 2.0 * rho * v,
+                    mx * mx + v * v - mm,
+                ];
+                let g = [
+                    q[0] * x[0] + lk[1] * a[1] * x[2] + lk[2] * a[2] * x[1],
+                    q[1] * x[1] + lk[0] * a[0] * x[2] + lk[2] * a[2] * x[0],
+                    q[2] * x[2] + lk[0] * a[0] * x[1] + lk[1] * a[1] * x[0],
+                ];
+                for j in 0..3 {
+                    l[k][j] += g[j] * dtau[k];
+                }
+            }
+        }
+    }
+
     /// Model `x' = f(x, u)`: Euler eq. (4) plus the field model.
+    #[inline(always)]
     pub(super) fn f(&self, x: &[f64; 6], u: &[f64; 3]) -> [f64; 6] {
         let (w, b, mx) = ([x[0], x[1], x[2]], [x[3], x[4], x[5]], u[0]);
         let a = &self.a;
@@ -62,6 +139,7 @@ impl Problem {
     }
 
     /// `dH/dx` for the costate recursion.
+    #[inline(always)]
     pub(super) fn hx(&self, x: &[f64; 6], u: &[f64; 3], l: &[f64; 6]) -> [f64; 6] {
         let (w, mx) = ([x[0], x[1], x[2]], u[0]);
         let (a, q) = (&self.a, &self.q);
@@ -95,6 +173,7 @@ impl Problem {
     }
 
     /// `[dH/dm_x, dH/dv, C]` at one step.
+    #[inline(always)]
     fn hu_c(&self, x: &[f64; 6], u: &[f64; 3], l: &[f64; 6]) -> [f64; 3] {
         let (mx, v, rho) = (u[0], u[1], u[2]);
         [
@@ -135,7 +214,23 @@ impl Problem {
         t: f64,
         out: &mut UVec<N>,
     ) {
-        let dtau = self.horizon(t) / N as f64;
+        let dtau = self.dtau::<N>(t);
+        if self.held() {
+            let c = self.held_gains(&[x0[3], x0[4], x0[5]]);
+            return self.residual_held::<N, 1>([u], [[x0[0], x0[1], x0[2]]], [dtau], &c, [out]);
+        }
+        self.residual_predicted(u, x0, dtau, out);
+    }
+
+    /// `F` with the predicted field (6 states) at horizon step `dtau`.
+    #[inline]
+    pub(super) fn residual_predicted<const N: usize>(
+        &self,
+        u: &UVec<N>,
+        x0: &[f64; 6],
+        dtau: f64,
+        out: &mut UVec<N>,
+    ) {
         let mut xs = [[0.0; 6]; N];
         let xn = self.forward(u, x0, dtau, &mut xs);
         let mut l = Self::terminal_costate(&xn);
