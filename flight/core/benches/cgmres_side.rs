@@ -12,6 +12,7 @@
 //!   `RESULT rust nN.kK best_median .. best_p99 .. pooled_median .. pooled_p99 ..` lines.
 //! * `cgmres_side equiv N K TRAJ OUT`: the mirror of `cgmres_cmp equiv`: per update
 //!   `||F|| m_x v rho` (`||F||` before the update, `U[0]` after it), then a `U ...` line.
+//! * `cgmres_side micro TRAJ`: the mirror of `cgmres_cmp micro`: ns per `F` evaluation.
 //!
 //! Settings: the baseline's compiled-in problem (the flight core's former default): Tf 25,
 //! alpha 0.5, zeta 10, h 1e-6, R1 1e-2, R2 1e-5, m_max 10, held field, weight condition 1
@@ -191,6 +192,26 @@ fn equiv<const N: usize, const K: usize>(init: [f64; 3], traj: &[Measurement], o
     writeln!(f).unwrap();
 }
 
+/// The mirror of `cgmres_cmp micro`: one `F` evaluation (`Mpc::residual`: the problem
+/// snapshot, `T(t)` and the forward/backward pass) at sample 101, min over batches of 200.
+fn micro<const N: usize>(init: [f64; 3], traj: &[Measurement], iters: usize) -> f64 {
+    let ctrl: Mpc<N, 1> = Mpc::new(baseline_settings());
+    let m = &traj[101];
+    let mut sol: UVec<N> = [init; N];
+    let mut out: UVec<N> = [[0.0; 3]; N];
+    let mut best = f64::INFINITY;
+    for b in 0..iters / 200 {
+        let t0 = Instant::now();
+        for i in 0..200 {
+            sol[0][0] = (b * 200 + i) as f64 * 1e-9;
+            ctrl.residual(black_box(&sol), &m.omega_rad_s, &m.b_body_t, 10.0, &mut out);
+            black_box(&mut out);
+        }
+        best = best.min(t0.elapsed().as_secs_f64() * 1e9 / 200.0);
+    }
+    best
+}
+
 macro_rules! configs {
     ($x:ident) => {
         $x!(10, 5);
@@ -224,6 +245,17 @@ fn main() {
             }
             configs!(tm);
         }
+        ["micro", path] => {
+            let (init, traj) = load(path);
+            for _ in 0..3 {
+                println!(
+                    "MICRO rust F eval ns: N=10 {:.1} N=20 {:.1} N=50 {:.1}",
+                    micro::<10>(init, &traj, 200_000),
+                    micro::<20>(init, &traj, 100_000),
+                    micro::<50>(init, &traj, 40_000)
+                );
+            }
+        }
         ["equiv", n, k, path, out] => {
             let (init, traj) = load(path);
             let (n, k): (usize, usize) = (n.parse().unwrap(), k.parse().unwrap());
@@ -238,7 +270,7 @@ fn main() {
             eprintln!("equiv: no configuration n{n}.k{k}");
             std::process::exit(3);
         }
-        [] => eprintln!("cgmres_side: dump TRAJ [STEPS] | time TRAJ REPS [configs] | equiv N K TRAJ OUT (scripts/bench-cgmres)"),
+        [] => eprintln!("cgmres_side: dump TRAJ [STEPS] | time TRAJ REPS [configs] | equiv N K TRAJ OUT | micro TRAJ (scripts/bench-cgmres)"),
         _ => {
             eprintln!("cgmres_side: bad arguments {a:?}");
             std::process::exit(2);

@@ -1,7 +1,7 @@
 //! Unrestarted GMRES on vectors of `N` triples (the MPC's `UVec<N>`), matrix-free: the
 //! operator is a closure (the MPC applies forward-difference Jacobians of `F`).
 
-use super::{axpy, dot, norm};
+use super::{axpy, axpy_dot, axpy_norm2, dot, norm};
 
 /// A vector of `N` triples (the MPC's `UVec<N>`).
 type Triples<const N: usize> = [[f64; 3]; N];
@@ -58,12 +58,26 @@ pub(crate) fn gmres_from<const N: usize, const K: usize>(
     let mut w = [[0.0; 3]; N];
     for j in 0..iters {
         apply(&basis[j], &mut w);
+        // Modified Gram-Schmidt: h_i = <w, v_i>, w -= h_i v_i for i = 0..=j, then |w|; each
+        // projection fused with the next inner product (same arithmetic, fewer passes).
         let mut h = [0.0; K];
+        let mut hi = dot(w.as_flattened(), basis[0].as_flattened());
+        let mut hn2 = 0.0;
         for i in 0..=j {
-            h[i] = dot(w.as_flattened(), basis[i].as_flattened());
-            axpy(w.as_flattened_mut(), -h[i], basis[i].as_flattened());
+            h[i] = hi;
+            let wf = w.as_flattened_mut();
+            if i < j {
+                hi = axpy_dot(
+                    wf,
+                    -h[i],
+                    basis[i].as_flattened(),
+                    basis[i + 1].as_flattened(),
+                );
+            } else {
+                hn2 = axpy_norm2(wf, -h[i], basis[i].as_flattened());
+            }
         }
-        let hn = norm(w.as_flattened());
+        let hn = libm::sqrt(hn2);
         if !hn.is_finite() || !h.iter().all(|v| v.is_finite()) {
             break;
         }
@@ -72,7 +86,8 @@ pub(crate) fn gmres_from<const N: usize, const K: usize>(
             h[i + 1] = -sn[i] * h[i] + cs[i] * h[i + 1];
             h[i] = t;
         }
-        let d = libm::hypot(h[j], hn);
+        // As the C++ peer: no overflow guard (h and hn are at most |w|, finite here).
+        let d = libm::sqrt(h[j] * h[j] + hn * hn);
         if d == 0.0 {
             break;
         }

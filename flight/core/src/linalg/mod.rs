@@ -18,26 +18,80 @@ pub(crate) fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
     ]
 }
 
-/// Dot product of equal-length slices: four partial sums (elements `4m + j` into sum `j`),
-/// `(s0 + s1) + (s2 + s3)`, then the remainder in order. Four independent chains instead of
-/// one: the adds overlap (and vectorise); the order is fixed, so host and MCU agree.
+/// Partial sums of the inner products: element `e` goes to sum `e % LANES`.
+const LANES: usize = 8;
+
+/// The fixed reduction of the partial sums: a balanced tree.
+#[inline(always)]
+fn reduce(s: &[f64; LANES]) -> f64 {
+    ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]))
+}
+
+/// `y += a x` (when `a` is given), then the dot product of the (updated) `y` with `z(y, i)`,
+/// element `e` into partial sum `e % LANES`, reduced by [`reduce`]. Eight independent chains
+/// instead of one: the adds overlap (their latency, not the flops, bounds these short
+/// vectors); the order is fixed, so host and MCU agree.
+#[inline(always)]
+fn fused<const AXPY: bool>(
+    y: &mut [f64],
+    a: f64,
+    x: &[f64],
+    z: impl Fn(&[f64], usize) -> f64,
+) -> f64 {
+    let n = y.len();
+    assert!(!AXPY || x.len() == n);
+    let mut s = [0.0; LANES];
+    let mut i = 0;
+    while i + LANES <= n {
+        for j in 0..LANES {
+            if AXPY {
+                y[i + j] += a * x[i + j];
+            }
+            s[j] += y[i + j] * z(y, i + j);
+        }
+        i += LANES;
+    }
+    for j in 0..n - i {
+        if AXPY {
+            y[i + j] += a * x[i + j];
+        }
+        s[j] += y[i + j] * z(y, i + j);
+    }
+    reduce(&s)
+}
+
+/// Dot product of equal-length slices (eight partial sums, see [`fused`]).
 #[inline(always)]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    let mut s = [0.0; 4];
-    for (x, y) in ca.zip(cb) {
-        for j in 0..4 {
-            s[j] += x[j] * y[j];
+    let mut s = [0.0; LANES];
+    let mut i = 0;
+    while i + LANES <= n {
+        for j in 0..LANES {
+            s[j] += a[i + j] * b[i + j];
         }
+        i += LANES;
     }
-    let mut t = (s[0] + s[1]) + (s[2] + s[3]);
-    for (x, y) in ra.iter().zip(rb) {
-        t += x * y;
+    for j in 0..n - i {
+        s[j] += a[i + j] * b[i + j];
     }
-    t
+    reduce(&s)
+}
+
+/// `y += a x`, then [`dot`]`(y, z)` of the updated `y`, in one pass; exactly the same
+/// operations in the same order as [`axpy`] followed by [`dot`] (the Gram-Schmidt loop of
+/// GMRES fuses each projection with the next inner product).
+#[inline(always)]
+pub(crate) fn axpy_dot(y: &mut [f64], a: f64, x: &[f64], z: &[f64]) -> f64 {
+    assert!(z.len() == y.len());
+    fused::<true>(y, a, x, |_, e| z[e])
+}
+
+/// `y += a x`, then [`dot`]`(y, y)` of the updated `y`, in one pass (as [`axpy_dot`]).
+#[inline(always)]
+pub(crate) fn axpy_norm2(y: &mut [f64], a: f64, x: &[f64]) -> f64 {
+    fused::<true>(y, a, x, |y, e| y[e])
 }
 
 /// Euclidean norm of a slice.

@@ -111,7 +111,10 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         );
         let mut evals = 3;
         let fnorm = norm(f0.as_flattened());
-        // b = -zeta F - (F(U, x+h x', t+h) - F(U, x, t)) / h; A U' = (ax - fxt) / h.
+        // The system of the generic step, both sides times h (same solution, no divisions):
+        // h b = -zeta h F - (F(U, x+h x', t+h) - F(U, x, t)); h A v = F(U + h v, x+h x', t+h)
+        // - F(U, x+h x', t+h).
+        let mzh = -zeta * h;
         let mut rhs = [[0.0; 3]; N];
         for (((r, a), c1), d) in rhs
             .as_flattened_mut()
@@ -120,8 +123,8 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             .zip(fxt.as_flattened())
             .zip(ax.as_flattened_mut())
         {
-            *r = -zeta * a - (c1 - a) / h;
-            *d = (*d - c1) / h;
+            *r = mzh * a - (c1 - a);
+            *d -= c1;
         }
         let apply = |v: &UVec<N>, out: &mut UVec<N>| {
             evals += 1;
@@ -129,7 +132,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             axpy(up.as_flattened_mut(), h, v.as_flattened());
             p.residual_held::<N, 1>([&up], [w1], [dt1], &c, [out]);
             for (o, c) in out.as_flattened_mut().iter_mut().zip(fxt.as_flattened()) {
-                *o = (*o - c) / h;
+                *o -= c;
             }
         };
         let (it, _) = gmres_from::<N, K>(apply, &rhs, &ax, &mut udot, &mut self.basis, max_iters);

@@ -84,36 +84,51 @@ impl Problem {
     ) {
         let (a, q) = (&self.a, &self.q);
         let (r1, r2, mm) = (self.r1, self.r2, self.m_max * self.m_max);
+        // Per lane: a dtau, q dtau, c dtau (the products by dtau taken out of the chains).
+        let mut ad = [[0.0; 3]; L];
+        let mut qd = [[0.0; 3]; L];
+        let mut cd = [[0.0; 2]; L];
+        for k in 0..L {
+            ad[k] = a.map(|x| x * dtau[k]);
+            qd[k] = q.map(|x| x * dtau[k]);
+            cd[k] = c.map(|x| x * dtau[k]);
+        }
+        // Forward Euler w_{i+1} = w_i + f(w_i, m_x,i) dtau, arranged so that each component's
+        // dependency on w_i is one multiply and one add deep:
+        // w0 += (a0 dt) w1 w2, w1 = (w1 - (c0 dt) m_x) + (a1 dt) w2 w0, w2 likewise.
         let mut xs = [[[0.0; 3]; L]; N];
         let mut w = w0;
         for i in 0..N {
             xs[i] = w;
             for k in 0..L {
-                let d = self.f_held(&w[k], u[k][i][0], c);
-                for j in 0..3 {
-                    w[k][j] += d[j] * dtau[k];
-                }
+                let (x, mx) = (w[k], u[k][i][0]);
+                let (p12, p20, p01) = (x[1] * x[2], x[2] * x[0], x[0] * x[1]);
+                w[k] = [
+                    x[0] + ad[k][0] * p12,
+                    (x[1] - cd[k][0] * mx) + ad[k][1] * p20,
+                    (x[2] + cd[k][1] * mx) + ad[k][2] * p01,
+                ];
             }
         }
-        // l_N = w_N; l_i = l_{i+1} + H_w(w_i, l_{i+1}) dtau.
+        // l_N = w_N; l_i = l_{i+1} + H_w(w_i, l_{i+1}) dtau, as
+        // l0 = (l0 + (q0 dt) w0) + (l1 ((a1 dt) w2) + l2 ((a2 dt) w1)), ...: the products of
+        // w_i (known from the forward pass) are off the costate chain.
         let mut l = w;
         for i in (0..N).rev() {
             for k in 0..L {
                 let (x, ui, lk) = (&xs[i][k], &u[k][i], l[k]);
                 let (mx, v, rho) = (ui[0], ui[1], ui[2]);
                 out[k][i] = [
-                    r1 * mx + 2.0 * rho * mx + (-lk[1] * c[0] + lk[2] * c[1]),
+                    (r1 * mx + 2.0 * rho * mx) + (lk[2] * c[1] - lk[1] * c[0]),
                     -r2 + 2.0 * rho * v,
                     mx * mx + v * v - mm,
                 ];
-                let g = [
-                    q[0] * x[0] + lk[1] * a[1] * x[2] + lk[2] * a[2] * x[1],
-                    q[1] * x[1] + lk[0] * a[0] * x[2] + lk[2] * a[2] * x[0],
-                    q[2] * x[2] + lk[0] * a[0] * x[1] + lk[1] * a[1] * x[0],
+                let (d, e) = (&ad[k], &qd[k]);
+                l[k] = [
+                    (lk[0] + e[0] * x[0]) + (lk[1] * (d[1] * x[2]) + lk[2] * (d[2] * x[1])),
+                    (lk[1] + e[1] * x[1]) + (lk[0] * (d[0] * x[2]) + lk[2] * (d[2] * x[0])),
+                    (lk[2] + e[2] * x[2]) + (lk[0] * (d[0] * x[1]) + lk[1] * (d[1] * x[0])),
                 ];
-                for j in 0..3 {
-                    l[k][j] += g[j] * dtau[k];
-                }
             }
         }
     }
