@@ -84,51 +84,63 @@ impl Problem {
     ) {
         let (a, q) = (&self.a, &self.q);
         let (r1, r2, mm) = (self.r1, self.r2, self.m_max * self.m_max);
-        // Per lane: a dtau, q dtau, c dtau (the products by dtau taken out of the chains).
-        let mut ad = [[0.0; 3]; L];
-        let mut qd = [[0.0; 3]; L];
-        let mut cd = [[0.0; 2]; L];
+        // Lanes innermost (`x[component][lane]`): the same operation on adjacent lanes maps
+        // to SIMD. Per lane: a dtau, q dtau, c dtau (the products by dtau taken out of the
+        // chains).
+        let mut ad = [[0.0; L]; 3];
+        let mut qd = [[0.0; L]; 3];
+        let mut cd = [[0.0; L]; 2];
+        let mut x = [[0.0; L]; 3];
         for k in 0..L {
-            ad[k] = a.map(|x| x * dtau[k]);
-            qd[k] = q.map(|x| x * dtau[k]);
-            cd[k] = c.map(|x| x * dtau[k]);
+            for j in 0..3 {
+                ad[j][k] = a[j] * dtau[k];
+                qd[j][k] = q[j] * dtau[k];
+                x[j][k] = w0[k][j];
+            }
+            for j in 0..2 {
+                cd[j][k] = c[j] * dtau[k];
+            }
         }
         // Forward Euler w_{i+1} = w_i + f(w_i, m_x,i) dtau, arranged so that each component's
         // dependency on w_i is one multiply and one add deep:
         // w0 += (a0 dt) w1 w2, w1 = (w1 - (c0 dt) m_x) + (a1 dt) w2 w0, w2 likewise.
-        let mut xs = [[[0.0; 3]; L]; N];
-        let mut w = w0;
+        let mut xs = [[[0.0; L]; 3]; N];
         for i in 0..N {
-            xs[i] = w;
+            xs[i] = x;
+            let mx: [f64; L] = core::array::from_fn(|k| u[k][i][0]);
             for k in 0..L {
-                let (x, mx) = (w[k], u[k][i][0]);
-                let (p12, p20, p01) = (x[1] * x[2], x[2] * x[0], x[0] * x[1]);
-                w[k] = [
-                    x[0] + ad[k][0] * p12,
-                    (x[1] - cd[k][0] * mx) + ad[k][1] * p20,
-                    (x[2] + cd[k][1] * mx) + ad[k][2] * p01,
-                ];
+                let (p12, p20, p01) = (x[1][k] * x[2][k], x[2][k] * x[0][k], x[0][k] * x[1][k]);
+                x[0][k] += ad[0][k] * p12;
+                x[1][k] = (x[1][k] - cd[0][k] * mx[k]) + ad[1][k] * p20;
+                x[2][k] = (x[2][k] + cd[1][k] * mx[k]) + ad[2][k] * p01;
             }
         }
         // l_N = w_N; l_i = l_{i+1} + H_w(w_i, l_{i+1}) dtau, as
         // l0 = (l0 + (q0 dt) w0) + (l1 ((a1 dt) w2) + l2 ((a2 dt) w1)), ...: the products of
         // w_i (known from the forward pass) are off the costate chain.
-        let mut l = w;
+        let mut l = x;
         for i in (0..N).rev() {
+            let x = &xs[i];
             for k in 0..L {
-                let (x, ui, lk) = (&xs[i][k], &u[k][i], l[k]);
+                let ui = u[k][i];
                 let (mx, v, rho) = (ui[0], ui[1], ui[2]);
                 out[k][i] = [
-                    (r1 * mx + 2.0 * rho * mx) + (lk[2] * c[1] - lk[1] * c[0]),
+                    (r1 * mx + 2.0 * rho * mx) + (l[2][k] * c[1] - l[1][k] * c[0]),
                     -r2 + 2.0 * rho * v,
                     mx * mx + v * v - mm,
                 ];
-                let (d, e) = (&ad[k], &qd[k]);
-                l[k] = [
-                    (lk[0] + e[0] * x[0]) + (lk[1] * (d[1] * x[2]) + lk[2] * (d[2] * x[1])),
-                    (lk[1] + e[1] * x[1]) + (lk[0] * (d[0] * x[2]) + lk[2] * (d[2] * x[0])),
-                    (lk[2] + e[2] * x[2]) + (lk[0] * (d[0] * x[1]) + lk[1] * (d[1] * x[0])),
-                ];
+            }
+            for k in 0..L {
+                let (d, e) = (&ad, &qd);
+                let l0 = (l[0][k] + e[0][k] * x[0][k])
+                    + (l[1][k] * (d[1][k] * x[2][k]) + l[2][k] * (d[2][k] * x[1][k]));
+                let l1 = (l[1][k] + e[1][k] * x[1][k])
+                    + (l[0][k] * (d[0][k] * x[2][k]) + l[2][k] * (d[2][k] * x[0][k]));
+                let l2 = (l[2][k] + e[2][k] * x[2][k])
+                    + (l[0][k] * (d[0][k] * x[1][k]) + l[1][k] * (d[1][k] * x[0][k]));
+                l[0][k] = l0;
+                l[1][k] = l1;
+                l[2][k] = l2;
             }
         }
     }
