@@ -49,9 +49,11 @@ pub(crate) fn gmres_from<const N: usize, const K: usize>(
     let mut cs = [0.0; K];
     let mut sn = [0.0; K];
     let mut g = [0.0; K];
+    let mut rdiag_inv = [0.0; K];
     g[0] = beta;
+    let inv = 1.0 / beta;
     for (bi, ri) in basis[0].as_flattened_mut().iter_mut().zip(r.as_flattened()) {
-        *bi = ri / beta;
+        *bi = ri * inv;
     }
     let mut res = beta;
     let mut done = 0;
@@ -91,9 +93,12 @@ pub(crate) fn gmres_from<const N: usize, const K: usize>(
         if d == 0.0 {
             break;
         }
-        cs[j] = h[j] / d;
-        sn[j] = hn / d;
+        // One division: the rotation and the back substitution use 1/d (the diagonal of R).
+        let rd = 1.0 / d;
+        cs[j] = h[j] * rd;
+        sn[j] = hn * rd;
         h[j] = d;
+        rdiag_inv[j] = rd;
         let gj = g[j];
         g[j] = cs[j] * gj;
         let gn = -sn[j] * gj;
@@ -125,11 +130,8 @@ pub(crate) fn gmres_from<const N: usize, const K: usize>(
         for k in i + 1..done {
             s -= rmat[k][i] * y[k];
         }
-        y[i] = if rmat[i][i] != 0.0 {
-            s / rmat[i][i]
-        } else {
-            0.0
-        };
+        // rmat[i][i] = d > 0 (d == 0 stops before the column is stored).
+        y[i] = s * rdiag_inv[i];
     }
     for i in 0..done {
         axpy(x.as_flattened_mut(), y[i], basis[i].as_flattened());

@@ -94,7 +94,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         let s = &self.settings;
         let (h, zeta) = (s.h, s.zeta);
         let c = p.held_gains(b);
-        let (dt0, dt1) = (p.dtau::<N>(t), p.dtau::<N>(t + h));
+        let (dt0, dt1) = p.dtau_pair::<N>(t, h);
         let xd = p.f_held(w, self.u[0][0], &c);
         let w1 = [w[0] + h * xd[0], w[1] + h * xd[1], w[2] + h * xd[2]];
         let u = self.u;

@@ -52,6 +52,20 @@ impl Problem {
         self.horizon(t) / N as f64
     }
 
+    /// `(dtau(t), dtau(t + h))` with one `exp`: `exp(-alpha (t + h)) = exp(-alpha t)
+    /// exp(-alpha h)`, the second factor from its Taylor series when `alpha h < 1e-4`
+    /// (truncation below 5e-18, under the rounding of the product).
+    pub(super) fn dtau_pair<const N: usize>(&self, t: f64, h: f64) -> (f64, f64) {
+        let x = self.alpha * h;
+        if !(t >= 0.0 && (0.0..1e-4).contains(&x)) {
+            return (self.dtau::<N>(t), self.dtau::<N>(t + h));
+        }
+        let e = libm::exp(-self.alpha * t);
+        let eh = 1.0 - x * (1.0 - x * (0.5 - x / 6.0));
+        let n = N as f64;
+        (self.tf * (1.0 - e) / n, self.tf * (1.0 - e * eh) / n)
+    }
+
     /// The held field's input gains `[B_z / J_y, B_y / J_z]` (constant over the horizon).
     pub(super) fn held_gains(&self, b: &[f64; 3]) -> [f64; 2] {
         [b[2] / self.j[1], b[1] / self.j[2]]
