@@ -140,7 +140,7 @@ fn timed<T>(now: &impl Fn() -> u32, f: impl FnOnce() -> T) -> (T, u64) {
 fn drive(
     steps: usize,
     now: impl Fn() -> u32,
-    nops: impl Fn(),
+    nops: impl FnOnce(),
     mark: impl Fn(bool),
     mut emit: impl FnMut(&[u8]),
 ) {
@@ -148,7 +148,9 @@ fn drive(
 
     // Calibration: empty region and 1000 nops, measured like an update.
     let ((), empty) = timed(&now, || ());
-    let ((), nop1000) = timed(&now, &nops);
+    // `nops` by value, not `&nops`: the `&F` call shim is not always inlined (it was not once
+    // the MPC kernels were inlined into the driver), which counted a call in the 1000 nops.
+    let ((), nop1000) = timed(&now, nops);
     emit(Line::new(b'C').dec(empty).dec(nop1000).finish());
 
     let mut plant = plant::Plant::paper();
