@@ -1,7 +1,7 @@
 //! Unrestarted GMRES on vectors of `N` triples (the MPC's `UVec<N>`), matrix-free: the
 //! operator is a closure (the MPC applies forward-difference Jacobians of `F`).
 
-use super::{axpy, dot, norm};
+use super::{axpy, axpy_dot, axpy_norm2, dot, norm};
 
 /// A vector of `N` triples (the MPC's `UVec<N>`).
 type Triples<const N: usize> = [[f64; 3]; N];
@@ -20,9 +20,24 @@ pub(crate) fn gmres<const N: usize, const K: usize>(
     basis: &mut [Triples<N>; K],
     iters: usize,
 ) -> (usize, f64) {
+    let mut ax = [[0.0; 3]; N];
+    apply(x, &mut ax);
+    gmres_from(apply, b, &ax, x, basis, iters)
+}
+
+/// [`gmres`] with the operator applied to the initial guess already: `ax = A x` on entry
+/// (the continuation step evaluates it together with the right-hand side).
+#[inline]
+pub(crate) fn gmres_from<const N: usize, const K: usize>(
+    mut apply: impl FnMut(&Triples<N>, &mut Triples<N>),
+    b: &Triples<N>,
+    ax: &Triples<N>,
+    x: &mut Triples<N>,
+    basis: &mut [Triples<N>; K],
+    iters: usize,
+) -> (usize, f64) {
     let iters = iters.min(K);
-    let mut r = [[0.0; 3]; N];
-    apply(x, &mut r);
+    let mut r = *ax;
     for (ri, bi) in r.as_flattened_mut().iter_mut().zip(b.as_flattened()) {
         *ri = bi - *ri;
     }
@@ -34,21 +49,37 @@ pub(crate) fn gmres<const N: usize, const K: usize>(
     let mut cs = [0.0; K];
     let mut sn = [0.0; K];
     let mut g = [0.0; K];
+    let mut rdiag_inv = [0.0; K];
     g[0] = beta;
+    let inv = 1.0 / beta;
     for (bi, ri) in basis[0].as_flattened_mut().iter_mut().zip(r.as_flattened()) {
-        *bi = ri / beta;
+        *bi = ri * inv;
     }
     let mut res = beta;
     let mut done = 0;
     let mut w = [[0.0; 3]; N];
     for j in 0..iters {
         apply(&basis[j], &mut w);
+        // Modified Gram-Schmidt: h_i = <w, v_i>, w -= h_i v_i for i = 0..=j, then |w|; each
+        // projection fused with the next inner product (same arithmetic, fewer passes).
         let mut h = [0.0; K];
+        let mut hi = dot(w.as_flattened(), basis[0].as_flattened());
+        let mut hn2 = 0.0;
         for i in 0..=j {
-            h[i] = dot(w.as_flattened(), basis[i].as_flattened());
-            axpy(w.as_flattened_mut(), -h[i], basis[i].as_flattened());
+            h[i] = hi;
+            let wf = w.as_flattened_mut();
+            if i < j {
+                hi = axpy_dot(
+                    wf,
+                    -h[i],
+                    basis[i].as_flattened(),
+                    basis[i + 1].as_flattened(),
+                );
+            } else {
+                hn2 = axpy_norm2(wf, -h[i], basis[i].as_flattened());
+            }
         }
-        let hn = norm(w.as_flattened());
+        let hn = libm::sqrt(hn2);
         if !hn.is_finite() || !h.iter().all(|v| v.is_finite()) {
             break;
         }
@@ -57,13 +88,17 @@ pub(crate) fn gmres<const N: usize, const K: usize>(
             h[i + 1] = -sn[i] * h[i] + cs[i] * h[i + 1];
             h[i] = t;
         }
-        let d = libm::hypot(h[j], hn);
+        // As the C++ peer: no overflow guard (h and hn are at most |w|, finite here).
+        let d = libm::sqrt(h[j] * h[j] + hn * hn);
         if d == 0.0 {
             break;
         }
-        cs[j] = h[j] / d;
-        sn[j] = hn / d;
+        // One division: the rotation and the back substitution use 1/d (the diagonal of R).
+        let rd = 1.0 / d;
+        cs[j] = h[j] * rd;
+        sn[j] = hn * rd;
         h[j] = d;
+        rdiag_inv[j] = rd;
         let gj = g[j];
         g[j] = cs[j] * gj;
         let gn = -sn[j] * gj;
@@ -95,11 +130,8 @@ pub(crate) fn gmres<const N: usize, const K: usize>(
         for k in i + 1..done {
             s -= rmat[k][i] * y[k];
         }
-        y[i] = if rmat[i][i] != 0.0 {
-            s / rmat[i][i]
-        } else {
-            0.0
-        };
+        // rmat[i][i] = d > 0 (d == 0 stops before the column is stored).
+        y[i] = s * rdiag_inv[i];
     }
     for i in 0..done {
         axpy(x.as_flattened_mut(), y[i], basis[i].as_flattened());

@@ -38,11 +38,129 @@ impl Problem {
         }
     }
 
+    /// True with [`FieldModel::Hold`]: `F` takes the 3-state path ([`Problem::residual_held`]).
+    pub(super) fn held(&self) -> bool {
+        !self.predict
+    }
+
     pub(super) fn horizon(&self, t: f64) -> f64 {
         self.tf * (1.0 - libm::exp(-self.alpha * t.max(0.0)))
     }
 
+    /// Horizon step `dtau = T(t) / N`.
+    pub(super) fn dtau<const N: usize>(&self, t: f64) -> f64 {
+        self.horizon(t) / N as f64
+    }
+
+    /// `(dtau(t), dtau(t + h))` with one `exp`: `exp(-alpha (t + h)) = exp(-alpha t)
+    /// exp(-alpha h)`, the second factor from its Taylor series when `alpha h < 1e-4`
+    /// (truncation below 5e-18, under the rounding of the product).
+    pub(super) fn dtau_pair<const N: usize>(&self, t: f64, h: f64) -> (f64, f64) {
+        let x = self.alpha * h;
+        if !(t >= 0.0 && (0.0..1e-4).contains(&x)) {
+            return (self.dtau::<N>(t), self.dtau::<N>(t + h));
+        }
+        let e = libm::exp(-self.alpha * t);
+        let eh = 1.0 - x * (1.0 - x * (0.5 - x / 6.0));
+        let n = N as f64;
+        (self.tf * (1.0 - e) / n, self.tf * (1.0 - e * eh) / n)
+    }
+
+    /// The held field's input gains `[B_z / J_y, B_y / J_z]` (constant over the horizon).
+    pub(super) fn held_gains(&self, b: &[f64; 3]) -> [f64; 2] {
+        [b[2] / self.j[1], b[1] / self.j[2]]
+    }
+
+    /// Model `w' = f(w, m_x)` of the held field (3 states) with `c` = [`Problem::held_gains`].
+    #[inline(always)]
+    pub(super) fn f_held(&self, w: &[f64; 3], mx: f64, c: &[f64; 2]) -> [f64; 3] {
+        let a = &self.a;
+        [
+            a[0] * w[1] * w[2],
+            a[1] * w[2] * w[0] - c[0] * mx,
+            a[2] * w[0] * w[1] + c[1] * mx,
+        ]
+    }
+
+    /// `F` for the held field ([`FieldModel::Hold`]): `L` independent evaluations (lanes)
+    /// interleaved in one forward and one backward sweep, each `(U, w, dtau)` of its own with
+    /// the common input gains `c` ([`Problem::held_gains`]). The state and costate are the
+    /// rates only (the field rows of `f` and `H_x` are zero); lanes are independent chains,
+    /// so their latencies overlap. Every lane computes exactly what `L = 1` computes.
+    #[inline(always)]
+    pub(super) fn residual_held<const N: usize, const L: usize>(
+        &self,
+        u: [&UVec<N>; L],
+        w0: [[f64; 3]; L],
+        dtau: [f64; L],
+        c: &[f64; 2],
+        out: [&mut UVec<N>; L],
+    ) {
+        let (a, q) = (&self.a, &self.q);
+        let (r1, r2, mm) = (self.r1, self.r2, self.m_max * self.m_max);
+        // Lanes innermost (`x[component][lane]`): the same operation on adjacent lanes maps
+        // to SIMD. Per lane: a dtau, q dtau, c dtau (the products by dtau taken out of the
+        // chains).
+        let mut ad = [[0.0; L]; 3];
+        let mut qd = [[0.0; L]; 3];
+        let mut cd = [[0.0; L]; 2];
+        let mut x = [[0.0; L]; 3];
+        for k in 0..L {
+            for j in 0..3 {
+                ad[j][k] = a[j] * dtau[k];
+                qd[j][k] = q[j] * dtau[k];
+                x[j][k] = w0[k][j];
+            }
+            for j in 0..2 {
+                cd[j][k] = c[j] * dtau[k];
+            }
+        }
+        // Forward Euler w_{i+1} = w_i + f(w_i, m_x,i) dtau, arranged so that each component's
+        // dependency on w_i is one multiply and one add deep:
+        // w0 += (a0 dt) w1 w2, w1 = (w1 - (c0 dt) m_x) + (a1 dt) w2 w0, w2 likewise.
+        let mut xs = [[[0.0; L]; 3]; N];
+        for i in 0..N {
+            xs[i] = x;
+            let mx: [f64; L] = core::array::from_fn(|k| u[k][i][0]);
+            for k in 0..L {
+                let (p12, p20, p01) = (x[1][k] * x[2][k], x[2][k] * x[0][k], x[0][k] * x[1][k]);
+                x[0][k] += ad[0][k] * p12;
+                x[1][k] = (x[1][k] - cd[0][k] * mx[k]) + ad[1][k] * p20;
+                x[2][k] = (x[2][k] + cd[1][k] * mx[k]) + ad[2][k] * p01;
+            }
+        }
+        // l_N = w_N; l_i = l_{i+1} + H_w(w_i, l_{i+1}) dtau, as
+        // l0 = (l0 + (q0 dt) w0) + (l1 ((a1 dt) w2) + l2 ((a2 dt) w1)), ...: the products of
+        // w_i (known from the forward pass) are off the costate chain.
+        let mut l = x;
+        for i in (0..N).rev() {
+            let x = &xs[i];
+            for k in 0..L {
+                let ui = u[k][i];
+                let (mx, v, rho) = (ui[0], ui[1], ui[2]);
+                out[k][i] = [
+                    (r1 * mx + 2.0 * rho * mx) + (l[2][k] * c[1] - l[1][k] * c[0]),
+                    -r2 + 2.0 * rho * v,
+                    mx * mx + v * v - mm,
+                ];
+            }
+            for k in 0..L {
+                let (d, e) = (&ad, &qd);
+                let l0 = (l[0][k] + e[0][k] * x[0][k])
+                    + (l[1][k] * (d[1][k] * x[2][k]) + l[2][k] * (d[2][k] * x[1][k]));
+                let l1 = (l[1][k] + e[1][k] * x[1][k])
+                    + (l[0][k] * (d[0][k] * x[2][k]) + l[2][k] * (d[2][k] * x[0][k]));
+                let l2 = (l[2][k] + e[2][k] * x[2][k])
+                    + (l[0][k] * (d[0][k] * x[1][k]) + l[1][k] * (d[1][k] * x[0][k]));
+                l[0][k] = l0;
+                l[1][k] = l1;
+                l[2][k] = l2;
+            }
+        }
+    }
+
     /// Model `x' = f(x, u)`: Euler eq. (4) plus the field model.
+    #[inline(always)]
     pub(super) fn f(&self, x: &[f64; 6], u: &[f64; 3]) -> [f64; 6] {
         let (w, b, mx) = ([x[0], x[1], x[2]], [x[3], x[4], x[5]], u[0]);
         let a = &self.a;
@@ -62,6 +180,7 @@ impl Problem {
     }
 
     /// `dH/dx` for the costate recursion.
+    #[inline(always)]
     pub(super) fn hx(&self, x: &[f64; 6], u: &[f64; 3], l: &[f64; 6]) -> [f64; 6] {
         let (w, mx) = ([x[0], x[1], x[2]], u[0]);
         let (a, q) = (&self.a, &self.q);
@@ -95,6 +214,7 @@ impl Problem {
     }
 
     /// `[dH/dm_x, dH/dv, C]` at one step.
+    #[inline(always)]
     fn hu_c(&self, x: &[f64; 6], u: &[f64; 3], l: &[f64; 6]) -> [f64; 3] {
         let (mx, v, rho) = (u[0], u[1], u[2]);
         [
@@ -135,7 +255,23 @@ impl Problem {
         t: f64,
         out: &mut UVec<N>,
     ) {
-        let dtau = self.horizon(t) / N as f64;
+        let dtau = self.dtau::<N>(t);
+        if self.held() {
+            let c = self.held_gains(&[x0[3], x0[4], x0[5]]);
+            return self.residual_held::<N, 1>([u], [[x0[0], x0[1], x0[2]]], [dtau], &c, [out]);
+        }
+        self.residual_predicted(u, x0, dtau, out);
+    }
+
+    /// `F` with the predicted field (6 states) at horizon step `dtau`.
+    #[inline]
+    pub(super) fn residual_predicted<const N: usize>(
+        &self,
+        u: &UVec<N>,
+        x0: &[f64; 6],
+        dtau: f64,
+        out: &mut UVec<N>,
+    ) {
         let mut xs = [[0.0; 6]; N];
         let xn = self.forward(u, x0, dtau, &mut xs);
         let mut l = Self::terminal_costate(&xn);
