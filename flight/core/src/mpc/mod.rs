@@ -26,8 +26,8 @@
 //!
 //! [`FieldModel::Hold`] keeps `B` constant over the horizon (paper);
 //! [`FieldModel::Predict`] propagates `B' = -w x B` (costate is 6-dim).
-//! Internally the state is always 6-dim; with `Hold` the field rows of `f`
-//! and `H_x` are zero, which is exactly the paper's 3-state problem.
+//! With `Hold` the residual runs on the paper's 3-state problem (the field is a
+//! constant of the update); with `Predict` on the 6-dim state `[w; B]`.
 //!
 //! # One update ([`Controller::update`])
 //! 1. Screen the sample; `dt = t_k - t_{k-1}` must be positive.
