@@ -49,7 +49,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use flight_core::bdot::Bdot;
-use flight_core::mpc::{DefaultMpc, MpcSettings};
+use flight_core::mpc::DefaultMpc;
 use flight_core::{Controller, Measurement};
 
 /// Closed-loop steps (0.1 s each: 5 min of flight).
@@ -462,7 +462,7 @@ fn analyze(
     // update of whole 250-min closed loops (host, same plant and controller, seeded initial
     // rates) give the worst update; the budget gives the bound whatever the state.
     let (a, b, dev) = fit(&per_eval);
-    let budget = MpcSettings::default().max_residual_evals as f64;
+    let budget = flight_core::mpc::MpcSettings::default().max_residual_evals as f64;
     let (runs, minutes) = whole_run_args();
     let whole = whole_runs(runs, minutes);
     let worst_e = whole.iter().map(|w| w.1).max().unwrap_or(0) as f64;

@@ -4,58 +4,30 @@
 //! must not allocate between the first and the last update.
 
 mod common;
+mod counting_alloc;
 
 use common::*;
+use counting_alloc::allocs;
 use flight_core::bdot::Bdot;
 use flight_core::mpc::{FieldModel, MpcSettings, PaperMpc};
 use flight_core::Controller;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards every call unchanged to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        System.alloc(l)
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        System.alloc_zeroed(l)
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        System.realloc(p, l, n)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 /// Allocations made by 5 minutes (3000 updates) of `c` in closed loop (the test plant is
 /// stack-only too).
 fn allocations(c: &mut dyn Controller) -> (u64, u64) {
     let mut updates = 0;
-    let a0 = ALLOCS.load(Ordering::SeqCst);
+    let a0 = allocs();
     run_closed_loop(c, 5.0, |_| updates += 1);
-    (ALLOCS.load(Ordering::SeqCst) - a0, updates)
+    (allocs() - a0, updates)
 }
 
 #[test]
 fn controller_updates_never_allocate() {
     // The count must move when something allocates (so the assertions below can fail).
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = allocs();
     let v: Vec<u8> = Vec::with_capacity(16);
     drop(v);
-    assert!(
-        ALLOCS.load(Ordering::SeqCst) > before,
-        "the counting allocator counts"
-    );
+    assert!(allocs() > before, "the counting allocator counts");
 
     for fm in [FieldModel::Hold, FieldModel::Predict] {
         let mut c = PaperMpc::new(MpcSettings {

@@ -68,12 +68,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         let mut udot = self.udot;
         let (it, _) = gmres::<N, K>(apply, &rhs, &mut udot, &mut self.basis, max_iters);
         self.evals += evals;
-        if udot.as_flattened().iter().all(|v| v.is_finite()) {
-            self.udot = udot;
-            axpy(self.u.as_flattened_mut(), dt, self.udot.as_flattened());
-        } else {
-            self.udot = [[0.0; 3]; N];
-        }
+        self.advance(udot, dt);
         (fnorm, it)
     }
 
@@ -137,12 +132,18 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         };
         let (it, _) = gmres_from::<N, K>(apply, &rhs, &ax, &mut udot, &mut self.basis, max_iters);
         self.evals += evals;
+        self.advance(udot, dt);
+        (fnorm, it)
+    }
+
+    /// `U += dt U'` with the new `U'`, or `U'` reset to 0 (and `U` kept) if it is not finite.
+    #[inline]
+    fn advance(&mut self, udot: UVec<N>, dt: f64) {
         if udot.as_flattened().iter().all(|v| v.is_finite()) {
             self.udot = udot;
             axpy(self.u.as_flattened_mut(), dt, self.udot.as_flattened());
         } else {
             self.udot = [[0.0; 3]; N];
         }
-        (fnorm, it)
     }
 }
