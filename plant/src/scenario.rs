@@ -358,6 +358,18 @@ fn positive(key: &str, v: f64) -> Result<f64, Error> {
     }
 }
 
+fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, Error> {
+    finite(key, v)?;
+    if (lo..=hi).contains(&v) {
+        Ok(v)
+    } else {
+        Err(Error::invalid(
+            key,
+            format!("must be in [{lo}, {hi}], got {v}"),
+        ))
+    }
+}
+
 fn non_negative(key: &str, v: f64) -> Result<f64, Error> {
     finite(key, v)?;
     if v >= 0.0 {
@@ -522,8 +534,10 @@ impl Scenario {
 
         let sim = &self.sim;
         let dur = positive("sim.duration_s", sim.duration_s)?;
-        let cp = positive("sim.control_period_s", sim.control_period_s)?;
-        let h = positive("sim.integrator_step_s", sim.integrator_step_s)?;
+        // Bounded so that no value makes a run hang (a 1e-12 s step is 1e11 steps per period)
+        // or a step meaningless.
+        let cp = within("sim.control_period_s", sim.control_period_s, 1e-3, 60.0)?;
+        let h = within("sim.integrator_step_s", sim.integrator_step_s, 1e-5, 60.0)?;
         if !is_multiple(cp, h) {
             return Err(Error::invalid(
                 "sim.integrator_step_s",
@@ -544,7 +558,12 @@ impl Scenario {
             ));
         }
 
-        positive("field.eval_interval_s", self.field.eval_interval_s)?;
+        within(
+            "field.eval_interval_s",
+            self.field.eval_interval_s,
+            1e-5,
+            3600.0,
+        )?;
 
         let act = &self.actuator;
         positive("actuator.m_max_am2", act.m_max_am2)?;

@@ -115,11 +115,25 @@ fn invalid_values_are_rejected_naming_the_key() {
     );
     rejects(
         "[sim]\nintegrator_step_s = 0.0",
-        "sim.integrator_step_s: must be > 0, got 0",
+        "sim.integrator_step_s: must be in [0.00001, 60], got 0",
     );
     rejects(
         "[sim]\ncontrol_period_s = -0.1",
-        "sim.control_period_s: must be > 0, got -0.1",
+        "sim.control_period_s: must be in [0.001, 60], got -0.1",
+    );
+    // Values that would make a run hang (1e11 integrator steps per control period) or a
+    // step meaningless.
+    rejects(
+        "[sim]\nintegrator_step_s = 1e-12",
+        "sim.integrator_step_s: must be in [0.00001, 60], got 0.000000000001",
+    );
+    rejects(
+        "[sim]\ncontrol_period_s = 1e300",
+        "sim.control_period_s: must be in [0.001, 60]",
+    );
+    rejects(
+        "[field]\neval_interval_s = 1e-300",
+        "field.eval_interval_s: must be in [0.00001, 3600]",
     );
     rejects("[sim]\nduration_s = 0.0", "sim.duration_s: must be > 0");
     rejects(
@@ -140,7 +154,7 @@ fn invalid_values_are_rejected_naming_the_key() {
     );
     rejects(
         "[field]\neval_interval_s = 0.0",
-        "field.eval_interval_s: must be > 0",
+        "field.eval_interval_s: must be in [0.00001, 3600], got 0",
     );
     rejects("[log]\ninterval_s = -1.0", "log.interval_s: must be > 0");
     rejects(
