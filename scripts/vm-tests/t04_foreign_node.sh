@@ -85,8 +85,8 @@ log "flight: ${frej:-?} frames rejected"
 # clean, then under a random 0x010 flood (bursts over the whole run). The
 # truth log only depends on the commands applied: it must be the clean run's bit for bit.
 for v in clean flood; do
-  mkdir -p "$T/rt-$v"
-  "$BIN/plant" --bus vcan0 --realtime --speed 10 --minutes 0.5 --out "$T/rt-$v" 2>"$T/rt-$v/plant.err" &
+  # stderr beside the folder, not in it: the plant refuses a non-empty --out it did not write.
+  "$BIN/plant" --bus vcan0 --realtime --speed 10 --minutes 0.5 --out "$T/rt-$v" 2>"$T/rt-$v.plant.err" &
   rpid=$!
   wait_socket $rpid || fail "real-time plant did not start"
   g4=
