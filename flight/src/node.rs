@@ -890,6 +890,33 @@ mod bus_tests {
         }
     }
 
+    /// Runs `node` on a virtual-time bus against a plant that sends `steps` steps and then
+    /// falls silent; returns the node's result and the wall time it took.
+    fn run_against_silent_plant(
+        node: &mut FlightNode,
+        steps: u16,
+    ) -> (Result<FlightReport, FlightError>, Duration) {
+        let bus = VirtualBus::with_virtual_time();
+        let (mut pb, mut fb) = (bus.connect(), bus.connect());
+        let wall = Instant::now();
+        let (r, _) = rt().block_on(async {
+            let (tx, rx) = tokio::sync::oneshot::channel();
+            let flight = async {
+                let r = node.run(&mut fb).await;
+                let _ = tx.send(());
+                r
+            };
+            let plant = async {
+                for tick in 0..steps {
+                    step(&mut pb, tick, false).await;
+                }
+                stay_silent(&mut pb, rx).await;
+            };
+            tokio::join!(flight, plant)
+        });
+        (r, wall.elapsed())
+    }
+
     /// Commands 1 A m^2, but refuses every odd sample.
     struct RejectsOdd(u32);
 
@@ -952,26 +979,9 @@ mod bus_tests {
     #[test]
     fn a_plant_that_goes_silent_ends_the_run_with_an_error() {
         // Default peer timeout (10 s): virtual time fires it at once.
-        let bus = VirtualBus::with_virtual_time();
-        let (mut pb, mut fb) = (bus.connect(), bus.connect());
+        // The last Sync and the Finished heartbeat are lost: nothing more comes.
         let mut node = FlightNode::new(FlightConfig::default()).quiet(true);
-        let wall = Instant::now();
-        let (r, _) = rt().block_on(async {
-            let (tx, rx) = tokio::sync::oneshot::channel();
-            let flight = async {
-                let r = node.run(&mut fb).await;
-                let _ = tx.send(());
-                r
-            };
-            let plant = async {
-                for tick in 0..3 {
-                    step(&mut pb, tick, false).await;
-                }
-                // The last Sync and the Finished heartbeat are lost: nothing more comes.
-                stay_silent(&mut pb, rx).await;
-            };
-            tokio::join!(flight, plant)
-        });
+        let (r, wall) = run_against_silent_plant(&mut node, 3);
         let e = r.unwrap_err();
         assert!(
             matches!(e, FlightError::PeerLost { waited_s, tick: 2, .. } if waited_s == 10.0),
@@ -982,26 +992,15 @@ mod bus_tests {
             msg.contains("10 s") && msg.contains("flight.peer_timeout_s"),
             "{msg}"
         );
-        assert!(wall.elapsed() < Duration::from_secs(5), "virtual time");
+        assert!(wall < Duration::from_secs(5), "virtual time");
         assert_eq!(node.report().steps, 3);
     }
 
     #[test]
     fn no_plant_at_all_ends_the_run_after_wait_start_s() {
-        let bus = VirtualBus::with_virtual_time();
-        let (mut pb, mut fb) = (bus.connect(), bus.connect());
         let mut node = FlightNode::new(FlightConfig::default()).quiet(true);
-        let wall = Instant::now();
-        let (r, _) = rt().block_on(async {
-            let (tx, rx) = tokio::sync::oneshot::channel();
-            let flight = async {
-                let r = node.run(&mut fb).await;
-                let _ = tx.send(());
-                r
-            };
-            tokio::join!(flight, stay_silent(&mut pb, rx))
-        });
-        assert!(wall.elapsed() < Duration::from_secs(5), "virtual time");
+        let (r, wall) = run_against_silent_plant(&mut node, 0);
+        assert!(wall < Duration::from_secs(5), "virtual time");
         let e = r.unwrap_err();
         assert!(
             matches!(e, FlightError::NoPlant { waited_s } if waited_s == 60.0),
