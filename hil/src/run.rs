@@ -431,6 +431,8 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
         // Bus faults on each node's transmit path, with separate seeded streams.
         let mut pb = FaultyBus::new(bus.connect(), spec_p);
         let mut fb = FaultyBus::new(bus.connect(), spec_f);
+        // A block, so that the two futures (and their borrows of `pb`, `fb`) end before the
+        // fault counts are read.
         let (p, f) = {
         let pf = plant.run(&mut pb);
         let ff = flight.run(&mut fb);
