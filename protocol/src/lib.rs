@@ -8,6 +8,8 @@
 //! * [`checker`]: the receiver side: classifies every frame (ok, repeated, wrong sequence,
 //!   CRC error, wrong length, unknown id) and counts.
 //! * [`scale`]: the scaled-integer encodings and the reasons for them.
+//! * [`csp`]: CSP packets over CAN (libcsp's CFP v1 and v2 on 29-bit ids), bit-exact with
+//!   libcsp: headers, fragmentation, reassembly, the CRC-32 option.
 //! * [`CanFrame`]: a small concrete frame type (the bus's, the tests' and the fuzz targets').
 //!
 //! `PROTOCOL.md` beside this crate has the frame table and the timing; `qli_adcs.dbc` describes
@@ -16,6 +18,7 @@
 #![deny(missing_docs)]
 
 pub mod checker;
+pub mod csp;
 pub mod e2e;
 mod frame;
 pub mod messages;
