@@ -11,7 +11,7 @@
 //! BEGIN frame carries the rest of the CSP header (src, ports, flags: 4 bytes) and up to 4
 //! payload bytes; there is no length field. No frame of either version is padded.
 
-use super::{CspId, HeaderError, Packet, Version};
+use super::{HeaderError, Packet, Version};
 use embedded_can::{ExtendedId, Frame};
 
 /// The bits of a CFP v1 identifier that key a reassembly: src, dst and identifier.
