@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Regenerates the seed corpus under fuzz/corpus/<target>/ (a few dozen files per target).
 
-Sources: the golden vectors of protocol/tests/golden.rs and lines of a real candump log
+Sources: the golden vectors of protocol/tests/golden.rs, libcsp's CFP vectors in
+protocol/tests/data/csp/ (cfp_reassembly; `fuzz/gen_corpus.py --cfp-only` writes just those)
+and lines of a real candump log
 written by the loop (`cargo run --release -p hil -- run --minutes 1 --out /tmp/x --no-plots`
 gives /tmp/x/bus.log; out/mpc/bus.log is one too). Usage:
 
@@ -31,7 +33,37 @@ def frame(text):
     return int(i, 16), bytes.fromhex(d)
 
 
+def cfp_reassembly():
+    """cfp_reassembly: [ctl0] + 14-byte records [ctl, id0..id3, dt, d0..d7], one file per
+    receive scenario of libcsp's vectors (each with 2 and 4 buffers), plus whole packets."""
+    import json
+    for version in (1, 2):
+        doc = json.loads((ROOT / f"protocol/tests/data/csp/cfp_v{version}.json").read_text())
+        for n, case in enumerate(doc["rx_cases_7b6190b8_reverted"]):
+            body, wait = b"", 0
+            for e in case["events"]:
+                if "advance_ms" in e:
+                    wait += e["advance_ms"]
+                    continue
+                fid, data = int(e["frame"]["id"], 16), bytes.fromhex(e["frame"]["data"])
+                body += bytes([len(data)]) + fid.to_bytes(4, "little") + bytes([min(wait // 8, 255)])
+                body += data.ljust(8, b"\0")
+                wait = 0
+            pool = 1 if n % 2 else 3
+            put("cfp_reassembly", bytes([(version - 1) | pool << 1]) + body)
+        # Whole packets of 0, 9, 30 and 256 bytes, to broadcast and not, then a collision.
+        whole = b""
+        for length, dst in ((0, 2), (9, 255), (30, 5), (256, 1)):
+            d = bytes([length & 0xFF, length >> 8, 1, dst, 0x94, 0x0A, 0, 0])
+            whole += bytes([0x20, 0, 0, 0, 0, 0]) + d
+        put("cfp_reassembly", bytes([version - 1]) + whole)
+        put("cfp_reassembly", bytes([(version - 1) | 2]) + whole + whole)
+
+
 def main():
+    cfp_reassembly()
+    if "--cfp-only" in sys.argv[1:]:
+        return
     log = pathlib.Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "out" / "mpc" / "bus.log"
     golden = re.findall(r'"([0-9A-Fa-f]{3}#[0-9A-Fa-f]{16})"', (ROOT / "protocol/tests/golden.rs").read_text())
     lines = []

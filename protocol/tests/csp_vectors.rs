@@ -242,7 +242,7 @@ fn check_rx(doc: &Value, cases_key: &str, tally: &mut Tally) {
             u64::from(ours.last_errno.code()),
             "{name}: errno"
         );
-        assert_eq!(ours.out_of_buffers + ours.not_cfp, 0, "{name}");
+        assert_eq!(ours.evicted + ours.not_cfp, 0, "{name}");
         assert_eq!(
             u(case, "pending_reassembly_buffers_after"),
             rx.pending() as u64,

@@ -334,6 +334,7 @@ pub fn frame_count(version: Version, len: usize) -> usize {
 
 #[cfg(test)]
 mod tests {
+    use super::super::CspId;
     use super::*;
 
     #[test]

@@ -25,8 +25,10 @@
 //! vectors' `*_7b6190b8_reverted` results, which this matches, are that code with 7b6190b8
 //! reverted.
 //!
-//! Where libcsp panics (its "always" allocator running out of buffers) this rejects the BEGIN
-//! instead ([`RxReject::OutOfBuffers`], counted apart): in-progress packets are kept.
+//! Where libcsp panics (its "always" allocator running out of buffers) this reuses the least
+//! recently used buffer instead (counted in [`Counters::evicted`]): new traffic is never locked
+//! out by stale partial packets. "Least recently" is by frame order, not by the clock, so which
+//! buffer goes does not depend on how fast the frames came.
 
 use super::cfp::{V1Id, V2Id, V1_KEY_MASK, V2_KEY_MASK};
 use super::{CspId, Packet, Version, MTU};
@@ -49,8 +51,6 @@ pub enum RxReject {
     /// More bytes than the packet can hold (v1: its length field, v2: [`MTU`])
     /// (v1: `frame` +1, v2: `rx_error` +1).
     Overflow,
-    /// All `N` buffers hold packets in progress (`out_of_buffers` +1).
-    OutOfBuffers,
     /// Not a CFP frame: a standard id, a remote frame or more than 8 bytes (`not_cfp` +1).
     NotCfp,
 }
@@ -63,7 +63,6 @@ impl core::fmt::Display for RxReject {
             RxReject::LengthTooLarge(n) => write!(f, "length field {n} above {MTU}"),
             RxReject::FrameLost => write!(f, "frame lost or out of order; packet dropped"),
             RxReject::Overflow => write!(f, "packet longer than its buffer; dropped"),
-            RxReject::OutOfBuffers => write!(f, "no free reassembly buffer"),
             RxReject::NotCfp => write!(f, "not a CFP frame"),
         }
     }
@@ -71,10 +70,10 @@ impl core::fmt::Display for RxReject {
 
 impl RxReject {
     /// What libcsp's `csp_can_rx` returns for this rejection: -2 (`CSP_ERR_INVAL`) or 0 (v1
-    /// only counts most errors). `OutOfBuffers` and `NotCfp` have no libcsp counterpart; -2.
+    /// only counts most errors). `NotCfp` has no libcsp counterpart; -2.
     pub fn libcsp_return(self, version: Version) -> i32 {
         match (self, version) {
-            (RxReject::NoBuffer | RxReject::OutOfBuffers | RxReject::NotCfp, _) => -2,
+            (RxReject::NoBuffer | RxReject::NotCfp, _) => -2,
             (_, Version::V1) => 0,
             (RxReject::LengthTooLarge(_), Version::V2) => 0, // v2 has no length field
             (_, Version::V2) => -2,
@@ -108,7 +107,7 @@ impl DbgErrno {
     }
 }
 
-/// Receive counters: libcsp's interface counters plus the two rejections it has none for.
+/// Receive counters: libcsp's interface counters plus what it has none for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Counters {
@@ -116,8 +115,8 @@ pub struct Counters {
     pub rx_error: u32,
     /// libcsp `iface->frame`.
     pub frame: u32,
-    /// BEGINs rejected because every buffer was busy.
-    pub out_of_buffers: u32,
+    /// Packets in progress dropped because a BEGIN needed their buffer (libcsp would panic).
+    pub evicted: u32,
     /// Frames that were not CFP frames at all.
     pub not_cfp: u32,
     /// Packets delivered.
@@ -133,6 +132,8 @@ struct Slot {
     /// The identifier of the BEGIN that opened it (compared under the version's key mask).
     cfpid: u32,
     last_used: u32,
+    /// Frame number of the last frame that matched (for least-recently-used eviction).
+    seq: u64,
     /// v1: the header parsed from the BEGIN. v2: unused (the header is parsed on END).
     id: CspId,
     /// v2: the 6 header bytes gathered from the BEGIN's identifier and data.
@@ -150,6 +151,7 @@ const FREE: Slot = Slot {
     in_use: false,
     cfpid: 0,
     last_used: 0,
+    seq: 0,
     id: CspId {
         prio: 0,
         src: 0,
@@ -172,17 +174,21 @@ pub struct Reassembler<const N: usize> {
     addr: u16,
     slots: [Slot; N],
     counters: Counters,
+    /// Frames taken so far (the clock of least-recently-used eviction).
+    seq: u64,
     out: Packet,
 }
 
 impl<const N: usize> Reassembler<N> {
     /// The receive side of an interface with address `addr` (broadcasts are delivered to it).
     pub fn new(version: Version, addr: u16) -> Self {
+        const { assert!(N > 0, "a reassembler needs at least one buffer") };
         Self {
             version,
             addr,
             slots: [FREE; N],
             counters: Counters::default(),
+            seq: 0,
             out: Packet::empty(CspId::default()),
         }
     }
@@ -249,7 +255,7 @@ impl<const N: usize> Reassembler<N> {
         };
         let slot = match self.find(id, mask, now_ms) {
             Some(i) => i,
-            None if begin => self.open(id, now_ms)?,
+            None if begin => self.open(id, now_ms),
             None => {
                 self.counters.frame += 1;
                 return Err(RxReject::NoBuffer);
@@ -286,23 +292,31 @@ impl<const N: usize> Reassembler<N> {
             .slots
             .iter()
             .position(|s| s.in_use && s.cfpid & mask == id & mask)?;
+        self.seq += 1;
         self.slots[i].last_used = now_ms;
+        self.slots[i].seq = self.seq;
         Some(i)
     }
 
-    fn open(&mut self, id: u32, now_ms: u32) -> Result<usize, RxReject> {
+    fn open(&mut self, id: u32, now_ms: u32) -> usize {
         self.expire(now_ms);
-        let Some(i) = self.slots.iter().position(|s| !s.in_use) else {
-            self.counters.out_of_buffers += 1;
-            return Err(RxReject::OutOfBuffers);
+        let i = match self.slots.iter().position(|s| !s.in_use) {
+            Some(i) => i,
+            None => {
+                self.counters.evicted += 1;
+                // N > 0 (checked at compile time in `new`), so there is a minimum.
+                (0..N).min_by_key(|&i| self.slots[i].seq).unwrap_or(0)
+            }
         };
+        self.seq += 1;
         let s = &mut self.slots[i];
         s.in_use = true;
         s.cfpid = id;
         s.last_used = now_ms;
+        s.seq = self.seq;
         s.count = 0;
         s.expect = 0;
-        Ok(i)
+        i
     }
 
     /// One v1 frame into slot `i`: `Ok(true)` when the packet is complete; on `Err` the caller
@@ -391,7 +405,9 @@ impl<const N: usize> Reassembler<N> {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::super::{Transmit, Transmitter};
+    use std::vec::Vec;
     use super::*;
 
     fn packet(len: usize) -> Packet {
@@ -428,30 +444,34 @@ mod tests {
     }
 
     #[test]
-    fn a_full_pool_rejects_the_new_begin_and_keeps_the_old_packets() {
+    fn a_full_pool_evicts_the_least_recently_used_packet() {
         let mut tx = Transmitter::new(Version::V2, 1);
-        let mut rx = Reassembler::<1>::new(Version::V2, 2);
+        let mut rx = Reassembler::<2>::new(Version::V2, 2);
         let p = packet(30);
-        let Ok(Transmit::Frames(a)) = tx.send(&p, None) else {
-            panic!()
-        };
-        let Ok(Transmit::Frames(mut b)) = tx.send(&p, None) else {
-            panic!()
-        };
-        let mut a = a.peekable();
-        let first = a.next().unwrap();
-        assert_eq!(rx.receive(0, first.id, first.data()), Ok(None));
-        let other = b.next().unwrap();
-        assert_eq!(
-            rx.receive(0, other.id, other.data()),
-            Err(RxReject::OutOfBuffers)
-        );
-        assert_eq!(rx.counters().out_of_buffers, 1);
+        let mut sent = Vec::new();
+        for _ in 0..3 {
+            let Ok(Transmit::Frames(f)) = tx.send(&p, None) else {
+                panic!()
+            };
+            sent.push(f.collect::<Vec<_>>());
+        }
+        // BEGINs of packets 0 and 1, a frame of 0 (now 1 is the least recently used), then
+        // packet 2 whole: it takes 1's buffer.
+        for f in [sent[0][0], sent[1][0], sent[0][1]] {
+            assert_eq!(rx.receive(0, f.id, f.data()), Ok(None));
+        }
         let mut last = Ok(None);
-        for f in a {
+        for f in &sent[2] {
             last = rx.receive(0, f.id, f.data()).map(|p| p.copied());
         }
         assert_eq!(last, Ok(Some(p)));
+        assert_eq!(rx.counters().evicted, 1);
+        assert_eq!(rx.receive(0, sent[1][1].id, sent[1][1].data()), Err(RxReject::NoBuffer));
+        let mut last = Ok(None);
+        for f in &sent[0][2..] {
+            last = rx.receive(0, f.id, f.data()).map(|p| p.copied());
+        }
+        assert_eq!(last, Ok(Some(p)), "packet 0 survived");
     }
 
     #[test]
