@@ -6,6 +6,8 @@
 //!   `socketcan` crate's tokio support, with id filters and error frames surfaced as errors.
 //! * [`candump`]: writing and reading `candump -l` logs, so any node can record what it sees.
 //! * [`faults`]: seeded fault injection on a node's transmit path ([`faults::FaultyBus`]).
+//! * [`csp`]: the native messages carried as CSP packets over CFP (libcsp's CAN transport),
+//!   a wrapper around any bus ([`csp::CspBus`]).
 //! * [`send_message`]: a node's send path (encode, record, send, transient errors survived).
 //!
 //! Dependencies: `embedded-can` (the frame trait), `protocol` (the frame type, and the
@@ -13,6 +15,7 @@
 //! types), `rand` + `rand_chacha` (the seeded fault generator), `socketcan` on Linux only.
 
 pub mod candump;
+pub mod csp;
 pub mod faults;
 mod send;
 #[cfg(target_os = "linux")]

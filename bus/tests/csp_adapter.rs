@@ -1,0 +1,200 @@
+//! `bus::csp::CspBus` (issue 19): native messages across the virtual bus as CSP packets, for
+//! both CFP versions; what the wire carries; the E2E checker still applying through CSP;
+//! native traffic on the same bus ignored; and 29-bit candump logs (libcsp's own, from
+//! `protocol/tests/data/csp/raw/`) read and written back unchanged.
+
+use bus::candump::{self, Reader};
+use bus::csp::{CspBus, CspConfig, Transport, PORTS};
+use bus::virtual_bus::VirtualBus;
+use bus::{CanBus, CanFrame};
+use embedded_can::Frame;
+use protocol::csp::{cfp, Version};
+use protocol::{decode, DecodeError};
+use std::time::Duration;
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+/// One native frame of every protocol id, patterned bytes with the right E2E CRC-8.
+fn natives() -> Vec<CanFrame> {
+    PORTS
+        .iter()
+        .enumerate()
+        .map(|(k, m)| {
+            let mut d = [0u8; 8];
+            for (i, b) in d.iter_mut().enumerate() {
+                *b = (k * 31 + i * 7) as u8;
+            }
+            d[0] = protocol::e2e::crc(m.id, &d);
+            CanFrame::standard(m.id, &d).unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn every_message_crosses_as_csp_and_arrives_unchanged() {
+    for version in [Version::V1, Version::V2] {
+        rt().block_on(async {
+            let bus = VirtualBus::new();
+            let mut plant = CspBus::new(bus.connect(), CspConfig::plant(version)).unwrap();
+            let mut flight = CspBus::new(bus.connect(), CspConfig::flight(version)).unwrap();
+            let mut wire = bus.connect();
+            for f in natives() {
+                plant.send(&f).await.unwrap();
+                let got = flight.recv_timeout(Duration::from_secs(1)).await.unwrap();
+                assert_eq!(got, Some(f), "{version:?}");
+                // The wire: only 29-bit CFP frames, as many as CFP needs for 8 bytes.
+                let n = cfp::frame_count(version, 8);
+                for _ in 0..n {
+                    let w = wire.try_recv().expect("a CFP frame on the wire");
+                    assert!(w.is_extended(), "{w:?}");
+                }
+                assert!(wire.try_recv().is_none(), "{version:?}: extra frames");
+            }
+            let sent = plant.stats();
+            assert_eq!(sent.packets_sent, natives().len() as u64);
+            assert_eq!(flight.stats().packets_received, natives().len() as u64);
+            assert_eq!(flight.stats().packets_rejected, 0);
+            // And back the other way.
+            let f = natives()[0];
+            flight.send(&f).await.unwrap();
+            assert_eq!(plant.recv().await.unwrap(), f);
+        });
+    }
+}
+
+#[test]
+fn the_e2e_checker_still_applies_inside_csp() {
+    rt().block_on(async {
+        let bus = VirtualBus::new();
+        let mut raw = bus.connect();
+        let mut flight = CspBus::new(bus.connect(), CspConfig::flight(Version::V2)).unwrap();
+        // The plant's Gyro frame as CSP, one payload bit flipped on the wire: CFP has no
+        // checksum, so it reassembles, and the native CRC-8 inside catches it.
+        let native = natives()[2];
+        assert_eq!(native.standard_id(), Some(protocol::id::GYRO));
+        assert!(decode(&native).is_ok());
+        let mut tx = protocol::csp::Transmitter::new(Version::V2, 2);
+        let id = protocol::csp::CspId {
+            prio: 2,
+            src: 2,
+            dst: 1,
+            dport: 18,
+            sport: 18,
+            flags: 0,
+        };
+        let p = protocol::csp::Packet::new(id, native.data()).unwrap();
+        let protocol::csp::Transmit::Frames(frames) = tx.send(&p, None).unwrap() else {
+            panic!()
+        };
+        for (k, f) in frames.enumerate() {
+            let mut can: CanFrame = f.to_frame().unwrap();
+            if k == 1 {
+                can = can.with_bit_flipped(3);
+            }
+            raw.send(&can).await.unwrap();
+        }
+        let got = flight.recv().await.unwrap();
+        assert_eq!(got.standard_id(), native.standard_id());
+        assert_ne!(got, native);
+        assert!(matches!(decode(&got), Err(DecodeError::Crc { .. })), "{got:?}");
+    });
+}
+
+#[test]
+fn native_frames_on_the_bus_are_ignored_and_foreign_packets_refused() {
+    rt().block_on(async {
+        let bus = VirtualBus::new();
+        let mut raw = bus.connect();
+        let mut flight = CspBus::new(bus.connect(), CspConfig::flight(Version::V1)).unwrap();
+        let mut other = CspBus::new(
+            bus.connect(),
+            CspConfig {
+                version: Version::V1,
+                local: 5,
+                peer: 9, // Gyro goes to node 9, not to the flight node (1)
+            },
+        )
+        .unwrap();
+        raw.send(&natives()[0]).await.unwrap(); // a native 11-bit frame
+        other.send(&natives()[2]).await.unwrap(); // Gyro to node 9
+        assert_eq!(
+            flight.recv_timeout(Duration::from_millis(50)).await.unwrap(),
+            None
+        );
+        assert_eq!(flight.stats().native_ignored, 1);
+        assert_eq!(flight.stats().packets_rejected, 1);
+        assert_eq!(flight.stats().packets_received, 0);
+        // A heartbeat is broadcast: node 5's reaches the flight node.
+        let hb = natives()[6];
+        assert_eq!(hb.standard_id(), Some(protocol::id::PLANT_HEARTBEAT));
+        other.send(&hb).await.unwrap();
+        assert_eq!(flight.recv().await.unwrap(), hb);
+    });
+}
+
+#[test]
+fn bad_settings_are_refused_and_transports_parse() {
+    let same = CspConfig {
+        version: Version::V2,
+        local: 3,
+        peer: 3,
+    };
+    assert!(CspBus::new(VirtualBus::new().connect(), same).is_err());
+    let broadcast = CspConfig {
+        version: Version::V1,
+        local: 31,
+        peer: 1,
+    };
+    assert!(broadcast.validate().unwrap_err().contains("broadcast"));
+    assert_eq!("csp1".parse::<Transport>(), Ok(Transport::Csp(Version::V1)));
+    assert_eq!("csp2".parse::<Transport>(), Ok(Transport::Csp(Version::V2)));
+    assert_eq!("native".parse::<Transport>(), Ok(Transport::Native));
+    assert!("csp3".parse::<Transport>().is_err());
+    assert_eq!(Transport::Csp(Version::V2).to_string(), "csp2");
+}
+
+/// libcsp's transmit logs (`candump -L` lines, 29-bit ids) read as extended frames, and the
+/// writer gives each frame back as the same `IIIIIIII#DATA` text (libcsp's harness pads the
+/// seconds to 10 digits, candump does not, so only the time's value is compared).
+#[test]
+fn libcsp_candump_logs_round_trip_with_29_bit_ids() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../protocol/tests/data/csp/raw");
+    let mut total = 0;
+    for name in [
+        "v1_tx_tx.candump",
+        "v2_tx_tx.candump",
+        "v1_rxsrc_tx.candump",
+        "v2_rxsrc_tx.candump",
+    ] {
+        let path = format!("{dir}/{name}");
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let records: Vec<_> = Reader::new(text.as_bytes())
+            .map(|r| r.unwrap_or_else(|e| panic!("{name}: {e}")))
+            .collect();
+        assert_eq!(records.len(), text.lines().count(), "{name}");
+        let mut out = Vec::new();
+        let mut w = candump::Writer::new(&mut out, "vcan0");
+        for rec in &records {
+            assert!(rec.frame.is_extended(), "{name}: {:?}", rec.frame);
+            w.write(rec.time, &rec.frame).unwrap();
+        }
+        w.flush().unwrap();
+        drop(w);
+        let out = String::from_utf8(out).unwrap();
+        for ((line, back), rec) in text.lines().zip(out.lines()).zip(&records) {
+            let frame_text = |l: &str| l.split_whitespace().nth(2).unwrap().to_string();
+            assert_eq!(frame_text(line), frame_text(back), "{name}");
+            assert_eq!(frame_text(back).split('#').next().unwrap().len(), 8);
+            let again = candump::parse_line(back, 0).unwrap();
+            assert_eq!((again.time, again.frame), (rec.time, rec.frame), "{name}");
+        }
+        total += records.len();
+    }
+    // At least the README's transmit frames (1,638 + 2,159), plus the receive sources.
+    assert!(total > 1638 + 2159, "{total}");
+}
