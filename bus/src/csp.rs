@@ -369,3 +369,73 @@ impl<B: CanBus> CanBus for CspBus<B> {
         self.inner.interface()
     }
 }
+
+/// A bus of either transport, chosen at run time: the same type for `--transport native` and
+/// `csp1`/`csp2`, so a caller's code does not fork. Native passes every call straight through.
+pub enum TransportBus<B> {
+    /// Native frames, unchanged.
+    Native(B),
+    /// CSP packets over CFP.
+    Csp(CspBus<B>),
+}
+
+impl<B: CanBus> TransportBus<B> {
+    /// `inner` speaking `transport`; `cfg` gives the node's CSP settings for a version (e.g.
+    /// [`CspConfig::plant`]) and is not called for native.
+    pub fn new(
+        inner: B,
+        transport: Transport,
+        cfg: impl FnOnce(Version) -> CspConfig,
+    ) -> Result<Self, String> {
+        Ok(match transport {
+            Transport::Native => TransportBus::Native(inner),
+            Transport::Csp(v) => TransportBus::Csp(CspBus::new(inner, cfg(v))?),
+        })
+    }
+
+    /// The wrapped bus.
+    pub fn inner(&self) -> &B {
+        match self {
+            TransportBus::Native(b) => b,
+            TransportBus::Csp(c) => c.inner(),
+        }
+    }
+
+    /// The CSP adapter's counts and the reassembly's counters; `None` for native.
+    pub fn csp_counts(&self) -> Option<(CspStats, Counters)> {
+        match self {
+            TransportBus::Native(_) => None,
+            TransportBus::Csp(c) => Some((*c.stats(), *c.rx_counters())),
+        }
+    }
+}
+
+impl<B: CanBus> CanBus for TransportBus<B> {
+    async fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        match self {
+            TransportBus::Native(b) => b.send(frame).await,
+            TransportBus::Csp(c) => c.send(frame).await,
+        }
+    }
+
+    async fn recv(&mut self) -> Result<CanFrame, BusError> {
+        match self {
+            TransportBus::Native(b) => b.recv().await,
+            TransportBus::Csp(c) => c.recv().await,
+        }
+    }
+
+    async fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
+        match self {
+            TransportBus::Native(b) => b.recv_timeout(timeout).await,
+            TransportBus::Csp(c) => c.recv_timeout(timeout).await,
+        }
+    }
+
+    fn interface(&self) -> &str {
+        match self {
+            TransportBus::Native(b) => b.interface(),
+            TransportBus::Csp(c) => c.interface(),
+        }
+    }
+}

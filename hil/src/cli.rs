@@ -99,6 +99,11 @@ enum Cmd {
         /// Who answers the plant.
         #[arg(long, value_enum, default_value = "internal")]
         flight: FlightWhere,
+        /// Between the nodes: native 11-bit frames, or the same messages as CSP packets over
+        /// CAN (libcsp's CFP on 29-bit ids): csp1 (CSP 1 / CFP 1) or csp2 (CSP 2 / CFP 2).
+        /// Plant = CSP address 2, flight = 1. In-process bus only (--bus virtual).
+        #[arg(long, default_value = "native")]
+        transport: bus::csp::Transport,
         #[command(flatten)]
         pacing: plant::pacing::PacingArgs,
         /// Do not draw the figures.
@@ -232,12 +237,17 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             force,
             bus,
             flight,
+            transport,
             pacing,
             no_plots,
             flight_bus_log,
             quiet,
         } => {
             let mut opts = load(&common)?;
+            if transport != bus::csp::Transport::Native && bus != "virtual" {
+                return Err(format!("--transport {transport} runs on the in-process bus only (--bus virtual): the plant and flight binaries do not speak CSP yet"));
+            }
+            opts.transport = transport;
             opts.out_dir = Some(out.clone());
             match pacing.timing()? {
                 plant::node::Timing::Realtime { speed } => opts.realtime_speed = Some(speed),

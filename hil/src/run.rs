@@ -1,6 +1,7 @@
 //! One closed-loop run and its summary.
 
 use bus::candump;
+use bus::csp::{CspConfig, Transport, TransportBus};
 use bus::faults::{FaultCounts, FaultyBus};
 use bus::virtual_bus::VirtualBus;
 use flight::{ControllerChoice, FlightConfig, FlightNode, FlightReport};
@@ -35,6 +36,9 @@ pub struct RunOptions {
     pub flight_bus_log: bool,
     /// Ends the run early (status "interrupted") once requested, e.g. by a signal.
     pub stop: Option<StopFlag>,
+    /// Native frames (the default) or CSP packets over CFP v1/v2 between the two nodes, with
+    /// the default CSP addresses (`bus::csp::CspConfig::plant` / `flight`).
+    pub transport: Transport,
 }
 
 impl RunOptions {
@@ -54,6 +58,7 @@ impl RunOptions {
             progress: false,
             flight_bus_log: false,
             stop: None,
+            transport: Transport::Native,
         }
     }
 }
@@ -428,9 +433,18 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
         } else {
             VirtualBus::with_virtual_time()
         };
-        // Bus faults on each node's transmit path, with separate seeded streams.
-        let mut pb = FaultyBus::new(bus.connect(), spec_p);
-        let mut fb = FaultyBus::new(bus.connect(), spec_f);
+        // Bus faults on each node's transmit path, with separate seeded streams; under CSP they
+        // hit the CFP frames on the wire.
+        let mut pb = TransportBus::new(
+            FaultyBus::new(bus.connect(), spec_p),
+            opts.transport,
+            CspConfig::plant,
+        )?;
+        let mut fb = TransportBus::new(
+            FaultyBus::new(bus.connect(), spec_f),
+            opts.transport,
+            CspConfig::flight,
+        )?;
         // A block, so that the two futures (and their borrows of `pb`, `fb`) end before the
         // fault counts are read.
         let (p, f) = {
@@ -459,9 +473,28 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
         (p, f)
         };
         let p = p.map_err(|e| format!("the plant node failed: {e}"));
-        let injected = (pb.counts(), fb.counts());
-        (p, f, injected)
-    });
+        let injected = (pb.inner().counts(), fb.inner().counts());
+        if !opts.quiet {
+            for (node, b) in [("plant", &pb), ("flight", &fb)] {
+                if let Some((s, rx)) = b.csp_counts() {
+                    eprintln!(
+                        "{} {node}: sent {} packets in {} frames (refused {}), received {}, refused {}, native frames ignored {}; CFP reassembly: rx_error {}, frame {}, evicted {}",
+                        opts.transport,
+                        s.packets_sent,
+                        s.frames_sent,
+                        s.send_refused,
+                        s.packets_received,
+                        s.packets_rejected,
+                        s.native_ignored,
+                        rx.rx_error,
+                        rx.frame,
+                        rx.evicted
+                    );
+                }
+            }
+        }
+        Ok::<_, String>((p, f, injected))
+    })?;
     // The plant's error first: it usually causes the flight node's.
     let mut p = p?;
     let f = f?;
