@@ -45,6 +45,16 @@ struct Args {
     /// at most 86400). Once the plant runs, flight.peer_timeout_s bounds every silence.
     #[arg(long)]
     wait_start_s: Option<f64>,
+    /// native (11-bit frames) or the same messages as CSP packets over CAN (libcsp's CFP on
+    /// 29-bit ids): csp1 or csp2. --bus-log shows the native frames either way.
+    #[arg(long, default_value = "native")]
+    transport: bus::csp::Transport,
+    /// The flight computer's CSP address (with --transport csp1/csp2).
+    #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
+    csp_addr: u16,
+    /// The plant's CSP address (with --transport csp1/csp2).
+    #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
+    csp_peer: u16,
 }
 
 fn run(args: Args) -> Result<(), String> {
@@ -65,7 +75,12 @@ fn run(args: Args) -> Result<(), String> {
         .build()
         .map_err(|e| format!("cannot start the runtime: {e}"))?;
     rt.block_on(async {
-        let mut bus = bus::AnyBus::open_socketcan(&args.bus, &[]).map_err(|e| e.to_string())?;
+        let bus = bus::AnyBus::open_socketcan(&args.bus, &[]).map_err(|e| e.to_string())?;
+        let mut bus = bus::csp::TransportBus::new(bus, args.transport, |version| bus::csp::CspConfig {
+            version,
+            local: args.csp_addr,
+            peer: args.csp_peer,
+        })?;
         let mut node = FlightNode::new(cfg).quiet(args.quiet).report_compute_time(!args.reproducible);
         if let Some(p) = &args.status_log {
             let f = std::fs::File::create(p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;

@@ -101,7 +101,8 @@ enum Cmd {
         flight: FlightWhere,
         /// Between the nodes: native 11-bit frames, or the same messages as CSP packets over
         /// CAN (libcsp's CFP on 29-bit ids): csp1 (CSP 1 / CFP 1) or csp2 (CSP 2 / CFP 2).
-        /// Plant = CSP address 2, flight = 1. In-process bus only (--bus virtual).
+        /// Plant = CSP address 2, flight = 1 (the `plant` and `flight` binaries take
+        /// --csp-addr/--csp-peer); with --flight external the board must speak CSP too.
         #[arg(long, default_value = "native")]
         transport: bus::csp::Transport,
         #[command(flatten)]
@@ -244,9 +245,6 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             quiet,
         } => {
             let mut opts = load(&common)?;
-            if transport != bus::csp::Transport::Native && bus != "virtual" {
-                return Err(format!("--transport {transport} runs on the in-process bus only (--bus virtual): the plant and flight binaries do not speak CSP yet"));
-            }
             opts.transport = transport;
             opts.out_dir = Some(out.clone());
             match pacing.timing()? {

@@ -75,6 +75,7 @@ pub(crate) fn run_two_processes(
         if quiet {
             c.arg("--quiet");
         }
+        c.arg("--transport").arg(opts.transport.to_string());
         let ready = out.join("flight.ready");
         let _ = std::fs::remove_file(&ready);
         c.arg("--ready-file").arg(&ready);
@@ -116,6 +117,7 @@ pub(crate) fn run_two_processes(
     if quiet {
         p.arg("--quiet");
     }
+    p.arg("--transport").arg(opts.transport.to_string());
     let mut plant = match p.spawn() {
         Ok(c) => c,
         Err(e) => {

@@ -48,6 +48,16 @@ struct Args {
     /// No log lines on stderr.
     #[arg(long, short)]
     quiet: bool,
+    /// native (11-bit frames) or the same messages as CSP packets over CAN (libcsp's CFP on
+    /// 29-bit ids): csp1 or csp2. The bus log shows the native frames either way.
+    #[arg(long, default_value = "native")]
+    transport: bus::csp::Transport,
+    /// The plant's CSP address (with --transport csp1/csp2).
+    #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
+    csp_addr: u16,
+    /// The flight computer's CSP address (with --transport csp1/csp2).
+    #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
+    csp_peer: u16,
 }
 
 /// The plant's own files in --out.
@@ -75,9 +85,14 @@ fn run(a: Args) -> Result<RunEnd, String> {
         .build()
         .map_err(|e| format!("cannot start the runtime: {e}"))?;
     // The bus first: a bus that does not open leaves --out as it was.
-    let mut bus = rt
+    let bus = rt
         .block_on(async { bus::AnyBus::open_socketcan(&a.bus, &[]) })
         .map_err(|e| e.to_string())?;
+    let mut bus = bus::csp::TransportBus::new(bus, a.transport, |version| bus::csp::CspConfig {
+        version,
+        local: a.csp_addr,
+        peer: a.csp_peer,
+    })?;
     let _dir = if a.shared_out {
         output::claim_shared(&a.out, &OWN_FILES, a.force, "plant")?
     } else {
