@@ -198,3 +198,40 @@ fn libcsp_candump_logs_round_trip_with_29_bit_ids() {
     // At least the README's transmit frames (1,638 + 2,159), plus the receive sources.
     assert!(total > 1638 + 2159, "{total}");
 }
+
+/// The worked examples of protocol/PROTOCOL.md's CSP section, frame for frame: a Gyro (plant
+/// to flight, prio 2, port 18), a DipoleCommand (flight to plant, prio 1, port 16) and a Sync
+/// (plant to broadcast, prio 1, port 17), payload 11 22 .. 88, each the node's first packet.
+#[test]
+fn protocol_md_worked_examples() {
+    let payload = [0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88];
+    let cases: [(u16, bool, Version, [&str; 2]); 6] = [
+        (protocol::id::GYRO, true, Version::V1, ["02080400#8414920000081122", "020C0000#334455667788"]),
+        (protocol::id::GYRO, true, Version::V2, ["10002102#0009248011223344", "10002105#55667788"]),
+        (protocol::id::DIPOLE_COMMAND, false, Version::V1, ["01100400#4224100000081122", "01140000#334455667788"]),
+        (protocol::id::DIPOLE_COMMAND, false, Version::V2, ["08004082#0005040011223344", "08004085#55667788"]),
+        (protocol::id::SYNC, true, Version::V1, ["02F80400#45F4510000081122", "02FC0000#334455667788"]),
+        (protocol::id::SYNC, true, Version::V2, ["0FFFE102#0009144011223344", "0FFFE105#55667788"]),
+    ];
+    for (id, from_plant, version, want) in cases {
+        rt().block_on(async {
+            let bus = VirtualBus::new();
+            let cfg = if from_plant {
+                CspConfig::plant(version)
+            } else {
+                CspConfig::flight(version)
+            };
+            let mut node = CspBus::new(bus.connect(), cfg).unwrap();
+            let mut wire = bus.connect();
+            node.send(&CanFrame::standard(id, &payload).unwrap())
+                .await
+                .unwrap();
+            for w in want {
+                let f = wire.try_recv().unwrap();
+                let hex: String = f.data().iter().map(|b| format!("{b:02X}")).collect();
+                assert_eq!(format!("{:08X}#{hex}", f.raw_id()), w, "{id:03X} {version:?}");
+            }
+            assert!(wire.try_recv().is_none());
+        });
+    }
+}
