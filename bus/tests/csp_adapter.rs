@@ -101,7 +101,10 @@ fn the_e2e_checker_still_applies_inside_csp() {
         let got = flight.recv().await.unwrap();
         assert_eq!(got.standard_id(), native.standard_id());
         assert_ne!(got, native);
-        assert!(matches!(decode(&got), Err(DecodeError::Crc { .. })), "{got:?}");
+        assert!(
+            matches!(decode(&got), Err(DecodeError::Crc { .. })),
+            "{got:?}"
+        );
     });
 }
 
@@ -123,7 +126,10 @@ fn native_frames_on_the_bus_are_ignored_and_foreign_packets_refused() {
         raw.send(&natives()[0]).await.unwrap(); // a native 11-bit frame
         other.send(&natives()[2]).await.unwrap(); // Gyro to node 9
         assert_eq!(
-            flight.recv_timeout(Duration::from_millis(50)).await.unwrap(),
+            flight
+                .recv_timeout(Duration::from_millis(50))
+                .await
+                .unwrap(),
             None
         );
         assert_eq!(flight.stats().native_ignored, 1);
@@ -163,7 +169,10 @@ fn bad_settings_are_refused_and_transports_parse() {
 /// seconds to 10 digits, candump does not, so only the time's value is compared).
 #[test]
 fn libcsp_candump_logs_round_trip_with_29_bit_ids() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../protocol/tests/data/csp/raw");
+    let dir = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../protocol/tests/data/csp/raw"
+    );
     let mut total = 0;
     for name in [
         "v1_tx_tx.candump",
@@ -206,12 +215,42 @@ fn libcsp_candump_logs_round_trip_with_29_bit_ids() {
 fn protocol_md_worked_examples() {
     let payload = [0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88];
     let cases: [(u16, bool, Version, [&str; 2]); 6] = [
-        (protocol::id::GYRO, true, Version::V1, ["02080400#8414920000081122", "020C0000#334455667788"]),
-        (protocol::id::GYRO, true, Version::V2, ["10002102#0009248011223344", "10002105#55667788"]),
-        (protocol::id::DIPOLE_COMMAND, false, Version::V1, ["01100400#4224100000081122", "01140000#334455667788"]),
-        (protocol::id::DIPOLE_COMMAND, false, Version::V2, ["08004082#0005040011223344", "08004085#55667788"]),
-        (protocol::id::SYNC, true, Version::V1, ["02F80400#45F4510000081122", "02FC0000#334455667788"]),
-        (protocol::id::SYNC, true, Version::V2, ["0FFFE102#0009144011223344", "0FFFE105#55667788"]),
+        (
+            protocol::id::GYRO,
+            true,
+            Version::V1,
+            ["02080400#8414920000081122", "020C0000#334455667788"],
+        ),
+        (
+            protocol::id::GYRO,
+            true,
+            Version::V2,
+            ["10002102#0009248011223344", "10002105#55667788"],
+        ),
+        (
+            protocol::id::DIPOLE_COMMAND,
+            false,
+            Version::V1,
+            ["01100400#4224100000081122", "01140000#334455667788"],
+        ),
+        (
+            protocol::id::DIPOLE_COMMAND,
+            false,
+            Version::V2,
+            ["08004082#0005040011223344", "08004085#55667788"],
+        ),
+        (
+            protocol::id::SYNC,
+            true,
+            Version::V1,
+            ["02F80400#45F4510000081122", "02FC0000#334455667788"],
+        ),
+        (
+            protocol::id::SYNC,
+            true,
+            Version::V2,
+            ["0FFFE102#0009144011223344", "0FFFE105#55667788"],
+        ),
     ];
     for (id, from_plant, version, want) in cases {
         rt().block_on(async {
@@ -229,7 +268,11 @@ fn protocol_md_worked_examples() {
             for w in want {
                 let f = wire.try_recv().unwrap();
                 let hex: String = f.data().iter().map(|b| format!("{b:02X}")).collect();
-                assert_eq!(format!("{:08X}#{hex}", f.raw_id()), w, "{id:03X} {version:?}");
+                assert_eq!(
+                    format!("{:08X}#{hex}", f.raw_id()),
+                    w,
+                    "{id:03X} {version:?}"
+                );
             }
             assert!(wire.try_recv().is_none());
         });

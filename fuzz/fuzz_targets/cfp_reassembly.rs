@@ -93,11 +93,16 @@ fn run<const N: usize>(version: Version, records: &[u8]) {
             };
             let before = *rx.counters();
             let full = rx.pending() == N;
-            let r = rx.receive(now, id, &data[..len]).map(|p| p.map(|p| p.len()));
+            let r = rx
+                .receive(now, id, &data[..len])
+                .map(|p| p.map(|p| p.len()));
             let after = *rx.counters();
             // At most one eviction per frame, and only from a full pool.
             let evicted = after.evicted - before.evicted;
-            assert!(evicted <= u32::from(full), "{evicted} evictions, pool full: {full}");
+            assert!(
+                evicted <= u32::from(full),
+                "{evicted} evictions, pool full: {full}"
+            );
             let unevicted = Counters {
                 evicted: before.evicted,
                 last_errno: before.last_errno,
@@ -106,7 +111,13 @@ fn run<const N: usize>(version: Version, records: &[u8]) {
             match r {
                 Ok(Some(len)) => {
                     assert!(len <= MTU);
-                    assert_eq!(unevicted, Counters { delivered: before.delivered + 1, ..before });
+                    assert_eq!(
+                        unevicted,
+                        Counters {
+                            delivered: before.delivered + 1,
+                            ..before
+                        }
+                    );
                 }
                 Ok(None) => assert_eq!(unevicted, before),
                 Err(r) => counted(version, &before, &after, r),
@@ -120,7 +131,11 @@ fuzz_target!(|input: &[u8]| {
     let Some((&ctl0, records)) = input.split_first() else {
         return;
     };
-    let version = if ctl0 & 1 == 0 { Version::V1 } else { Version::V2 };
+    let version = if ctl0 & 1 == 0 {
+        Version::V1
+    } else {
+        Version::V2
+    };
     match (ctl0 >> 1) & 0x3 {
         0 => run::<1>(version, records),
         1 => run::<2>(version, records),

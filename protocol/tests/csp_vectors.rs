@@ -31,7 +31,7 @@ fn u(v: &Value, key: &str) -> u64 {
 }
 
 fn hex(s: &str) -> Vec<u8> {
-    assert!(s.len() % 2 == 0, "odd hex {s}");
+    assert!(s.len().is_multiple_of(2), "odd hex {s}");
     (0..s.len())
         .step_by(2)
         .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
@@ -121,7 +121,11 @@ fn check_tx(doc: &Value, roundtrip_key: &str, tally: &mut Tally) {
             dport: u(v, "dport") as u8,
             sport: u(v, "sport") as u8,
             // `flags` is the header at send time, CRC flag included: the CRC step must set it.
-            flags: if crc { flags & !protocol::csp::FLAG_CRC32 } else { flags },
+            flags: if crc {
+                flags & !protocol::csp::FLAG_CRC32
+            } else {
+                flags
+            },
         };
         let payload = hex(v["payload_hex"].as_str().unwrap());
         assert_eq!(payload.len() as u64, u(v, "payload_len"), "{name}");
@@ -151,7 +155,10 @@ fn check_tx(doc: &Value, roundtrip_key: &str, tally: &mut Tally) {
                 }
             }
         }
-        assert!(tx_ok, "{name}: libcsp failed a send we have no reason to fail");
+        assert!(
+            tx_ok,
+            "{name}: libcsp failed a send we have no reason to fail"
+        );
         let ours = match tx.send(&packet, None).unwrap() {
             Transmit::Loopback => {
                 let looped = v["looped_back_locally"].as_array().unwrap();
@@ -191,7 +198,11 @@ fn check_tx(doc: &Value, roundtrip_key: &str, tally: &mut Tally) {
         for (w, g) in want.iter().zip(&delivered) {
             check_delivered(w, g, version, name);
         }
-        assert_eq!(u(rt, "rx_error"), u64::from(rx.counters().rx_error), "{name}");
+        assert_eq!(
+            u(rt, "rx_error"),
+            u64::from(rx.counters().rx_error),
+            "{name}"
+        );
         assert_eq!(u(rt, "frame"), u64::from(rx.counters().frame), "{name}");
         assert_eq!(
             u(rt, "pending_reassembly_buffers"),
@@ -234,7 +245,11 @@ fn check_rx(doc: &Value, cases_key: &str, tally: &mut Tally) {
         }
         let c = &case["counters_after"];
         let ours = rx.counters();
-        assert_eq!(u(c, "rx_error"), u64::from(ours.rx_error), "{name}: rx_error");
+        assert_eq!(
+            u(c, "rx_error"),
+            u64::from(ours.rx_error),
+            "{name}: rx_error"
+        );
         assert_eq!(u(c, "frame"), u64::from(ours.frame), "{name}: frame");
         assert_eq!(u(c, "drop"), 0, "{name}: drop (CFP never drops)");
         assert_eq!(
@@ -291,7 +306,10 @@ fn cfp_v2_every_vector_both_result_sets() {
     );
     for (rt, cases) in [
         ("rx_roundtrip", "rx_cases"),
-        ("rx_roundtrip_7b6190b8_reverted", "rx_cases_7b6190b8_reverted"),
+        (
+            "rx_roundtrip_7b6190b8_reverted",
+            "rx_cases_7b6190b8_reverted",
+        ),
     ] {
         let mut t = Tally::default();
         check_tx(&doc, rt, &mut t);
@@ -323,10 +341,20 @@ fn cfp_v1_pinned_bug_only_loses_multi_frame_packets() {
         );
         for d in pd {
             assert!(id.contains(d), "{}: pinned delivers more", p["name"]);
-            assert!(u(d, "length") <= 2, "{}: pinned delivered a long packet", p["name"]);
+            assert!(
+                u(d, "length") <= 2,
+                "{}: pinned delivered a long packet",
+                p["name"]
+            );
         }
         differ += usize::from(pd != id);
     }
-    eprintln!("cfp_v1.json: {differ} of {} receive cases differ pinned vs intended", pinned.len());
-    assert!(differ > 0, "the pinned bug should be visible in the vectors");
+    eprintln!(
+        "cfp_v1.json: {differ} of {} receive cases differ pinned vs intended",
+        pinned.len()
+    );
+    assert!(
+        differ > 0,
+        "the pinned bug should be visible in the vectors"
+    );
 }

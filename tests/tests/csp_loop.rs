@@ -40,7 +40,10 @@ fn csp_transports_give_the_native_truth_byte_for_byte() {
         let got = logs(&dir.join(name));
         assert!(got[0] == want[0], "{name}: truth.csv differs from native");
         assert!(got[1] == want[1], "{name}: bus.log differs from native");
-        assert!(got[2] == want[2], "{name}: flight_bus.log differs from native");
+        assert!(
+            got[2] == want[2],
+            "{name}: flight_bus.log differs from native"
+        );
         assert_eq!(s.frames_rejected, 0, "{name}");
         assert_eq!(s.commands_missed, native.commands_missed, "{name}");
     }
@@ -59,6 +62,9 @@ fn csp_with_wire_faults_is_deterministic() {
     run(t, &dir.join("clean"), false);
     let (a, b) = (logs(&dir.join("a")), logs(&dir.join("b")));
     assert!(a == b, "two identical faulted CSP runs differ");
-    assert!(a[0] != logs(&dir.join("clean"))[0], "the faults changed nothing");
+    assert!(
+        a[0] != logs(&dir.join("clean"))[0],
+        "the faults changed nothing"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -381,7 +381,10 @@ mod tests {
             move |_| f.next().unwrap()
         });
         assert_eq!(f[0].id, 0x0110_0403);
-        assert_eq!(f[0].data(), &[0x82, 0x25, 0x0A, 0x00, 0x00, 0x03, 0x03, 0x0A]);
+        assert_eq!(
+            f[0].data(),
+            &[0x82, 0x25, 0x0A, 0x00, 0x00, 0x03, 0x03, 0x0A]
+        );
         assert_eq!(f[1].id, 0x0114_0003);
         assert_eq!(f[1].data(), &[0x11]);
         let mut t = Transmitter::new(Version::V2, 1);

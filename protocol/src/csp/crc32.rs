@@ -31,7 +31,11 @@ impl core::fmt::Display for CrcError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             CrcError::NoRoom { len } => {
-                write!(f, "no room for a CRC-32 after {len} bytes (max {})", MTU - 4)
+                write!(
+                    f,
+                    "no room for a CRC-32 after {len} bytes (max {})",
+                    MTU - 4
+                )
             }
             CrcError::Short { len } => write!(f, "{len} bytes cannot hold a CRC-32"),
             CrcError::Mismatch => write!(f, "CRC-32 mismatch"),

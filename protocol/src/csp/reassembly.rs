@@ -407,8 +407,8 @@ impl<const N: usize> Reassembler<N> {
 mod tests {
     extern crate std;
     use super::super::{Transmit, Transmitter};
-    use std::vec::Vec;
     use super::*;
+    use std::vec::Vec;
 
     fn packet(len: usize) -> Packet {
         let id = CspId {
@@ -466,7 +466,10 @@ mod tests {
         }
         assert_eq!(last, Ok(Some(p)));
         assert_eq!(rx.counters().evicted, 1);
-        assert_eq!(rx.receive(0, sent[1][1].id, sent[1][1].data()), Err(RxReject::NoBuffer));
+        assert_eq!(
+            rx.receive(0, sent[1][1].id, sent[1][1].data()),
+            Err(RxReject::NoBuffer)
+        );
         let mut last = Ok(None);
         for f in &sent[0][2..] {
             last = rx.receive(0, f.id, f.data()).map(|p| p.copied());
