@@ -138,6 +138,44 @@ pub const FLIGHT_ADDR: u16 = 1;
 /// The default CSP address of the plant (the simulated ADCS hardware).
 pub const PLANT_ADDR: u16 = 2;
 
+/// The CSP addresses of the two nodes of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CspAddrs {
+    /// The plant's address.
+    pub plant: u16,
+    /// The flight computer's address.
+    pub flight: u16,
+}
+
+impl Default for CspAddrs {
+    fn default() -> Self {
+        Self {
+            plant: PLANT_ADDR,
+            flight: FLIGHT_ADDR,
+        }
+    }
+}
+
+impl CspAddrs {
+    /// The plant's side.
+    pub fn plant(&self, version: Version) -> CspConfig {
+        CspConfig {
+            version,
+            local: self.plant,
+            peer: self.flight,
+        }
+    }
+
+    /// The flight node's side.
+    pub fn flight(&self, version: Version) -> CspConfig {
+        CspConfig {
+            version,
+            local: self.flight,
+            peer: self.plant,
+        }
+    }
+}
+
 /// One node's CSP settings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CspConfig {

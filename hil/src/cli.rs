@@ -101,10 +101,15 @@ enum Cmd {
         flight: FlightWhere,
         /// Between the nodes: native 11-bit frames, or the same messages as CSP packets over
         /// CAN (libcsp's CFP on 29-bit ids): csp1 (CSP 1 / CFP 1) or csp2 (CSP 2 / CFP 2).
-        /// Plant = CSP address 2, flight = 1 (the `plant` and `flight` binaries take
-        /// --csp-addr/--csp-peer); with --flight external the board must speak CSP too.
+        /// With --flight external the board must speak CSP too.
         #[arg(long, default_value = "native")]
         transport: bus::csp::Transport,
+        /// The plant's CSP address (with --transport csp1/csp2).
+        #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
+        csp_plant_addr: u16,
+        /// The flight computer's CSP address (with --transport csp1/csp2).
+        #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
+        csp_flight_addr: u16,
         #[command(flatten)]
         pacing: plant::pacing::PacingArgs,
         /// Do not draw the figures.
@@ -239,6 +244,8 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             bus,
             flight,
             transport,
+            csp_plant_addr,
+            csp_flight_addr,
             pacing,
             no_plots,
             flight_bus_log,
@@ -246,6 +253,13 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
         } => {
             let mut opts = load(&common)?;
             opts.transport = transport;
+            opts.csp_addrs = bus::csp::CspAddrs {
+                plant: csp_plant_addr,
+                flight: csp_flight_addr,
+            };
+            if let bus::csp::Transport::Csp(v) = transport {
+                opts.csp_addrs.plant(v).validate()?;
+            }
             opts.out_dir = Some(out.clone());
             match pacing.timing()? {
                 plant::node::Timing::Realtime { speed } => opts.realtime_speed = Some(speed),

@@ -76,6 +76,8 @@ pub(crate) fn run_two_processes(
             c.arg("--quiet");
         }
         c.arg("--transport").arg(opts.transport.to_string());
+        c.arg("--csp-addr").arg(opts.csp_addrs.flight.to_string());
+        c.arg("--csp-peer").arg(opts.csp_addrs.plant.to_string());
         let ready = out.join("flight.ready");
         let _ = std::fs::remove_file(&ready);
         c.arg("--ready-file").arg(&ready);
@@ -118,6 +120,8 @@ pub(crate) fn run_two_processes(
         p.arg("--quiet");
     }
     p.arg("--transport").arg(opts.transport.to_string());
+    p.arg("--csp-addr").arg(opts.csp_addrs.plant.to_string());
+    p.arg("--csp-peer").arg(opts.csp_addrs.flight.to_string());
     let mut plant = match p.spawn() {
         Ok(c) => c,
         Err(e) => {

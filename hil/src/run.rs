@@ -1,7 +1,7 @@
 //! One closed-loop run and its summary.
 
 use bus::candump;
-use bus::csp::{CspConfig, Transport, TransportBus};
+use bus::csp::{CspAddrs, Transport, TransportBus};
 use bus::faults::{FaultCounts, FaultyBus};
 use bus::virtual_bus::VirtualBus;
 use flight::{ControllerChoice, FlightConfig, FlightNode, FlightReport};
@@ -36,9 +36,10 @@ pub struct RunOptions {
     pub flight_bus_log: bool,
     /// Ends the run early (status "interrupted") once requested, e.g. by a signal.
     pub stop: Option<StopFlag>,
-    /// Native frames (the default) or CSP packets over CFP v1/v2 between the two nodes, with
-    /// the default CSP addresses (`bus::csp::CspConfig::plant` / `flight`).
+    /// Native frames (the default) or CSP packets over CFP v1/v2 between the two nodes.
     pub transport: Transport,
+    /// The nodes' CSP addresses (with a CSP transport; default plant 2, flight 1).
+    pub csp_addrs: CspAddrs,
 }
 
 impl RunOptions {
@@ -59,6 +60,7 @@ impl RunOptions {
             flight_bus_log: false,
             stop: None,
             transport: Transport::Native,
+            csp_addrs: CspAddrs::default(),
         }
     }
 }
@@ -438,12 +440,12 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
         let mut pb = TransportBus::new(
             FaultyBus::new(bus.connect(), spec_p),
             opts.transport,
-            CspConfig::plant,
+            |v| opts.csp_addrs.plant(v),
         )?;
         let mut fb = TransportBus::new(
             FaultyBus::new(bus.connect(), spec_f),
             opts.transport,
-            CspConfig::flight,
+            |v| opts.csp_addrs.flight(v),
         )?;
         // A block, so that the two futures (and their borrows of `pb`, `fb`) end before the
         // fault counts are read.
