@@ -278,3 +278,52 @@ fn protocol_md_worked_examples() {
         });
     }
 }
+
+/// Faults on the CFP frames (lost, repeated, late, cut short): whole messages go missing, but
+/// nothing wrong gets through unnoticed: every frame handed up is one that was sent, or fails
+/// the native E2E check (a cut frame arrives short). The losses are counted.
+#[test]
+fn wire_faults_lose_messages_but_never_pass_a_wrong_one() {
+    use bus::faults::{FaultSpec, FaultyBus};
+    for version in [Version::V1, Version::V2] {
+        rt().block_on(async {
+            let bus = VirtualBus::new();
+            let spec = FaultSpec {
+                drop: 0.05,
+                duplicate: 0.05,
+                truncate: 0.05,
+                delay: 0.05,
+                delay_frames: 3,
+                seed: 7,
+                ..FaultSpec::default()
+            };
+            let faulty = FaultyBus::new(bus.connect(), spec);
+            let mut plant = CspBus::new(faulty, CspConfig::plant(version)).unwrap();
+            let mut flight = CspBus::new(bus.connect(), CspConfig::flight(version)).unwrap();
+            let sent: Vec<CanFrame> = natives().into_iter().cycle().take(800).collect();
+            for f in &sent {
+                plant.send(f).await.unwrap();
+            }
+            let (mut good, mut bad) = (0, 0);
+            while let Some(f) = flight
+                .recv_timeout(Duration::from_millis(20))
+                .await
+                .unwrap()
+            {
+                if sent.contains(&f) {
+                    good += 1;
+                } else {
+                    assert!(
+                        decode(&f).is_err(),
+                        "{version:?}: a wrong frame passed: {f:?}"
+                    );
+                    bad += 1;
+                }
+            }
+            let rx = flight.rx_counters();
+            eprintln!("{version:?}: {good} good, {bad} caught by E2E, of 800; {rx:?}");
+            assert!(good > 500 && good < 800, "{version:?}: {good}");
+            assert!(rx.frame > 0, "{version:?}: losses not counted");
+        });
+    }
+}
