@@ -99,6 +99,17 @@ enum Cmd {
         /// Who answers the plant.
         #[arg(long, value_enum, default_value = "internal")]
         flight: FlightWhere,
+        /// Between the nodes: native 11-bit frames, or the same messages as CSP packets over
+        /// CAN (libcsp's CFP on 29-bit ids): csp1 (CSP 1 / CFP 1) or csp2 (CSP 2 / CFP 2).
+        /// With --flight external the board must speak CSP too.
+        #[arg(long, default_value = "native")]
+        transport: bus::csp::Transport,
+        /// The plant's CSP address (with --transport csp1/csp2).
+        #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
+        csp_plant_addr: u16,
+        /// The flight computer's CSP address (with --transport csp1/csp2).
+        #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
+        csp_flight_addr: u16,
         #[command(flatten)]
         pacing: plant::pacing::PacingArgs,
         /// Do not draw the figures.
@@ -232,12 +243,23 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             force,
             bus,
             flight,
+            transport,
+            csp_plant_addr,
+            csp_flight_addr,
             pacing,
             no_plots,
             flight_bus_log,
             quiet,
         } => {
             let mut opts = load(&common)?;
+            opts.transport = transport;
+            opts.csp_addrs = bus::csp::CspAddrs {
+                plant: csp_plant_addr,
+                flight: csp_flight_addr,
+            };
+            if let bus::csp::Transport::Csp(v) = transport {
+                opts.csp_addrs.plant(v).validate()?;
+            }
             opts.out_dir = Some(out.clone());
             match pacing.timing()? {
                 plant::node::Timing::Realtime { speed } => opts.realtime_speed = Some(speed),
