@@ -1,10 +1,10 @@
 //! Unrestarted GMRES on vectors of `N` triples (the MPC's `UVec<N>`), matrix-free: the
 //! operator is a closure (the MPC applies forward-difference Jacobians of `F`).
 
-use super::{axpy, axpy_dot, axpy_norm2, dot, norm};
+use super::{axpy, axpy_dot, axpy_norm2, dot, norm, sqrt, BREAKDOWN, R};
 
 /// A vector of `N` triples (the MPC's `UVec<N>`).
-type Triples<const N: usize> = [[f64; 3]; N];
+type Triples<const N: usize> = [[R; 3]; N];
 
 /// Unrestarted GMRES with `iters <= K` Arnoldi steps (modified
 /// Gram-Schmidt, Givens rotations). `x` holds the initial guess on entry and
@@ -19,7 +19,7 @@ pub(crate) fn gmres<const N: usize, const K: usize>(
     x: &mut Triples<N>,
     basis: &mut [Triples<N>; K],
     iters: usize,
-) -> (usize, f64) {
+) -> (usize, R) {
     let mut ax = [[0.0; 3]; N];
     apply(x, &mut ax);
     gmres_from(apply, b, &ax, x, basis, iters)
@@ -35,7 +35,7 @@ pub(crate) fn gmres_from<const N: usize, const K: usize>(
     x: &mut Triples<N>,
     basis: &mut [Triples<N>; K],
     iters: usize,
-) -> (usize, f64) {
+) -> (usize, R) {
     let iters = iters.min(K);
     let mut r = *ax;
     for (ri, bi) in r.as_flattened_mut().iter_mut().zip(b.as_flattened()) {
@@ -79,7 +79,7 @@ pub(crate) fn gmres_from<const N: usize, const K: usize>(
                 hn2 = axpy_norm2(wf, -h[i], basis[i].as_flattened());
             }
         }
-        let hn = libm::sqrt(hn2);
+        let hn = sqrt(hn2);
         if !hn.is_finite() || !h.iter().all(|v| v.is_finite()) {
             break;
         }
@@ -89,7 +89,7 @@ pub(crate) fn gmres_from<const N: usize, const K: usize>(
             h[i] = t;
         }
         // As the C++ peer: no overflow guard (h and hn are at most |w|, finite here).
-        let d = libm::sqrt(h[j] * h[j] + hn * hn);
+        let d = sqrt(h[j] * h[j] + hn * hn);
         if d == 0.0 {
             break;
         }
@@ -109,7 +109,7 @@ pub(crate) fn gmres_from<const N: usize, const K: usize>(
         rmat[j] = h;
         done = j + 1;
         // Lucky breakdown: the Krylov space is invariant, solution exact.
-        if hn <= 1e-14 * beta {
+        if hn <= BREAKDOWN * beta {
             break;
         }
         if j + 1 < iters {

@@ -29,7 +29,7 @@
 //! With `Hold` the residual runs on the paper's 3-state problem (the field is a
 //! constant of the update); with `Predict` on the 6-dim state `[w; B]`.
 //!
-//! # One update ([`Controller::update`])
+//! # One update ([`Controller::update`](crate::Controller::update))
 //! 1. Screen the sample; `dt = t_k - t_{k-1}` must be positive.
 //! 2. Weight switch on `|w_x|` (condition 1 -> 2 below the threshold,
 //!    2 -> 1 only above threshold + hysteresis).
@@ -64,23 +64,30 @@
 //! crosses `v = 0` in every member without a recovery.
 
 //! # Layout
-//! * this module: [`Mpc`], [`MpcSettings`] and the public update ([`Controller::update`]);
-//! * `problem`: the discretised optimal control problem (dynamics, costate, `F(U)`, cost);
-//! * `continuation`: one C/GMRES continuation step ([`Mpc::continuation_step`]);
-//! * `recovery`: the triggers ([`Mpc::check_u`]) and the re-solve of `F = 0` ([`Mpc::recover`]).
+//! * this module: [`MpcSettings`] and the other settings types, shared by both precisions;
+//! * `double` (f64, re-exported here: [`Mpc`], [`UVec`]) and [`single`] (f32): the two
+//!   instantiations of the scalar-generic files under `mpc/real/`:
+//! * `real/controller.rs`: [`Mpc`], its state and the public update ([`Controller::update`](crate::Controller::update));
+//! * `real/problem.rs`: the discretised optimal control problem (dynamics, costate, `F(U)`,
+//!   cost);
+//! * `real/tangent.rs`: the exact directional derivative `F'(U, x, t) (dU, dx, dt)`
+//!   ([`Jacobian::Analytic`]);
+//! * `real/continuation.rs`: one C/GMRES continuation step ([`Mpc::continuation_step`]);
+//! * `real/recovery.rs`: the triggers ([`Mpc::check_u`]) and the re-solve of `F = 0`
+//!   ([`Mpc::recover`]).
 //!
-//! The Krylov solver (GMRES) is linear algebra and lives in `crate::linalg`.
+//! The Krylov solver (GMRES) is linear algebra and lives in `crate::linalg` (mounted per
+//! precision too).
+//!
+//! # Precision
+//! [`Mpc`] computes in f64 (the default). [`single::Mpc`] ([`PaperMpcF32`], [`DefaultMpcF32`])
+//! is the same code in f32 for an MCU whose FPU is single precision; it needs
+//! [`Jacobian::Analytic`] (forward differences with `h = 1e-6` are rounding noise in f32).
 
-mod continuation;
-mod problem;
-mod recovery;
+mod double;
+pub mod single;
 
-use crate::linalg::norm;
-use crate::{sanitize_dipole, Controller, Measurement, MeasurementLimits, Output};
-use problem::Problem;
-
-/// Stored unknowns: one `[m_x, v, rho]` triple per horizon step.
-pub type UVec<const N: usize> = [[f64; 3]; N];
+pub use double::{Mpc, UVec};
 
 /// The former default size (`N = 10` horizon steps, `k_max = 10` GMRES iterations), used by
 /// the tests; the flight default is [`DefaultMpc`].
@@ -99,6 +106,26 @@ pub type DefaultMpc = Mpc<DEFAULT_N, DEFAULT_K>;
 pub const DEFAULT_N: usize = 20;
 /// GMRES iterations of [`DefaultMpc`].
 pub const DEFAULT_K: usize = 10;
+
+/// [`PaperMpc`]'s size in f32 ([`single::Mpc`]).
+pub type PaperMpcF32 = single::Mpc<10, 10>;
+/// [`DefaultMpc`]'s size in f32 ([`single::Mpc`]); use it with [`Jacobian::Analytic`].
+pub type DefaultMpcF32 = single::Mpc<DEFAULT_N, DEFAULT_K>;
+
+use crate::MeasurementLimits;
+
+/// How the continuation and the recovery's Newton steps get the Jacobian-vector products
+/// `F'(U) v` (and the `F_x x' + F_t` term of eq. 22).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Jacobian {
+    /// Forward differences `(F(U + h v) - F(U)) / h` with [`MpcSettings::h`] (eq. 23, the
+    /// paper's C/GMRES), at `(x + h x', t + h)`.
+    #[default]
+    Difference,
+    /// Exact directional derivatives of `F` at `(U, x, t)`: the tangent-linear forward state
+    /// and backward costate sweep (no `h`). Needed in f32 ([`single::Mpc`]).
+    Analytic,
+}
 
 /// How the body field evolves inside the prediction horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -250,6 +277,8 @@ pub struct MpcSettings {
     pub max_residual_evals: usize,
     /// Measurement screening limits.
     pub limits: MeasurementLimits,
+    /// Jacobian-vector products by differences or analytic ([`Jacobian`]).
+    pub jacobian: Jacobian,
 }
 
 /// 0.1 deg/s in rad/s (paper Table 1 threshold).
@@ -307,34 +336,9 @@ impl Default for MpcSettings {
             // ensemble 8/8 (docs/MPC_TUNING.md).
             max_residual_evals: 10,
             limits: MeasurementLimits::default(),
+            jacobian: Jacobian::Difference,
         }
     }
-}
-
-/// C/GMRES detumbling MPC with `N` horizon steps and `K` GMRES iterations.
-#[derive(Clone, Debug)]
-pub struct Mpc<const N: usize, const K: usize> {
-    settings: MpcSettings,
-    u: UVec<N>,
-    udot: UVec<N>,
-    basis: [UVec<N>; K],
-    initialized: bool,
-    t0: f64,
-    t_last: f64,
-    phase: u8,
-    f_norm: f64,
-    recoveries: u32,
-    triggers: u32,
-    last_reason: RecoveryReason,
-    trigger_f_norm: f64,
-    /// `F(U)` evaluations (sweeps weighted) of the update in progress / the latest one.
-    evals: usize,
-    /// A recovery in progress (spread over updates), if any.
-    resolve: Option<recovery::Resolve>,
-    /// What triggered a recovery at the update in progress (reported once, in its output).
-    triggered_now: RecoveryReason,
-    /// Updates since the latest weight switch.
-    since_switch: u32,
 }
 
 /// Updates after a weight switch in which `||F|| > f_norm_bound` does not trigger a recovery
@@ -346,278 +350,3 @@ pub const SWITCH_GRACE: u32 = 10;
 /// An estimate (not measured separately; `scripts/mcu-cycles` measures the continuation);
 /// a sweep that does not fit the budget is skipped.
 pub const SWEEP_EVALS: usize = 8;
-
-impl<const N: usize, const K: usize> Mpc<N, K> {
-    /// New controller; `settings.n`/`k_max` are overwritten with `N`/`K`.
-    pub fn new(mut settings: MpcSettings) -> Self {
-        settings.n = N;
-        settings.k_max = K;
-        Self {
-            settings,
-            u: [[0.0, settings.m_max, 0.0]; N],
-            udot: [[0.0; 3]; N],
-            basis: [[[0.0; 3]; N]; K],
-            initialized: false,
-            t0: 0.0,
-            t_last: 0.0,
-            phase: 1,
-            f_norm: 0.0,
-            recoveries: 0,
-            triggers: 0,
-            last_reason: RecoveryReason::None,
-            trigger_f_norm: 0.0,
-            evals: 0,
-            resolve: None,
-            triggered_now: RecoveryReason::None,
-            since_switch: u32::MAX,
-        }
-    }
-
-    /// Current settings.
-    pub fn settings(&self) -> &MpcSettings {
-        &self.settings
-    }
-
-    /// Current solution `U` (`[m_x, v, rho]` per step).
-    pub fn u(&self) -> &UVec<N> {
-        &self.u
-    }
-
-    /// Overwrite `U` (tests, warm starts). `U'` is zeroed.
-    pub fn set_u(&mut self, u: &UVec<N>) {
-        self.u = *u;
-        self.udot = [[0.0; 3]; N];
-    }
-
-    /// `||F||` reported by the latest update.
-    pub fn f_norm(&self) -> f64 {
-        self.f_norm
-    }
-
-    /// Number of recoveries (re-solves of `F = 0`) since construction/reset.
-    pub fn recovery_count(&self) -> u32 {
-        self.recoveries
-    }
-
-    /// Number of recovery triggers (with [`RecoveryMode::Off`] they re-solve nothing).
-    pub fn trigger_count(&self) -> u32 {
-        self.triggers
-    }
-
-    /// `||F||` that fired the latest trigger (before any re-solve).
-    pub fn trigger_f_norm(&self) -> f64 {
-        self.trigger_f_norm
-    }
-
-    /// `F` evaluations of the latest update (<= [`MpcSettings::max_residual_evals`]).
-    pub fn residual_evals(&self) -> usize {
-        self.evals
-    }
-
-    /// True while a recovery is spread over updates (the command is `m_x = 0`).
-    pub fn recovering(&self) -> bool {
-        self.resolve.is_some()
-    }
-
-    /// The per-update budget in `F` evaluations actually enforced: the setting, but at
-    /// least 4 (one GMRES iteration).
-    pub fn budget(&self) -> usize {
-        self.settings.max_residual_evals.max(4)
-    }
-
-    /// Current weight condition (1 or 2).
-    pub fn phase(&self) -> u8 {
-        self.phase
-    }
-
-    /// Force the weight condition (tests, ground commands).
-    pub fn set_phase(&mut self, phase: u8) {
-        self.phase = if phase == 2 { 2 } else { 1 };
-    }
-
-    /// Weights `[Qx, Qy, Qz]` of the current condition.
-    pub fn q(&self) -> [f64; 3] {
-        if self.phase == 2 {
-            self.settings.q2
-        } else {
-            self.settings.q1
-        }
-    }
-
-    /// Horizon length `T(t)` for `t` seconds since start.
-    pub fn horizon_s(&self, t: f64) -> f64 {
-        self.problem().horizon(t)
-    }
-
-    fn problem(&self) -> Problem {
-        Problem::new(&self.settings, self.q())
-    }
-
-    fn state(w: &[f64; 3], b: &[f64; 3]) -> [f64; 6] {
-        [w[0], w[1], w[2], b[0], b[1], b[2]]
-    }
-
-    /// Optimality residual `F(U, x, t)` (eq. 18) into `out`, current weights.
-    pub fn residual(&self, u: &UVec<N>, w: &[f64; 3], b: &[f64; 3], t: f64, out: &mut UVec<N>) {
-        self.problem().residual(u, &Self::state(w, b), t, out);
-    }
-
-    /// `||F(U, x, t)||` for the given `U`.
-    pub fn residual_norm(&self, u: &UVec<N>, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
-        let mut f = [[0.0; 3]; N];
-        self.residual(u, w, b, t, &mut f);
-        norm(f.as_flattened())
-    }
-
-    /// Discretised augmented cost; its gradient w.r.t. `U` is `dtau * F`.
-    pub fn cost(&self, u: &UVec<N>, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
-        self.problem().cost(u, &Self::state(w, b), t)
-    }
-
-    /// Apply the weight switch with hysteresis; returns true on a change.
-    fn update_phase(&mut self, wx_abs: f64) -> bool {
-        let s = &self.settings;
-        let new = if self.phase == 1 {
-            if wx_abs < s.switch_threshold_rad_s {
-                2
-            } else {
-                1
-            }
-        } else if wx_abs > s.switch_threshold_rad_s + s.hysteresis_rad_s {
-            1
-        } else {
-            2
-        };
-        let changed = new != self.phase;
-        self.phase = new;
-        changed
-    }
-
-    /// Output applying `u0` (`m_x = 0` while a recovery is in progress).
-    fn output(&self, u0: [f64; 3], switched: bool, recovered: bool, iters: usize) -> Output {
-        let m_x = if self.resolve.is_some() { 0.0 } else { u0[0] };
-        Output {
-            m_x_am2: sanitize_dipole(m_x, self.settings.m_max),
-            v: if u0[1].is_finite() { u0[1] } else { 0.0 },
-            f_norm: self.f_norm,
-            phase: self.phase,
-            switched,
-            recovered,
-            gmres_iterations: iters.min(u8::MAX as usize) as u8,
-            residual_evals: self.evals.min(u16::MAX as usize) as u16,
-            trigger: self.triggered_now.code(),
-            rejected: false,
-        }
-    }
-
-    /// Start a recovery (or, with [`RecoveryMode::Off`], only count the trigger).
-    fn trigger(&mut self, why: RecoveryReason) {
-        self.triggers = self.triggers.saturating_add(1);
-        self.last_reason = why;
-        self.triggered_now = why;
-        self.trigger_f_norm = self.f_norm;
-        if self.settings.recovery == RecoveryMode::Resolve {
-            self.recoveries = self.recoveries.saturating_add(1);
-            self.resolve = Some(recovery::Resolve::new(&self.settings));
-        }
-    }
-
-    fn rejected(&self) -> Output {
-        // No F evaluation: `evals` was reset at the start of the update.
-        Output {
-            phase: if self.initialized { self.phase } else { 0 },
-            f_norm: self.f_norm,
-            ..Output::REJECTED
-        }
-    }
-}
-
-impl<const N: usize, const K: usize> Default for Mpc<N, K> {
-    fn default() -> Self {
-        Self::new(MpcSettings::default())
-    }
-}
-
-impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
-    fn update(&mut self, m: &Measurement) -> Output {
-        self.evals = 0;
-        self.triggered_now = RecoveryReason::None;
-        if !self.settings.limits.accepts(m) {
-            return self.rejected();
-        }
-        let (w, b) = (&m.omega_rad_s, &m.b_body_t);
-        let budget = self.budget();
-        if !self.initialized {
-            self.t0 = m.t_s;
-            self.t_last = m.t_s;
-            self.phase = if w[0].abs() > self.settings.switch_threshold_rad_s {
-                1
-            } else {
-                2
-            };
-            self.u = [[0.0, self.settings.m_max, 0.0]; N];
-            // T(0) = 0: one scalar solve is the exact solution (eq. 21).
-            self.f_norm = self.initial_solve(w, b);
-            self.initialized = true;
-            return self.output(self.u[0], false, false, 0);
-        }
-        let dt = m.t_s - self.t_last;
-        if dt.is_nan() || dt <= 0.0 {
-            return self.rejected();
-        }
-        self.t_last = m.t_s;
-        let t = m.t_s - self.t0;
-        let switched = self.update_phase(w[0].abs());
-        self.since_switch = if switched {
-            0
-        } else {
-            self.since_switch.saturating_add(1)
-        };
-        if self.resolve.is_some() {
-            // A recovery in progress: spend this update's budget on it.
-            self.f_norm = self.resolve_step(w, b, t, budget);
-            let u0 = self.u[0];
-            return self.output(u0, switched, true, 0);
-        }
-        if dt > self.settings.max_gap_s {
-            self.f_norm = self.residual_norm_counted(w, b, t);
-            self.trigger(RecoveryReason::Gap);
-            if self.resolve.is_some() {
-                self.f_norm = self.resolve_step(w, b, t, budget);
-            }
-            return self.output(self.u[0], switched, self.resolve.is_some(), 0);
-        }
-        let before = self.u[0];
-        let (fnorm, iters) = self.continuation_step(w, b, t, dt, false, budget - 3);
-        self.f_norm = fnorm;
-        let why = if !fnorm.is_finite() {
-            Some(RecoveryReason::NonFinite)
-        } else if fnorm > self.settings.f_norm_bound && self.since_switch > SWITCH_GRACE {
-            // Not within SWITCH_GRACE updates of a weight switch: the new weights make F jump
-            // there by design (paper Fig. 4) and the continuation (zeta dt = 1) removes the
-            // jump in a few steps.
-            Some(RecoveryReason::Residual)
-        } else {
-            self.check_u()
-        };
-        let mut recovered = false;
-        if let Some(why) = why {
-            self.trigger(why);
-            if self.resolve.is_some() {
-                recovered = true;
-                // Whatever is left of the budget goes to the re-solve; `f_norm` stays the
-                // value that fired the trigger.
-                self.resolve_step(w, b, t, budget);
-            }
-        }
-        let u0 = match self.settings.apply {
-            ApplyInput::Updated => self.u[0],
-            ApplyInput::Previous => before,
-        };
-        self.output(u0, switched, recovered, iters)
-    }
-
-    fn reset(&mut self) {
-        *self = Self::new(self.settings);
-    }
-}

@@ -1,26 +1,27 @@
 //! The discretised optimal control problem: model `f`, costate recursion (`dH/dx`),
 //! optimality residual `F(U, x, t)` (eq. 18) and the augmented cost it is the gradient of.
 
+use super::cross;
+use super::{exp, real, R};
 use super::{FieldModel, MpcSettings, UVec};
-use crate::linalg::cross;
 
 /// Snapshot of everything `F` depends on besides `U`, `x`, `t`.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Problem {
-    j: [f64; 3],
-    a: [f64; 3],
-    q: [f64; 3],
-    pub(super) r1: f64,
-    pub(super) r2: f64,
-    pub(super) m_max: f64,
-    predict: bool,
-    tf: f64,
-    alpha: f64,
+    pub(super) j: [R; 3],
+    pub(super) a: [R; 3],
+    pub(super) q: [R; 3],
+    pub(super) r1: R,
+    pub(super) r2: R,
+    pub(super) m_max: R,
+    pub(super) predict: bool,
+    pub(super) tf: R,
+    pub(super) alpha: R,
 }
 
 impl Problem {
-    pub(super) fn new(s: &MpcSettings, q: [f64; 3]) -> Self {
-        let j = s.inertia;
+    pub(super) fn new(s: &MpcSettings, q: [R; 3]) -> Self {
+        let j = s.inertia.map(real);
         Self {
             j,
             a: [
@@ -29,12 +30,12 @@ impl Problem {
                 (j[0] - j[1]) / j[2],
             ],
             q,
-            r1: s.r1,
-            r2: s.r2,
-            m_max: s.m_max,
+            r1: real(s.r1),
+            r2: real(s.r2),
+            m_max: real(s.m_max),
             predict: s.field_model == FieldModel::Predict,
-            tf: s.tf_s,
-            alpha: s.alpha,
+            tf: real(s.tf_s),
+            alpha: real(s.alpha),
         }
     }
 
@@ -43,37 +44,37 @@ impl Problem {
         !self.predict
     }
 
-    pub(super) fn horizon(&self, t: f64) -> f64 {
-        self.tf * (1.0 - libm::exp(-self.alpha * t.max(0.0)))
+    pub(super) fn horizon(&self, t: R) -> R {
+        self.tf * (1.0 - exp(-self.alpha * t.max(0.0)))
     }
 
     /// Horizon step `dtau = T(t) / N`.
-    pub(super) fn dtau<const N: usize>(&self, t: f64) -> f64 {
-        self.horizon(t) / N as f64
+    pub(super) fn dtau<const N: usize>(&self, t: R) -> R {
+        self.horizon(t) / N as R
     }
 
     /// `(dtau(t), dtau(t + h))` with one `exp`: `exp(-alpha (t + h)) = exp(-alpha t)
     /// exp(-alpha h)`, the second factor from its Taylor series when `alpha h < 1e-4`
     /// (truncation below 5e-18, under the rounding of the product).
-    pub(super) fn dtau_pair<const N: usize>(&self, t: f64, h: f64) -> (f64, f64) {
+    pub(super) fn dtau_pair<const N: usize>(&self, t: R, h: R) -> (R, R) {
         let x = self.alpha * h;
         if !(t >= 0.0 && (0.0..1e-4).contains(&x)) {
             return (self.dtau::<N>(t), self.dtau::<N>(t + h));
         }
-        let e = libm::exp(-self.alpha * t);
+        let e = exp(-self.alpha * t);
         let eh = 1.0 - x * (1.0 - x * (0.5 - x / 6.0));
-        let n = N as f64;
+        let n = N as R;
         (self.tf * (1.0 - e) / n, self.tf * (1.0 - e * eh) / n)
     }
 
     /// The held field's input gains `[B_z / J_y, B_y / J_z]` (constant over the horizon).
-    pub(super) fn held_gains(&self, b: &[f64; 3]) -> [f64; 2] {
+    pub(super) fn held_gains(&self, b: &[R; 3]) -> [R; 2] {
         [b[2] / self.j[1], b[1] / self.j[2]]
     }
 
     /// Model `w' = f(w, m_x)` of the held field (3 states) with `c` = [`Problem::held_gains`].
     #[inline(always)]
-    pub(super) fn f_held(&self, w: &[f64; 3], mx: f64, c: &[f64; 2]) -> [f64; 3] {
+    pub(super) fn f_held(&self, w: &[R; 3], mx: R, c: &[R; 2]) -> [R; 3] {
         let a = &self.a;
         [
             a[0] * w[1] * w[2],
@@ -91,9 +92,9 @@ impl Problem {
     pub(super) fn residual_held<const N: usize, const L: usize>(
         &self,
         u: [&UVec<N>; L],
-        w0: [[f64; 3]; L],
-        dtau: [f64; L],
-        c: &[f64; 2],
+        w0: [[R; 3]; L],
+        dtau: [R; L],
+        c: &[R; 2],
         out: [&mut UVec<N>; L],
     ) {
         let (a, q) = (&self.a, &self.q);
@@ -121,7 +122,7 @@ impl Problem {
         let mut xs = [[[0.0; L]; 3]; N];
         for i in 0..N {
             xs[i] = x;
-            let mx: [f64; L] = core::array::from_fn(|k| u[k][i][0]);
+            let mx: [R; L] = core::array::from_fn(|k| u[k][i][0]);
             for k in 0..L {
                 let (p12, p20, p01) = (x[1][k] * x[2][k], x[2][k] * x[0][k], x[0][k] * x[1][k]);
                 x[0][k] += ad[0][k] * p12;
@@ -161,7 +162,7 @@ impl Problem {
 
     /// Model `x' = f(x, u)`: Euler eq. (4) plus the field model.
     #[inline(always)]
-    pub(super) fn f(&self, x: &[f64; 6], u: &[f64; 3]) -> [f64; 6] {
+    pub(super) fn f(&self, x: &[R; 6], u: &[R; 3]) -> [R; 6] {
         let (w, b, mx) = ([x[0], x[1], x[2]], [x[3], x[4], x[5]], u[0]);
         let a = &self.a;
         let mut d = [
@@ -181,7 +182,7 @@ impl Problem {
 
     /// `dH/dx` for the costate recursion.
     #[inline(always)]
-    pub(super) fn hx(&self, x: &[f64; 6], u: &[f64; 3], l: &[f64; 6]) -> [f64; 6] {
+    pub(super) fn hx(&self, x: &[R; 6], u: &[R; 3], l: &[R; 6]) -> [R; 6] {
         let (w, mx) = ([x[0], x[1], x[2]], u[0]);
         let (a, q) = (&self.a, &self.q);
         let mut g = [
@@ -209,13 +210,13 @@ impl Problem {
     }
 
     /// The `m_x`-independent part of `dH/dm_x`: `-l_y B_z/Jy + l_z B_y/Jz`.
-    pub(super) fn gain(&self, x: &[f64; 6], l: &[f64; 6]) -> f64 {
+    pub(super) fn gain(&self, x: &[R; 6], l: &[R; 6]) -> R {
         -l[1] * x[5] / self.j[1] + l[2] * x[4] / self.j[2]
     }
 
     /// `[dH/dm_x, dH/dv, C]` at one step.
     #[inline(always)]
-    fn hu_c(&self, x: &[f64; 6], u: &[f64; 3], l: &[f64; 6]) -> [f64; 3] {
+    pub(super) fn hu_c(&self, x: &[R; 6], u: &[R; 3], l: &[R; 6]) -> [R; 3] {
         let (mx, v, rho) = (u[0], u[1], u[2]);
         [
             self.r1 * mx + 2.0 * rho * mx + self.gain(x, l),
@@ -228,10 +229,10 @@ impl Problem {
     pub(super) fn forward<const N: usize>(
         &self,
         u: &UVec<N>,
-        x0: &[f64; 6],
-        dtau: f64,
-        xs: &mut [[f64; 6]; N],
-    ) -> [f64; 6] {
+        x0: &[R; 6],
+        dtau: R,
+        xs: &mut [[R; 6]; N],
+    ) -> [R; 6] {
         let mut x = *x0;
         for i in 0..N {
             xs[i] = x;
@@ -243,7 +244,7 @@ impl Problem {
         x
     }
 
-    pub(super) fn terminal_costate(x_n: &[f64; 6]) -> [f64; 6] {
+    pub(super) fn terminal_costate(x_n: &[R; 6]) -> [R; 6] {
         [x_n[0], x_n[1], x_n[2], 0.0, 0.0, 0.0]
     }
 
@@ -251,8 +252,8 @@ impl Problem {
     pub(super) fn residual<const N: usize>(
         &self,
         u: &UVec<N>,
-        x0: &[f64; 6],
-        t: f64,
+        x0: &[R; 6],
+        t: R,
         out: &mut UVec<N>,
     ) {
         let dtau = self.dtau::<N>(t);
@@ -268,8 +269,8 @@ impl Problem {
     pub(super) fn residual_predicted<const N: usize>(
         &self,
         u: &UVec<N>,
-        x0: &[f64; 6],
-        dtau: f64,
+        x0: &[R; 6],
+        dtau: R,
         out: &mut UVec<N>,
     ) {
         let mut xs = [[0.0; 6]; N];
@@ -285,8 +286,8 @@ impl Problem {
     }
 
     /// Discretised augmented cost `phi(x_N) + sum (L_i + rho_i C_i) dtau`.
-    pub(super) fn cost<const N: usize>(&self, u: &UVec<N>, x0: &[f64; 6], t: f64) -> f64 {
-        let dtau = self.horizon(t) / N as f64;
+    pub(super) fn cost<const N: usize>(&self, u: &UVec<N>, x0: &[R; 6], t: R) -> R {
+        let dtau = self.horizon(t) / N as R;
         let mut xs = [[0.0; 6]; N];
         let xn = self.forward(u, x0, dtau, &mut xs);
         let mut j = 0.5 * (xn[0] * xn[0] + xn[1] * xn[1] + xn[2] * xn[2]);

@@ -10,8 +10,10 @@
 //! (ground command, tests, benches).
 
 use super::problem::Problem;
+use super::tangent::Trajectory;
+use super::{axpy, gmres, norm};
+use super::{real, sqrt, Jacobian, R, V_MIN};
 use super::{Mpc, MpcSettings, RecoveryReason, UVec, SWEEP_EVALS};
-use crate::linalg::{axpy, gmres, norm};
 
 impl Problem {
     /// Exact per-step solve of `F_i = 0` for a given gain `g`, `v > 0`.
@@ -19,8 +21,8 @@ impl Problem {
     /// With `v = sqrt(m_max^2 - m_x^2)` the constraint holds identically, `rho = R2/(2v)`
     /// zeroes `dH/dv`, and `dH/dm_x` becomes `m_x (R1 + R2/v) + g`, strictly increasing on
     /// `(-m_max, m_max)`, so bisection on `m_x` (fixed 64 steps, one `sqrt` each: cheap in
-    /// software f64, unlike `sin`/`cos`) always converges.
-    fn solve_step(&self, g: f64) -> [f64; 3] {
+    /// software R, unlike `sin`/`cos`) always converges.
+    fn solve_step(&self, g: R) -> [R; 3] {
         let (mm, r1, r2) = (self.m_max, self.r1, self.r2);
         if !g.is_finite() {
             return [0.0, mm, r2 / (2.0 * mm)];
@@ -28,7 +30,7 @@ impl Problem {
         let (mut lo, mut hi) = (-mm, mm);
         for _ in 0..64 {
             let mx = 0.5 * (lo + hi);
-            let v = libm::sqrt(mm * mm - mx * mx);
+            let v = sqrt(mm * mm - mx * mx);
             if v <= 0.0 {
                 break;
             }
@@ -39,14 +41,14 @@ impl Problem {
             }
         }
         let mx = 0.5 * (lo + hi);
-        let v = libm::sqrt(mm * mm - mx * mx).max(f64::MIN_POSITIVE);
+        let v = sqrt(mm * mm - mx * mx).max(V_MIN);
         [mx, v, r2 / (2.0 * v)]
     }
 
     /// Gauss-Seidel sweep: solve each step exactly with the costate frozen.
     /// At `T = 0` (all steps share `lambda = w`) this is the exact solution.
-    fn project_steps<const N: usize>(&self, u: &mut UVec<N>, x0: &[f64; 6], t: f64) {
-        let dtau = self.horizon(t) / N as f64;
+    fn project_steps<const N: usize>(&self, u: &mut UVec<N>, x0: &[R; 6], t: R) {
+        let dtau = self.horizon(t) / N as R;
         let mut xs = [[0.0; 6]; N];
         let xn = self.forward(u, x0, dtau, &mut xs);
         let mut l = Self::terminal_costate(&xn);
@@ -64,12 +66,12 @@ impl Problem {
 /// the trial `U`, its `F` and `||F||` (one evaluation).
 fn trial_step<const N: usize>(
     p: &Problem,
-    x: &[f64; 6],
-    t: f64,
+    x: &[R; 6],
+    t: R,
     u: &UVec<N>,
     d: &UVec<N>,
-    step: f64,
-) -> Option<(UVec<N>, UVec<N>, f64)> {
+    step: R,
+) -> Option<(UVec<N>, UVec<N>, R)> {
     let mut ut = *u;
     axpy(ut.as_flattened_mut(), step, d.as_flattened());
     if !ut.iter().all(|ui| ui[1] > 0.0) {
@@ -92,7 +94,7 @@ pub(super) struct Resolve {
     started: bool,
     /// First line-search step of the next Newton iteration: a line search cut short by the
     /// budget goes on at the next update from where it stopped (halved `tried` times).
-    step: f64,
+    step: R,
 }
 
 impl Resolve {
@@ -112,15 +114,15 @@ impl Resolve {
 }
 
 /// A recovery ends once `||F||` is this small (or the Newton iterations are used up).
-const RESOLVE_DONE: f64 = 1e-6;
+const RESOLVE_DONE: R = 1e-6;
 /// Line-search trials per Newton iteration and update (at most).
 const LINE_SEARCH: usize = 12;
 /// Smallest line-search step (12 halvings, as in [`Mpc::recover`]).
-const MIN_STEP: f64 = 1.0 / 4096.0;
+const MIN_STEP: R = 1.0 / 4096.0;
 
 impl<const N: usize, const K: usize> Mpc<N, K> {
     /// `||F(U, x, t)||` of the current `U`, counted in the update's budget.
-    pub(super) fn residual_norm_counted(&mut self, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
+    pub(super) fn residual_norm_counted(&mut self, w: &[R; 3], b: &[R; 3], t: R) -> R {
         self.evals += 1;
         let u = self.u;
         self.residual_norm(&u, w, b, t)
@@ -129,7 +131,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// First update (`T = 0`): every step sees `x_0` and `lambda = [w; 0]`, so one scalar
     /// solve copied to all steps is the exact solution (what a projection sweep computes,
     /// at the cost of one step). Costs 2 `F` evaluations' worth (the solve, then `||F||`).
-    pub(super) fn initial_solve(&mut self, w: &[f64; 3], b: &[f64; 3]) -> f64 {
+    pub(super) fn initial_solve(&mut self, w: &[R; 3], b: &[R; 3]) -> R {
         let p = self.problem();
         let x = Self::state(w, b);
         let u0 = p.solve_step(p.gain(&x, &Problem::terminal_costate(&x)));
@@ -142,13 +144,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// Advance the recovery in progress by at most `budget` `F` evaluations in total for
     /// this update (those already spent included). Returns the latest `||F||` computed (or
     /// `self.f_norm` if none). Ends the recovery when done.
-    pub(super) fn resolve_step(
-        &mut self,
-        w: &[f64; 3],
-        b: &[f64; 3],
-        t: f64,
-        budget: usize,
-    ) -> f64 {
+    pub(super) fn resolve_step(&mut self, w: &[R; 3], b: &[R; 3], t: R, budget: usize) -> R {
         let Some(mut r) = self.resolve else {
             return self.f_norm;
         };
@@ -168,10 +164,12 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         let restarts = s.recovery_gmres_restarts.max(1);
         // One Newton iteration needs F, restarts x (kr + 1) GMRES evaluations and >= 1 trial;
         // kr <= K GMRES iterations so that it fits the budget.
+        // Analytic Jacobians re-run the primal sweep at U first (one evaluation more).
+        let extra = self.newton_extra_evals();
         let kr = K
-            .min((budget.saturating_sub(2) / restarts).saturating_sub(1))
+            .min((budget.saturating_sub(2 + extra) / restarts).saturating_sub(1))
             .max(1);
-        let newton_cost = 1 + restarts * (kr + 1) + 1;
+        let newton_cost = 1 + extra + restarts * (kr + 1) + 1;
         let mut done = false;
         if r.sweeps_left == 0 && self.evals + newton_cost <= budget {
             let mut f = [[0.0; 3]; N];
@@ -234,28 +232,54 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// Replace non-finite horizon steps by `[0, m_max, R2 / (2 m_max)]` and clip `m_x` into
     /// `[-m_max, m_max]`: the start of every re-solve.
     fn sanitise_u(&mut self) {
-        let s = &self.settings;
+        let (m_max, r2) = (real(self.settings.m_max), real(self.settings.r2));
         for ui in self.u.iter_mut() {
             if !ui.iter().all(|v| v.is_finite()) {
-                *ui = [0.0, s.m_max, s.r2 / (2.0 * s.m_max)];
+                *ui = [0.0, m_max, r2 / (2.0 * m_max)];
             }
-            ui[0] = ui[0].max(-s.m_max).min(s.m_max);
+            ui[0] = ui[0].max(-m_max).min(m_max);
         }
+    }
+
+    /// `F` evaluations a Newton direction costs besides its GMRES products: 1 with
+    /// [`Jacobian::Analytic`] (the trajectory at `U`), 0 with differences.
+    fn newton_extra_evals(&self) -> usize {
+        usize::from(self.settings.jacobian == Jacobian::Analytic)
     }
 
     /// Newton direction `d` with `J d = -F(U)` by `restarts` runs of `kr`-step matrix-free
     /// GMRES (forward differences of `F` with step `h` around the current `U`, whose residual
-    /// is `f0`). Returns `d` and the `F` evaluations spent.
+    /// is `f0`, or with [`Jacobian::Analytic`] exact products along the trajectory of `F(U)`).
+    /// Returns `d` and the `F` evaluations spent.
     fn newton_direction(
         &mut self,
         p: &Problem,
-        x: &[f64; 6],
-        t: f64,
+        x: &[R; 6],
+        t: R,
         f0: &UVec<N>,
         restarts: usize,
         kr: usize,
     ) -> (UVec<N>, usize) {
-        let (u, h) = (self.u, self.settings.h);
+        let (u, h) = (self.u, real(self.settings.h));
+        let mut rhs = *f0;
+        for v in rhs.as_flattened_mut() {
+            *v = -*v;
+        }
+        let mut d = [[0.0; 3]; N];
+        if self.settings.jacobian == Jacobian::Analytic {
+            let mut traj = Trajectory::<N>::new();
+            let mut f = [[0.0; 3]; N];
+            p.residual_keep(&u, x, p.dtau::<N>(t), &mut f, &mut traj);
+            let mut evals = 1;
+            let mut apply = |v: &UVec<N>, out: &mut UVec<N>| {
+                evals += 1;
+                p.tangent(&traj, &u, v, &[0.0; 6], 0.0, out);
+            };
+            for _ in 0..restarts {
+                gmres::<N, K>(&mut apply, &rhs, &mut d, &mut self.basis, kr);
+            }
+            return (d, evals);
+        }
         let mut evals = 0;
         let mut apply = |v: &UVec<N>, out: &mut UVec<N>| {
             evals += 1;
@@ -266,11 +290,6 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                 *o = (*o - c) / h;
             }
         };
-        let mut rhs = *f0;
-        for v in rhs.as_flattened_mut() {
-            *v = -*v;
-        }
-        let mut d = [[0.0; 3]; N];
         for _ in 0..restarts {
             gmres::<N, K>(&mut apply, &rhs, &mut d, &mut self.basis, kr);
         }
@@ -281,7 +300,8 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// out of bounds).
     pub fn check_u(&self) -> Option<RecoveryReason> {
         let s = &self.settings;
-        let ub = s.u_bound_factor * s.m_max;
+        let ub = real(s.u_bound_factor * s.m_max);
+        let rho_bound = real(s.rho_bound);
         if !self.u.iter().flatten().all(|v| v.is_finite()) {
             return Some(RecoveryReason::NonFinite);
         }
@@ -291,7 +311,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         if self
             .u
             .iter()
-            .any(|ui| ui[0].abs() > ub || ui[1] > ub || ui[2].abs() > s.rho_bound)
+            .any(|ui| ui[0].abs() > ub || ui[1] > ub || ui[2].abs() > rho_bound)
         {
             return Some(RecoveryReason::OutOfBounds);
         }
@@ -308,24 +328,24 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// Newton-GMRES with backtracking, all at once: **not bounded** by
     /// [`MpcSettings::max_residual_evals`] (a ground command, tests and benches; `update`
     /// spreads its recoveries instead). Counts one recovery. Returns `||F||`.
-    pub fn recover(&mut self, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
+    pub fn recover(&mut self, w: &[R; 3], b: &[R; 3], t: R) -> R {
         self.recover_because(w, b, t, RecoveryReason::Commanded)
     }
 
     pub(super) fn recover_because(
         &mut self,
-        w: &[f64; 3],
-        b: &[f64; 3],
-        t: f64,
+        w: &[R; 3],
+        b: &[R; 3],
+        t: R,
         why: RecoveryReason,
-    ) -> f64 {
+    ) -> R {
         self.recoveries = self.recoveries.saturating_add(1);
         self.last_reason = why;
         self.resolve = None;
         self.solve(w, b, t)
     }
 
-    pub(super) fn solve(&mut self, w: &[f64; 3], b: &[f64; 3], t: f64) -> f64 {
+    pub(super) fn solve(&mut self, w: &[R; 3], b: &[R; 3], t: R) -> R {
         let p = self.problem();
         let s = self.settings;
         let x = Self::state(w, b);

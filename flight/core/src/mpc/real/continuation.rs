@@ -2,8 +2,10 @@
 //! differences and GMRES, then `U += U' dt` (paper eq. 20-23).
 
 use super::problem::Problem;
+use super::tangent::Trajectory;
+use super::{axpy, gmres, gmres_from, norm};
+use super::{real, Jacobian, R};
 use super::{Mpc, UVec};
-use crate::linalg::{axpy, gmres, gmres_from, norm};
 
 impl<const N: usize, const K: usize> Mpc<N, K> {
     /// One continuation step (eq. 20-23) at state `(w, b)` and horizon time
@@ -14,19 +16,22 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// Returns `(||F|| before the step, GMRES iterations)`.
     pub fn continuation_step(
         &mut self,
-        w: &[f64; 3],
-        b: &[f64; 3],
-        t: f64,
-        dt: f64,
+        w: &[R; 3],
+        b: &[R; 3],
+        t: R,
+        dt: R,
         frozen: bool,
         max_iters: usize,
-    ) -> (f64, usize) {
+    ) -> (R, usize) {
         let p = self.problem();
+        if self.settings.jacobian == Jacobian::Analytic {
+            return self.continuation_step_analytic(&p, w, b, t, dt, frozen, max_iters);
+        }
         if p.held() && !frozen {
             return self.continuation_step_held(&p, w, b, t, dt, max_iters);
         }
         let s = &self.settings;
-        let (h, zeta) = (s.h, s.zeta);
+        let (h, zeta) = (real(s.h), real(s.zeta));
         let x = Self::state(w, b);
         let mut f0 = [[0.0; 3]; N];
         p.residual(&self.u, &x, t, &mut f0);
@@ -80,14 +85,14 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     fn continuation_step_held(
         &mut self,
         p: &Problem,
-        w: &[f64; 3],
-        b: &[f64; 3],
-        t: f64,
-        dt: f64,
+        w: &[R; 3],
+        b: &[R; 3],
+        t: R,
+        dt: R,
         max_iters: usize,
-    ) -> (f64, usize) {
+    ) -> (R, usize) {
         let s = &self.settings;
-        let (h, zeta) = (s.h, s.zeta);
+        let (h, zeta) = (real(s.h), real(s.zeta));
         let c = p.held_gains(b);
         let (dt0, dt1) = p.dtau_pair::<N>(t, h);
         let xd = p.f_held(w, self.u[0][0], &c);
@@ -136,9 +141,65 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         (fnorm, it)
     }
 
+    /// [`Mpc::continuation_step`] with [`Jacobian::Analytic`]: the exact system of eq. 22,
+    /// `F_U U' = -zeta F - F_x x' - F_t`, all at `(U, x, t)`, its products by
+    /// [`Problem::tangent`] along the trajectory of `F(U, x, t)`. The same evaluation count
+    /// as the difference form (`F`, the right-hand side, GMRES's first product, one per
+    /// iteration; each tangent sweep counted as one evaluation).
+    #[allow(clippy::too_many_arguments)]
+    fn continuation_step_analytic(
+        &mut self,
+        p: &Problem,
+        w: &[R; 3],
+        b: &[R; 3],
+        t: R,
+        dt: R,
+        frozen: bool,
+        max_iters: usize,
+    ) -> (R, usize) {
+        let zeta = real(self.settings.zeta);
+        let x = Self::state(w, b);
+        let mut traj = Trajectory::<N>::new();
+        let mut f0 = [[0.0; 3]; N];
+        p.residual_keep(&self.u, &x, p.dtau::<N>(t), &mut f0, &mut traj);
+        let mut evals = 1;
+        let fnorm = norm(f0.as_flattened());
+        let u = self.u;
+        let zero = [[0.0; 3]; N];
+        let mut rhs = [[0.0; 3]; N];
+        if frozen {
+            for (r, a) in rhs.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
+                *r = -zeta * a;
+            }
+        } else {
+            // F_x x' + F_t: the direction (dU, dx, ddtau) = (0, f(x, u_0), dtau'(t)).
+            let xd = p.f(&x, &u[0]);
+            let mut fxt = [[0.0; 3]; N];
+            p.tangent(&traj, &u, &zero, &xd, p.dtau_rate::<N>(t), &mut fxt);
+            evals += 1;
+            for ((r, a), c) in rhs
+                .as_flattened_mut()
+                .iter_mut()
+                .zip(f0.as_flattened())
+                .zip(fxt.as_flattened())
+            {
+                *r = -zeta * a - c;
+            }
+        }
+        let apply = |v: &UVec<N>, out: &mut UVec<N>| {
+            evals += 1;
+            p.tangent(&traj, &u, v, &[0.0; 6], 0.0, out);
+        };
+        let mut udot = self.udot;
+        let (it, _) = gmres::<N, K>(apply, &rhs, &mut udot, &mut self.basis, max_iters);
+        self.evals += evals;
+        self.advance(udot, dt);
+        (fnorm, it)
+    }
+
     /// `U += dt U'` with the new `U'`, or `U'` reset to 0 (and `U` kept) if it is not finite.
     #[inline]
-    fn advance(&mut self, udot: UVec<N>, dt: f64) {
+    fn advance(&mut self, udot: UVec<N>, dt: R) {
         if udot.as_flattened().iter().all(|v| v.is_finite()) {
             self.udot = udot;
             axpy(self.u.as_flattened_mut(), dt, self.udot.as_flattened());
