@@ -3,7 +3,7 @@
 //! case; unknown keys are errors.
 
 use flight_core::bdot::{BdotLaw, BdotSettings};
-use flight_core::mpc::{ApplyInput, FieldModel, MpcSettings, RecoveryMode};
+use flight_core::mpc::{ApplyInput, FieldModel, Jacobian, MpcSettings, RecoveryMode};
 use flight_core::Controller;
 use serde::Deserialize;
 
@@ -111,6 +111,23 @@ pub struct MpcToml {
     pub recovery_newton_iters: Option<usize>,
     /// See `recovery_sweeps`.
     pub recovery_gmres_restarts: Option<usize>,
+    /// Jacobian-vector products of the continuation and the recovery: `"difference"`
+    /// (forward differences with step h, the paper's C/GMRES; the default with f64) or
+    /// `"analytic"` (exact tangent-linear sweeps; the default with f32, which needs them).
+    pub jacobian: Option<String>,
+    /// Floating-point precision of the MPC: `"f64"` (default) or `"f32"` (the Cortex-M4F's
+    /// hardware FPU; needs `jacobian = "analytic"`, chosen when `jacobian` is not given).
+    pub precision: Option<String>,
+}
+
+/// Floating-point precision the MPC computes in (`flight.mpc.precision`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MpcPrecision {
+    /// f64: `flight_core::mpc::Mpc` (the default).
+    #[default]
+    F64,
+    /// f32: `flight_core::mpc::single::Mpc`, with analytic Jacobians.
+    F32,
 }
 
 /// A bad setting, naming its key.
@@ -146,6 +163,8 @@ pub struct FlightConfig {
     pub bdot: BdotSettings,
     /// MPC settings (N and k_max select the compiled size).
     pub mpc: MpcSettings,
+    /// Precision of the MPC (selects the f64 or f32 instantiation).
+    pub mpc_precision: MpcPrecision,
     /// Oldest sensor sample still used, s of simulated time.
     pub max_sample_age_s: f64,
     /// Wall-clock wait for a step's frames after its sync, s.
@@ -164,6 +183,7 @@ impl Default for FlightConfig {
             controller: ControllerChoice::Mpc,
             bdot: BdotSettings::default(),
             mpc: MpcSettings::default(),
+            mpc_precision: MpcPrecision::F64,
             // Two and a half control periods: one lost frame is bridged with the held sample.
             max_sample_age_s: 0.25,
             // Generous for a loaded 2-core machine; only waited out when frames are lost.
@@ -462,6 +482,38 @@ impl FlightConfig {
                     ),
                 });
             }
+            if let Some(p) = m.precision {
+                c.mpc_precision = match p.as_str() {
+                    "f64" => MpcPrecision::F64,
+                    "f32" => MpcPrecision::F32,
+                    other => {
+                        return Err(ConfigError::Value {
+                            key: "flight.mpc.precision",
+                            why: format!("must be \"f64\" or \"f32\", got {other:?}"),
+                        })
+                    }
+                };
+            }
+            s.jacobian = match (m.jacobian.as_deref(), c.mpc_precision) {
+                (None, MpcPrecision::F64) | (Some("difference"), MpcPrecision::F64) => {
+                    Jacobian::Difference
+                }
+                (None, MpcPrecision::F32) | (Some("analytic"), _) => Jacobian::Analytic,
+                (Some("difference"), MpcPrecision::F32) => {
+                    return Err(ConfigError::Value {
+                        key: "flight.mpc.jacobian",
+                        why: "\"difference\" with precision = \"f32\": forward differences \
+                              with step h are rounding noise in f32; use \"analytic\""
+                            .into(),
+                    })
+                }
+                (Some(other), _) => {
+                    return Err(ConfigError::Value {
+                        key: "flight.mpc.jacobian",
+                        why: format!("must be \"difference\" or \"analytic\", got {other:?}"),
+                    })
+                }
+            };
             if let Some(j) = m.inertia_kg_m2 {
                 if j.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
                     return Err(ConfigError::Value {
@@ -483,12 +535,28 @@ impl FlightConfig {
         Ok(())
     }
 
-    /// The configured controller, sized by (N, k_max).
+    /// The configured controller, sized by (N, k_max), in the configured precision.
     pub fn build_controller(&self) -> Box<dyn Controller + Send> {
         use flight_core::bdot::Bdot;
         use flight_core::mpc::Mpc;
         match self.controller {
             ControllerChoice::Bdot => Box::new(Bdot::new(self.bdot)),
+            ControllerChoice::Mpc if self.mpc_precision == MpcPrecision::F32 => {
+                use flight_core::mpc::single::Mpc as Mpc32;
+                let s = self.mpc;
+                match (s.n, s.k_max) {
+                    (5, 3) => Box::new(Mpc32::<5, 3>::new(s)),
+                    (5, 5) => Box::new(Mpc32::<5, 5>::new(s)),
+                    (10, 3) => Box::new(Mpc32::<10, 3>::new(s)),
+                    (10, 10) => Box::new(Mpc32::<10, 10>::new(s)),
+                    (20, 5) => Box::new(Mpc32::<20, 5>::new(s)),
+                    (20, 10) => Box::new(Mpc32::<20, 10>::new(s)),
+                    (50, 5) => Box::new(Mpc32::<50, 5>::new(s)),
+                    (50, 10) => Box::new(Mpc32::<50, 10>::new(s)),
+                    // from_toml admits only SIZES; anything else falls back to the paper size.
+                    _ => Box::new(Mpc32::<10, 5>::new(s)),
+                }
+            }
             ControllerChoice::Mpc => {
                 let s = self.mpc;
                 match (s.n, s.k_max) {
@@ -546,6 +614,19 @@ mod tests {
             (c.mpc.apply, c.mpc.recovery, c.mpc.max_residual_evals),
             (ApplyInput::Previous, RecoveryMode::Off, 64)
         );
+        // Precision and Jacobian: f32 picks analytic Jacobians unless told; f64 keeps
+        // differences unless told.
+        let c = FlightConfig::from_toml_str("[mpc]\nprecision = \"f32\"").unwrap();
+        assert_eq!(
+            (c.mpc_precision, c.mpc.jacobian),
+            (MpcPrecision::F32, Jacobian::Analytic)
+        );
+        let c = FlightConfig::from_toml_str("[mpc]\njacobian = \"analytic\"").unwrap();
+        assert_eq!(
+            (c.mpc_precision, c.mpc.jacobian),
+            (MpcPrecision::F64, Jacobian::Analytic)
+        );
+        assert_eq!(FlightConfig::default().mpc_precision, MpcPrecision::F64);
         let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/flight_mcu.toml");
         let c = FlightConfig::from_path(std::path::Path::new(shipped)).unwrap();
         assert_eq!(c.mpc.recovery_newton_iters, 2);
@@ -585,6 +666,12 @@ mod tests {
                 "flight.mpc.recovery_gmres_restarts",
             ),
             ("[mpc]\napply = \"later\"", "flight.mpc.apply"),
+            ("[mpc]\njacobian = \"exact\"", "flight.mpc.jacobian"),
+            ("[mpc]\nprecision = \"f16\"", "flight.mpc.precision"),
+            (
+                "[mpc]\nprecision = \"f32\"\njacobian = \"difference\"",
+                "flight.mpc.jacobian",
+            ),
             ("[mpc]\nrecovery = \"maybe\"", "flight.mpc.recovery"),
         ] {
             let e = FlightConfig::from_toml_str(text).unwrap_err().to_string();

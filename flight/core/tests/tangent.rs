@@ -100,10 +100,10 @@ fn settings(fm: FieldModel, phase2: bool) -> MpcSettings {
 }
 
 /// On 40 random points per field model and weight set, the analytic `F'(U, x, t)(dU, dx,
-/// dt)` agrees with the central difference (step 1e-4; error O(e^2) ~ 1e-8 relative) to
-/// 1e-6 relative, and with the forward difference of the difference Jacobian (step
-/// `h = 1e-6`; error O(h)) to 1e-4 relative. A wrong term anywhere (a dropped product-rule
-/// term is of the order of the whole derivative) fails both.
+/// dt)` agrees with the central difference (step 1e-4; error O(e^2); measured 3e-11) to
+/// 1e-8 relative, and with the forward difference of the difference Jacobian (step
+/// `h = 1e-6`; error O(h); measured 1.4e-7) to 1e-5 relative. A wrong term anywhere (a
+/// dropped product-rule term is of the order of the whole derivative) fails both.
 #[test]
 fn analytic_directional_derivative_matches_differences() {
     let mut r = Rng(0x9e37_79b9_7f4a_7c15);
@@ -138,11 +138,11 @@ fn analytic_directional_derivative_matches_differences() {
             }
             println!("{fm:?} phase2={phase2}: vs central {worst_c:e}, vs forward {worst_f:e}");
             assert!(
-                worst_c < 1e-6,
+                worst_c < 1e-8,
                 "{fm:?} phase2={phase2}: analytic vs central difference {worst_c:e}"
             );
             assert!(
-                worst_f < 1e-4,
+                worst_f < 1e-5,
                 "{fm:?} phase2={phase2}: analytic vs forward difference {worst_f:e}"
             );
         }
@@ -150,7 +150,8 @@ fn analytic_directional_derivative_matches_differences() {
 }
 
 /// The f32 instantiation's analytic derivative at the same (rounded) point agrees with the
-/// f64 one to 1e-3 relative (f32 rounding, 6e-8, amplified along the 10-step recursion).
+/// f64 one to 1e-5 relative (measured 1e-7: f32 rounding, 6e-8, barely amplified along the
+/// 10-step recursion).
 #[test]
 fn f32_analytic_derivative_matches_f64() {
     let mut r = Rng(42);
@@ -182,7 +183,7 @@ fn f32_analytic_derivative_matches_f64() {
         }
         println!("{fm:?}: f32 vs f64 {worst:e}");
         assert!(
-            worst < 1e-3,
+            worst < 1e-5,
             "{fm:?}: f32 vs f64 analytic derivative {worst:e}"
         );
     }
