@@ -49,7 +49,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use flight_core::bdot::Bdot;
-use flight_core::mpc::DefaultMpc;
+use flight_core::mpc::{DefaultMpc, DefaultMpcF32, Jacobian, MpcSettings};
 use flight_core::{Controller, Measurement};
 
 /// Closed-loop steps (0.1 s each: 5 min of flight).
@@ -134,14 +134,25 @@ fn timed<T>(now: &impl Fn() -> u32, f: impl FnOnce() -> T) -> (T, u64) {
     (r, a.wrapping_sub(b) as u64)
 }
 
+/// The f32 MPC the bench runs beside the f64 default: the default settings with analytic
+/// Jacobians (`flight.mpc.precision = "f32"`), fed the same samples; its commands do not
+/// drive the plant (the f64 MPC's do), so the closed loop is the one measured before.
+fn mpc_f32() -> DefaultMpcF32 {
+    DefaultMpcF32::new(MpcSettings {
+        jacobian: Jacobian::Analytic,
+        ..MpcSettings::default()
+    })
+}
+
 /// Runs `steps` steps of the closed loop; `now` reads a down-counting clock, `nops` executes
-/// 1000 `nop`s, `mark(true)` / `mark(false)` is called (outside the timed region) before and
-/// after each MPC update but the first, `emit` gets each NUL-terminated line.
+/// 1000 `nop`s, `mark(p, true)` / `mark(p, false)` is called (outside the timed region) before
+/// and after each update but the first of the f64 (`p = 64`) and the f32 (`p = 32`) MPC,
+/// `emit` gets each NUL-terminated line.
 fn drive(
     steps: usize,
     now: impl Fn() -> u32,
     nops: impl FnOnce(),
-    mark: impl Fn(bool),
+    mark: impl Fn(u8, bool),
     mut emit: impl FnMut(&[u8]),
 ) {
     use core::hint::black_box;
@@ -155,19 +166,28 @@ fn drive(
 
     let mut plant = plant::Plant::paper();
     let mut mpc = DefaultMpc::default();
+    let mut mpc32 = mpc_f32();
     let mut bdot = Bdot::default();
     for k in 0..steps {
         let m = black_box(plant.measure(k as f64 * plant::DT));
 
         if k > 0 {
-            mark(true);
+            mark(64, true);
         }
         let (o, mpc_ticks) = timed(&now, || mpc.update(&m));
         if k > 0 {
-            mark(false);
+            mark(64, false);
         }
 
         let (ob, bdot_ticks) = timed(&now, || bdot.update(&m));
+
+        if k > 0 {
+            mark(32, true);
+        }
+        let (o32, mpc32_ticks) = timed(&now, || mpc32.update(&m));
+        if k > 0 {
+            mark(32, false);
+        }
 
         if k == 0 {
             emit(
@@ -175,6 +195,9 @@ fn drive(
                     .dec(mpc_ticks)
                     .hex(o.m_x_am2.to_bits())
                     .hex(o.v.to_bits())
+                    .dec(mpc32_ticks)
+                    .hex(o32.m_x_am2.to_bits())
+                    .hex(o32.v.to_bits())
                     .finish(),
             );
         } else {
@@ -190,6 +213,12 @@ fn drive(
                     .dec(bdot_ticks)
                     .hex(ob.m_x_am2.to_bits())
                     .dec(o.residual_evals as u64)
+                    .dec(mpc32_ticks)
+                    .hex(o32.m_x_am2.to_bits())
+                    .hex(o32.v.to_bits())
+                    .dec(o32.recovered as u64)
+                    .dec(o32.residual_evals as u64)
+                    .dec(o32.gmres_iterations as u64)
                     .finish(),
             );
         }
@@ -198,11 +227,16 @@ fn drive(
             let mut copy = black_box(mpc.clone());
             let t = m.t_s;
             let (f, recover_ticks) = timed(&now, || copy.recover(&m.omega_rad_s, &m.b_body_t, t));
+            let mut copy32 = black_box(mpc32.clone());
+            let (w32, b32) = (m.omega_rad_s.map(|x| x as f32), m.b_body_t.map(|x| x as f32));
+            let (f32_, recover32_ticks) = timed(&now, || copy32.recover(&w32, &b32, t as f32));
             emit(
                 Line::new(b'R')
                     .dec(k as u64)
                     .dec(recover_ticks)
                     .hex(f.to_bits())
+                    .dec(recover32_ticks)
+                    .hex(f64::from(f32_).to_bits())
                     .finish(),
             );
         }
@@ -229,11 +263,11 @@ pub extern "C" fn mcu_main() -> ! {
     rt::timer_start();
     let profile = rt::profile_mode();
     drive(
-        if profile { 3 } else { STEPS },
+        if profile.is_some() { 3 } else { STEPS },
         rt::now,
         rt::nops_1000,
-        |begin| {
-            if profile {
+        |which, begin| {
+            if profile == Some(which) {
                 rt::mark(begin)
             }
         },
@@ -251,19 +285,20 @@ fn reference() -> Vec<String> {
         STEPS,
         || 0,
         || {},
-        |_| {},
+        |_, _| {},
         |l| lines.push(String::from_utf8_lossy(&l[..l.len() - 2]).into_owned()),
     );
     lines
 }
 
 #[cfg(not(target_os = "none"))]
-fn analyze(
-    path: &str,
-    (cpi_lo, cpi_hi): (f64, f64),
-    cpi_source: &str,
-    profiled: Option<f64>,
-) -> Result<(), String> {
+fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
+    let Cpi {
+        lo: cpi_lo,
+        hi: cpi_hi,
+        source: cpi_source,
+        profiled,
+    } = cpi64;
     let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
     let mcu: Vec<&str> = text
         .lines()
@@ -312,6 +347,11 @@ fn analyze(
     let mut per_eval: Vec<(f64, f64)> = vec![];
     let mut initial = 0.0;
     let mut first_updates = [0.0; 2];
+    // The same for the f32 MPC (analytic Jacobians).
+    let (mut cont32, mut rec32, mut cmd32) = (vec![], vec![], vec![]);
+    let mut per_eval32: Vec<(f64, f64)> = vec![];
+    let mut initial32 = 0.0;
+    let mut first_updates32 = [0.0; 2];
     let (mut compared, mut identical, mut max_rel) = (0usize, 0usize, 0.0f64);
     // Columns holding outputs (hex f64 bits) and exact integers; the others are clock ticks.
     for (m, h) in mcu.iter().zip(&host) {
@@ -321,9 +361,9 @@ fn analyze(
             return Err(format!("line mismatch: MCU '{m}' vs host '{h}'"));
         }
         let (ticks_cols, hex_cols, int_cols): (&[usize], &[usize], &[usize]) = match mf[0] {
-            "I" => (&[1], &[2, 3], &[]),
-            "U" => (&[2, 8], &[6, 7, 9], &[1, 3, 4, 5, 10]),
-            "R" => (&[2], &[3], &[1]),
+            "I" => (&[1, 4], &[2, 3, 5, 6], &[]),
+            "U" => (&[2, 8, 11], &[6, 7, 9, 12, 13], &[1, 3, 4, 5, 10, 14, 15, 16]),
+            "R" => (&[2, 4], &[3, 5], &[1]),
             "E" => (&[], &[], &[1]),
             _ => (&[1, 2], &[], &[]),
         };
@@ -344,12 +384,23 @@ fn analyze(
         }
         let _ = ticks_cols;
         match mf[0] {
-            "I" => initial = insn(num(mf[1])?),
+            "I" => {
+                initial = insn(num(mf[1])?);
+                initial32 = insn(num(mf[4])?);
+            }
             "U" => {
                 let v = insn(num(mf[2])?);
+                let v32 = insn(num(mf[11])?);
                 if let Ok(k @ 1..=2) = mf[1].parse::<usize>() {
                     first_updates[k - 1] = v;
+                    first_updates32[k - 1] = v32;
                 }
+                if mf[14] == "1" {
+                    rec32.push(v32)
+                } else {
+                    cont32.push(v32)
+                }
+                per_eval32.push((num(mf[15])?, v32));
                 if mf[3] == "1" {
                     rec.push(v)
                 } else {
@@ -358,7 +409,10 @@ fn analyze(
                 bdot.push(insn(num(mf[8])?));
                 per_eval.push((num(mf[10])?, v));
             }
-            "R" => cmd.push(insn(num(mf[2])?)),
+            "R" => {
+                cmd.push(insn(num(mf[2])?));
+                cmd32.push(insn(num(mf[4])?));
+            }
             _ => {}
         }
     }
@@ -371,7 +425,15 @@ fn analyze(
             compared - identical
         ));
     }
-    for v in [&mut cont, &mut rec, &mut cmd, &mut bdot] {
+    for v in [
+        &mut cont,
+        &mut rec,
+        &mut cmd,
+        &mut bdot,
+        &mut cont32,
+        &mut rec32,
+        &mut cmd32,
+    ] {
         v.sort_by(f64::total_cmp);
     }
     let pct = |s: &[f64], q: f64| -> f64 {
@@ -394,11 +456,14 @@ fn analyze(
         "  {:<30} {:>6} {:>10} {:>10} {:>10} {:>10}",
         "", "n", "median", "p99", "max", "min"
     );
-    let rows: [(&str, &[f64]); 4] = [
+    let rows: [(&str, &[f64]); 7] = [
         ("MPC update (continuation)", &cont),
         ("MPC update with recovery", &rec),
         ("Mpc::recover (commanded)", &cmd),
         ("B-dot step", &bdot),
+        ("f32 MPC update (analytic)", &cont32),
+        ("f32 MPC update with recovery", &rec32),
+        ("f32 Mpc::recover (commanded)", &cmd32),
     ];
     for (name, s) in rows {
         println!(
@@ -410,7 +475,11 @@ fn analyze(
             pct(s, 0.0)
         );
     }
-    println!("  first update (initial solve): {initial:.0}");
+    println!("  first update (initial solve): {initial:.0} (f32: {initial32:.0})");
+    println!(
+        "  f64 / f32 median update: {:.2} (f32 = same settings, analytic Jacobians, f32 FPU)",
+        pct(&cont, 0.5) / pct(&cont32, 0.5)
+    );
     if let Some(p) = profiled {
         // The profile run traced updates 1 and 2 instruction by instruction.
         let first_two = (first_updates[0] + first_updates[1]) / 2.0;
@@ -420,6 +489,18 @@ fn analyze(
         );
         if (p / first_two - 1.0).abs() > 1e-4 {
             return Err("the exec trace and icount disagree".into());
+        }
+    }
+    if let Some(p) = cpi32.profiled {
+        let first_two = (first_updates32[0] + first_updates32[1]) / 2.0;
+        println!(
+            "cross-check (f32): updates 1-2 counted by the exec trace {p:.0}, by icount \
+             {first_two:.0} per update (the trace includes the marker calls)"
+        );
+        // The marker calls and the code between them and the timer reads are a few dozen
+        // instructions (36 when measured): 1e-4 of the f64 update, 5e-4 of the f32 one.
+        if (p - first_two).abs() > 64.0 {
+            return Err("the exec trace and icount disagree (f32 MPC)".into());
         }
     }
     let longest = pct(&rec, 1.0).max(pct(&cmd, 1.0));
@@ -457,6 +538,35 @@ fn analyze(
         );
     }
 
+    let worst32 = pct(&cont32, 1.0).max(pct(&rec32, 1.0));
+    println!(
+        "f32 MPC: cycles at CPI {:.3}-{:.3} ({}); time at 168 MHz / 80 MHz:",
+        cpi32.lo, cpi32.hi, cpi32.source
+    );
+    for (name, n) in [
+        ("f32 MPC median", pct(&cont32, 0.5)),
+        ("f32 MPC max", pct(&cont32, 1.0)),
+        ("f32 worst update", worst32),
+        ("f32 Mpc::recover max", pct(&cmd32, 1.0)),
+    ] {
+        let (lo, hi) = (n * cpi32.lo, n * cpi32.hi);
+        println!(
+            "  {name:<24} {:>7.3}-{:<7.3} Mcycles  {:>7.3}-{:<7.3} ms @168  {:>7.3}-{:<7.3} ms @80",
+            lo / 1e6,
+            hi / 1e6,
+            lo / 168e3,
+            hi / 168e3,
+            lo / 80e3,
+            hi / 80e3,
+        );
+    }
+    let goal = pct(&cont32, 0.5) * cpi32.hi / 168e3;
+    println!(
+        "goal (issue 12): f32 normal update <= 2 ms at 168 MHz: median {goal:.3} ms at the high \
+         CPI: {}",
+        if goal <= 2.0 { "met" } else { "NOT met" }
+    );
+
     // Whole runs: instructions = a + b * (F evaluations) fitted on the QEMU updates (exact
     // counts), plus the largest positive deviation from the fit; the F evaluations of every
     // update of whole 250-min closed loops (host, same plant and controller, seeded initial
@@ -490,7 +600,18 @@ fn analyze(
         est(budget) / 1e6,
         est(budget) / 80e6 / 0.1 * 100.0
     );
+    let (a32, b32, dev32) = fit(&per_eval32);
+    let est32 = |e: f64| a32 + b32 * e + dev32;
+    println!(
+        "f32 cost model: instructions = {a32:.0} + {b32:.0} x (F evaluations), max deviation \
+         +{dev32:.0}; bound (budget {budget:.0}): {:.3} M instructions = {:.3}-{:.3} ms at 168 MHz",
+        est32(budget) / 1e6,
+        est32(budget) * cpi32.lo / 168e3,
+        est32(budget) * cpi32.hi / 168e3
+    );
     println!("BENCH mcu.insn.per_eval {b:.0}");
+    println!("BENCH mcu.insn.f32_per_eval {b32:.0}");
+    println!("BENCH mcu.insn.f32_budget_bound {:.0}", est32(budget));
     println!("BENCH mcu.insn.whole_run_worst {:.0}", est(worst_e));
     println!("BENCH mcu.insn.budget_bound {:.0}", est(budget));
     println!("BENCH mcu.evals.whole_run_worst {worst_e:.0}");
@@ -522,6 +643,35 @@ fn analyze(
     for (k, v) in kv {
         println!("BENCH mcu.{k} {v:.0}");
     }
+    let kv32: [(&str, f64); 8] = [
+        ("insn.f32_mpc_update_median", pct(&cont32, 0.5)),
+        ("insn.f32_mpc_update_max", pct(&cont32, 1.0)),
+        ("insn.f32_mpc_initial", initial32),
+        ("insn.f32_recovery_median", pct(&rec32, 0.5)),
+        ("insn.f32_recover_cmd_max", pct(&cmd32, 1.0)),
+        ("insn.f32_recoveries", rec32.len() as f64),
+        ("cycles.f32_mpc_update_median_hi", pct(&cont32, 0.5) * cpi32.hi),
+        ("cycles.f32_worst_hi", worst32 * cpi32.hi),
+    ];
+    for (k, v) in kv32 {
+        println!("BENCH mcu.{k} {v:.0}");
+    }
+    println!(
+        "BENCH mcu.ratio.f64_over_f32_median {:.3}",
+        pct(&cont, 0.5) / pct(&cont32, 0.5)
+    );
+    for (mhz, tag) in [(168e6, "168mhz"), (80e6, "80mhz")] {
+        for (what, n) in [("median", pct(&cont32, 0.5)), ("worst", worst32)] {
+            println!(
+                "BENCH mcu.ms.f32_{what}_{tag}_lo {:.4}",
+                n * cpi32.lo / mhz * 1e3
+            );
+            println!(
+                "BENCH mcu.ms.f32_{what}_{tag}_hi {:.4}",
+                n * cpi32.hi / mhz * 1e3
+            );
+        }
+    }
     for (mhz, tag) in [(168e6, "168mhz"), (80e6, "80mhz")] {
         println!(
             "BENCH mcu.ms.mpc_update_median_{tag}_lo {:.3}",
@@ -537,6 +687,17 @@ fn analyze(
         );
     }
     Ok(())
+}
+
+/// A CPI range of the cycle model and where it comes from; `profiled` is the instructions per
+/// update the exec trace counted (cross-checked against icount).
+#[cfg(not(target_os = "none"))]
+#[derive(Clone, Copy)]
+struct Cpi {
+    lo: f64,
+    hi: f64,
+    source: &'static str,
+    profiled: Option<f64>,
 }
 
 /// Least squares `y = a + b x` over `(x, y)` and the largest `y - (a + b x)`.
@@ -630,22 +791,27 @@ fn main() {
             eprintln!("mcu_cycles: --analyze needs the QEMU log");
             std::process::exit(2);
         };
-        let cpi = args.iter().position(|a| a == "--cpi").and_then(|j| {
-            Some((
-                args.get(j + 1)?.parse().ok()?,
-                args.get(j + 2)?.parse().ok()?,
-            ))
-        });
-        let profiled = args
-            .iter()
-            .position(|a| a == "--cpi")
-            .and_then(|j| args.get(j + 3)?.parse().ok());
-        let source = if cpi.is_some() {
-            "from the instruction-mix profile"
-        } else {
-            "default range, no profile"
+        let cpi_of = |flag: &str| {
+            let j = args.iter().position(|a| a == flag)?;
+            let at = |k: usize| args.get(j + k)?.parse::<f64>().ok();
+            Some(Cpi {
+                lo: at(1)?,
+                hi: at(2)?,
+                source: "from the instruction-mix profile",
+                profiled: at(3),
+            })
         };
-        if let Err(e) = analyze(path, cpi.unwrap_or((1.2, 1.6)), source, profiled) {
+        let default = Cpi {
+            lo: 1.2,
+            hi: 1.6,
+            source: "default range, no profile",
+            profiled: None,
+        };
+        let (c64, c32) = (
+            cpi_of("--cpi").unwrap_or(default),
+            cpi_of("--cpi32").unwrap_or(default),
+        );
+        if let Err(e) = analyze(path, c64, c32) {
             eprintln!("mcu_cycles: {e}");
             std::process::exit(1);
         }

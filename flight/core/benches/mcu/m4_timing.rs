@@ -27,12 +27,14 @@ enum Class {
     FpMove(u8),
     /// UDIV / SDIV (2-12).
     Divide,
+    /// VDIV / VSQRT (14: single precision; the f64 code has none, its f64 is software).
+    FpDivSqrt,
     /// B, BL, BX, BLX, CBZ, TBB... (1 not taken, 1 + P taken; P = 1-3 refill).
     Branch,
 }
 
 impl Class {
-    const NAMES: [&'static str; 9] = [
+    const NAMES: [&'static str; 10] = [
         "ALU/mul/shift/compare (1)",
         "IT (0-1)",
         "LDR/STR single (1-2)",
@@ -42,6 +44,7 @@ impl Class {
         "VMOV core<->FPU (1-2)",
         "UDIV/SDIV (2-12)",
         "branches (1 or 1+P)",
+        "VDIV/VSQRT (14)",
     ];
     fn index(self) -> usize {
         match self {
@@ -54,6 +57,7 @@ impl Class {
             Class::FpMove(_) => 6,
             Class::Divide => 7,
             Class::Branch => 8,
+            Class::FpDivSqrt => 9,
         }
     }
 }
@@ -120,6 +124,8 @@ fn classify(mnemonic: &str, ops: &str) -> Class {
         Class::LoadStore
     } else if is(&["udiv", "sdiv"]) {
         Class::Divide
+    } else if is(&["vdiv", "vsqrt"]) {
+        Class::FpDivSqrt
     } else {
         Class::Alu
     }
@@ -136,7 +142,7 @@ pub fn profile(path: &str, begin: u32, end: u32) -> Result<(), String> {
     let f = std::fs::File::open(path).map_err(|e| format!("{path}: {e}"))?;
     let mut tbs: HashMap<u32, Tb> = HashMap::new();
     let mut cur: Option<Tb> = None;
-    let mut counts = [0u64; 9];
+    let mut counts = [0u64; 10];
     let (mut lo, mut hi) = (0u64, 0u64);
     let (mut taken, mut not_taken) = (0u64, 0u64);
     let mut inside = false;
@@ -221,6 +227,7 @@ pub fn profile(path: &str, begin: u32, end: u32) -> Result<(), String> {
                     Class::FpMemory(w) => (1 + w as u64, 1 + w as u64),
                     Class::FpMove(c) => (c as u64, c as u64),
                     Class::Divide => (2, 12),
+                    Class::FpDivSqrt => (14, 14),
                     Class::Branch => {
                         if i + 1 == n {
                             // Taken or not is known from the next TB.

@@ -5,7 +5,7 @@
 //!   0x10000 without one): `scripts/mcu-cycles` builds the four-word table (initial SP,
 //!   `_start`, `mcu_cycles_fault` for NMI and HardFault) and QEMU loads it at address 0.
 //! * Semihosting (`bkpt 0xab`): [`write0`] for output lines, [`exit`] to stop QEMU with a
-//!   status, [`profile_mode`] reads the command line.
+//!   status, [`profile_mode`] reads the command line (which MPC the profile run marks).
 //! * The panic handler and the fault handler print `PANIC` / `FAULT` and exit with a failure.
 //! * Timing: the CMSDK APB timer 0 (25 MHz, 32 bit, counting down), started by
 //!   [`timer_start`] and read by [`now`]; [`nops_1000`] is the calibration block; [`mark`] calls
@@ -82,13 +82,23 @@ extern "C" {
     fn mcu_cycles_mark_end();
 }
 
-/// True if the semihosting command line (QEMU `-append`) says `profile`.
-pub fn profile_mode() -> bool {
+/// The profile run the semihosting command line (QEMU `-append`) asks for: `profile` marks
+/// the f64 MPC's updates (64), `profile32` the f32 MPC's (32); otherwise `None`.
+pub fn profile_mode() -> Option<u8> {
     let mut buf = [0u8; 64];
     let mut block = [buf.as_mut_ptr() as usize, buf.len()];
     // SYS_GET_CMDLINE: fills `buf`, sets block[1] to the length; 0 on success.
     let r = semihost(0x15, block.as_mut_ptr() as usize);
-    r == 0 && buf[..block[1].min(buf.len())].starts_with(b"profile")
+    let line = &buf[..block[1].min(buf.len())];
+    if r != 0 {
+        None
+    } else if line.starts_with(b"profile32") {
+        Some(32)
+    } else if line.starts_with(b"profile") {
+        Some(64)
+    } else {
+        None
+    }
 }
 
 /// Writes a NUL-terminated string to the semihosting console.
