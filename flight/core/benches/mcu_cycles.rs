@@ -228,7 +228,10 @@ fn drive(
             let t = m.t_s;
             let (f, recover_ticks) = timed(&now, || copy.recover(&m.omega_rad_s, &m.b_body_t, t));
             let mut copy32 = black_box(mpc32.clone());
-            let (w32, b32) = (m.omega_rad_s.map(|x| x as f32), m.b_body_t.map(|x| x as f32));
+            let (w32, b32) = (
+                m.omega_rad_s.map(|x| x as f32),
+                m.b_body_t.map(|x| x as f32),
+            );
             let (f32_, recover32_ticks) = timed(&now, || copy32.recover(&w32, &b32, t as f32));
             emit(
                 Line::new(b'R')
@@ -362,7 +365,11 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
         }
         let (ticks_cols, hex_cols, int_cols): (&[usize], &[usize], &[usize]) = match mf[0] {
             "I" => (&[1, 4], &[2, 3, 5, 6], &[]),
-            "U" => (&[2, 8, 11], &[6, 7, 9, 12, 13], &[1, 3, 4, 5, 10, 14, 15, 16]),
+            "U" => (
+                &[2, 8, 11],
+                &[6, 7, 9, 12, 13],
+                &[1, 3, 4, 5, 10, 14, 15, 16],
+            ),
             "R" => (&[2, 4], &[3, 5], &[1]),
             "E" => (&[], &[], &[1]),
             _ => (&[1, 2], &[], &[]),
@@ -650,7 +657,10 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
         ("insn.f32_recovery_median", pct(&rec32, 0.5)),
         ("insn.f32_recover_cmd_max", pct(&cmd32, 1.0)),
         ("insn.f32_recoveries", rec32.len() as f64),
-        ("cycles.f32_mpc_update_median_hi", pct(&cont32, 0.5) * cpi32.hi),
+        (
+            "cycles.f32_mpc_update_median_hi",
+            pct(&cont32, 0.5) * cpi32.hi,
+        ),
         ("cycles.f32_worst_hi", worst32 * cpi32.hi),
     ];
     for (k, v) in kv32 {

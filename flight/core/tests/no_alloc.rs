@@ -62,7 +62,10 @@ fn controller_updates_never_allocate() {
             ..MpcSettings::default()
         };
         let (a, n) = allocations(&mut PaperMpc::new(s));
-        assert_eq!(a, 0, "MPC f64 analytic {fm:?}: {a} allocations in {n} updates");
+        assert_eq!(
+            a, 0,
+            "MPC f64 analytic {fm:?}: {a} allocations in {n} updates"
+        );
         let (a, n) = allocations(&mut PaperMpcF32::new(s));
         assert_eq!(a, 0, "MPC f32 {fm:?}: {a} allocations in {n} updates");
     }
@@ -75,7 +78,10 @@ fn controller_updates_never_allocate() {
         ..MpcSettings::default()
     });
     let (a, n) = allocations(&mut c);
-    assert_eq!(a, 0, "MPC f32 with recoveries: {a} allocations in {n} updates");
+    assert_eq!(
+        a, 0,
+        "MPC f32 with recoveries: {a} allocations in {n} updates"
+    );
     assert!(c.recovery_count() > 0, "this regime recovers in f32 too");
     let mut b = Bdot::default();
     let (a, n) = allocations(&mut b);

@@ -46,20 +46,27 @@ use super::{
 };
 use vector::{axpy, axpy_dot, axpy_norm2, cross, dot, norm};
 
+#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
 #[path = "../linalg/gmres.rs"]
 mod gmres;
+#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
 #[path = "../linalg/vector.rs"]
 mod vector;
 use gmres::{gmres, gmres_from};
 
+#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
 #[path = "real/continuation.rs"]
 mod continuation;
+#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
 #[path = "real/controller.rs"]
 mod controller;
+#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
 #[path = "real/problem.rs"]
 mod problem;
+#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
 #[path = "real/recovery.rs"]
 mod recovery;
+#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
 #[path = "real/tangent.rs"]
 mod tangent;
 
