@@ -189,51 +189,43 @@ fn f32_analytic_derivative_matches_f64() {
     }
 }
 
-/// Whole closed loops (250 min of the test plant, the paper's case) of the flight default
-/// size (`N = 20`, `K = 10`) with analytic Jacobians, in f64 and in f32: both end detumbled
-/// (every |w| below the 0.1 deg/s threshold) as the difference Jacobian does, with `||F||`
-/// always finite and no more recoveries than it (none there). (The harness ensemble
-/// compares success counts and detumble times: docs/BENCHMARKS.md.)
-#[test]
-fn analytic_jacobian_detumbles_in_f64_and_f32() {
-    let thr = DEG_0_1_RAD_S;
-    let an = MpcSettings {
+/// A whole closed loop (250 min of the test plant, the paper's case) of the flight default
+/// size (`N = 20`, `K = 10`, default settings) with analytic Jacobians: it ends detumbled
+/// (every |w| below the 0.1 deg/s threshold), with `||F||` always finite and no recovery, as
+/// `tests/tests/ensemble.rs` requires of the default (difference) MPC. (The harness ensemble
+/// compares success counts and detumble times: `scripts/f32-ensemble`, docs/BENCHMARKS.md.)
+fn detumbles_without_recovery(name: &str, c: &mut dyn Controller) {
+    let mut worst_f: f64 = 0.0;
+    let p = run_closed_loop(c, 250.0, |o| {
+        assert!(
+            o.m_x_am2.is_finite() && o.m_x_am2.abs() <= 10.0,
+            "{name}: {o:?}"
+        );
+        assert!(o.f_norm.is_finite(), "{name}: {o:?}");
+        assert!(!o.recovered && o.trigger == 0, "{name}: recovery {o:?}");
+        worst_f = worst_f.max(o.f_norm);
+    });
+    println!("{name}: final w {:?}, max ||F|| {worst_f}", p.w);
+    assert!(
+        p.w.iter().all(|w| w.abs() < DEG_0_1_RAD_S),
+        "{name}: {:?}",
+        p.w
+    );
+}
+
+fn analytic() -> MpcSettings {
+    MpcSettings {
         jacobian: Jacobian::Analytic,
         ..MpcSettings::default()
-    };
-    let mut c_diff = DefaultMpc::default();
-    let p_diff = run_closed_loop(&mut c_diff, 250.0, |_| {});
-    assert!(
-        p_diff.w.iter().all(|w| w.abs() < thr),
-        "difference: {:?}",
-        p_diff.w
-    );
-    let r = c_diff.recovery_count();
-    let mut c_an = DefaultMpc::new(an);
-    let mut c_32 = DefaultMpcF32::new(an);
-    for (name, c) in [
-        ("f64 analytic", &mut c_an as &mut dyn Controller),
-        ("f32 analytic", &mut c_32),
-    ] {
-        let mut worst_f: f64 = 0.0;
-        let p = run_closed_loop(c, 250.0, |o| {
-            assert!(
-                o.m_x_am2.is_finite() && o.m_x_am2.abs() <= 10.0,
-                "{name}: {o:?}"
-            );
-            assert!(o.f_norm.is_finite(), "{name}: {o:?}");
-            worst_f = worst_f.max(o.f_norm);
-        });
-        println!(
-            "{name}: final w {:?} (difference {:?}), max ||F|| {worst_f}",
-            p.w, p_diff.w
-        );
-        assert!(p.w.iter().all(|w| w.abs() < thr), "{name}: {:?}", p.w);
     }
-    for (name, n) in [
-        ("f64", c_an.recovery_count()),
-        ("f32", c_32.recovery_count()),
-    ] {
-        assert!(n <= r, "{name} analytic: {n} recoveries, difference {r}");
-    }
+}
+
+#[test]
+fn analytic_jacobian_detumbles_in_f64() {
+    detumbles_without_recovery("f64 analytic", &mut DefaultMpc::new(analytic()));
+}
+
+#[test]
+fn analytic_jacobian_detumbles_in_f32() {
+    detumbles_without_recovery("f32 analytic", &mut DefaultMpcF32::new(analytic()));
 }
