@@ -1,12 +1,14 @@
-//! Instructions per controller update on the MCU target (Cortex-M4F, f64 in software).
+//! Instructions per controller update on the MCU target (Cortex-M4F, f64 in software, f32 on
+//! the FPU).
 //!
 //! For `thumbv7em-none-eabihf` this is a bare-metal image for QEMU's `mps2-an386` board (a
 //! Cortex-M4 with FPU) that runs a closed loop on the MCU itself: the test plant of
 //! `flight/core/tests/common` (RK4 rigid body, paper inertia, w0 = 0.1 rad/s per axis, dipole
 //! field on a polar orbit, 20-40 uT; here with `libm` maths so it runs without `std`), sampled
-//! at 10 Hz and quantised to the protocol's LSBs, drives `PaperMpc` (= `Mpc<10, 10>`); B-dot is
-//! fed the same samples. Every 15th step a commanded recovery (`Mpc::recover`) runs on a copy
-//! of the controller, so the loop itself is not disturbed.
+//! at 10 Hz and quantised to the protocol's LSBs, drives `DefaultMpc` (= `Mpc<20, 10>`); B-dot
+//! and the f32 MPC (`DefaultMpcF32`, analytic Jacobians; its commands are not applied) are fed
+//! the same samples. Every 15th step a commanded recovery (`recover`) of both MPCs runs on
+//! copies, so the loop itself is not disturbed.
 //!
 //! Counting: QEMU runs with `-icount shift=8` (every guest instruction advances the virtual
 //! clock by exactly 256 ns) and the guest reads the CMSDK APB timer 0 (25 MHz, 32 bit) right
@@ -19,20 +21,22 @@
 //!
 //! ```text
 //! C <empty ticks> <1000 nop ticks>
-//! I <ticks> <m_x bits> <v bits>                                 (first update: initial solve)
+//! I <ticks> <m_x bits> <v bits> <f32 ticks> <f32 m_x bits> <f32 v bits>   (initial solve)
 //! U <k> <ticks> <recovered> <gmres iters> <phase> <m_x bits> <v bits> <bdot ticks> <bdot m_x bits>
-//! R <k> <ticks> <||F|| bits>                                    (commanded recovery on a copy)
+//!   <evals> <f32 ticks> <f32 m_x bits> <f32 v bits> <f32 recovered> <f32 evals> <f32 iters>
+//! R <k> <ticks> <||F|| bits> <f32 ticks> <f32 ||F|| bits>       (commanded recoveries on copies)
 //! E <steps>
 //! ```
 //!
 //! On the host the same driver (same plant, same controllers, same inputs) runs with a clock
 //! that reads 0: `--reference` prints its lines, `--analyze FILE` compares them with the MCU
-//! log in FILE (outputs must be bit-identical: both sides do IEEE f64 maths with correctly
-//! rounded + - * / sqrt and the same pure-Rust `libm`) and prints the statistics as
+//! log in FILE (outputs must be bit-identical: both sides do IEEE f64 and f32 maths with correctly
+//! rounded + - * / sqrt, no FMA contraction, and the same pure-Rust `libm`) and prints the statistics as
 //! `BENCH mcu.insn.* / mcu.cycles.*` lines. Without arguments it prints how to use it.
 //!
-//! Cycles: with the semihosting argument `profile` the image runs 3 steps only and calls two
-//! marker functions (`bx lr`) around updates 1 and 2 (outside the timed region). QEMU's
+//! Cycles: with the semihosting argument `profile` (`profile32`) the image runs 3 steps only and
+//! calls two marker functions (`bx lr`) around updates 1 and 2 of the f64 (f32) MPC (outside
+//! the timed region). QEMU's
 //! `-d in_asm,exec,nochain` log of that run, read by `--profile LOG BEGIN END`, gives the
 //! executed instruction mix and taken/not-taken branches, which a Cortex-M4 timing model (TRM
 //! cycle counts, low: pipeline refill P = 1, pipelined neighbouring loads/stores, IT folded;
