@@ -627,6 +627,22 @@ mod tests {
             (MpcPrecision::F64, Jacobian::Analytic)
         );
         assert_eq!(FlightConfig::default().mpc_precision, MpcPrecision::F64);
+        // The f32 controller it builds runs: a finite, bounded command from the second sample.
+        let c = FlightConfig::from_toml_str("[mpc]\nprecision = \"f32\"").unwrap();
+        let mut ctrl = c.build_controller();
+        let mut o = flight_core::Output::ZERO;
+        for k in 0..3 {
+            o = ctrl.update(&flight_core::Measurement {
+                t_s: 0.1 * k as f64,
+                omega_rad_s: [0.1, 0.1, 0.1],
+                b_body_t: [2e-5, -1e-5, 3e-5],
+            });
+        }
+        assert!(
+            !o.rejected && o.m_x_am2.is_finite() && o.m_x_am2.abs() <= 10.0,
+            "{o:?}"
+        );
+        assert!(o.f_norm.is_finite() && o.residual_evals > 0, "{o:?}");
         let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/flight_mcu.toml");
         let c = FlightConfig::from_path(std::path::Path::new(shipped)).unwrap();
         assert_eq!(c.mpc.recovery_newton_iters, 2);

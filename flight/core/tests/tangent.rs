@@ -229,3 +229,63 @@ fn analytic_jacobian_detumbles_in_f64() {
 fn analytic_jacobian_detumbles_in_f32() {
     detumbles_without_recovery("f32 analytic", &mut DefaultMpcF32::new(analytic()));
 }
+
+/// Forcing `U` onto the `v < 0` branch triggers a recovery whose Newton steps use the
+/// analytic Jacobian (`recovery.rs`); it restores `v > 0` with `||F|| < 1e-3` within 50
+/// updates of the budget, in f64 and in f32 (where differences would be noise).
+macro_rules! analytic_recovery {
+    ($name:ident, $ty:ty, $r:ty) => {
+        #[test]
+        fn $name() {
+            use flight_core::Measurement;
+            let (w, b) = ([0.05, -0.08, 0.1], [2.0e-5, -1.5e-5, 3.0e-5]);
+            let s = MpcSettings {
+                max_residual_evals: 20,
+                ..analytic()
+            };
+            let mut c = <$ty>::new(s);
+            let mut t = 0.0;
+            let step = |c: &mut $ty, t: &mut f64| {
+                *t += 0.1;
+                c.update(&Measurement {
+                    t_s: *t,
+                    omega_rad_s: w,
+                    b_body_t: b,
+                })
+            };
+            for _ in 0..200 {
+                step(&mut c, &mut t);
+            }
+            let mut u = *c.u();
+            for ui in u.iter_mut() {
+                ui[1] = -ui[1].abs();
+                ui[2] = -ui[2].abs();
+            }
+            c.set_u(&u);
+            let o = step(&mut c, &mut t);
+            assert!(o.recovered && o.m_x_am2 == 0.0, "{o:?}");
+            let mut n = 0;
+            while c.recovering() && n < 50 {
+                let o = step(&mut c, &mut t);
+                assert!(usize::from(o.residual_evals) <= 20, "{o:?}");
+                n += 1;
+            }
+            assert!(!c.recovering(), "recovery still running after 50 updates");
+            let zero: $r = 0.0;
+            assert!(c.u().iter().all(|ui| ui[1] > zero), "{:?}", c.u());
+            let o = step(&mut c, &mut t);
+            println!("{}: recovered in {n} updates, then {o:?}", stringify!($ty));
+            assert!(!o.recovered && o.v > 0.0 && o.f_norm < 1e-3, "{o:?}");
+        }
+    };
+}
+analytic_recovery!(
+    analytic_recovery_restores_positive_branch_f64,
+    PaperMpc,
+    f64
+);
+analytic_recovery!(
+    analytic_recovery_restores_positive_branch_f32,
+    PaperMpcF32,
+    f32
+);
