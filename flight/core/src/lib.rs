@@ -11,7 +11,9 @@
 //! * [`bdot::Bdot`]: B-dot from successive magnetometer samples (paper eq. 8,
 //!   plus sign and saturated-proportional variants).
 //! * [`mpc::Mpc`]: nonlinear MPC solved by continuation/GMRES (C/GMRES, paper
-//!   section III.C-E), with the paper's weight switch and a branch recovery.
+//!   section III.C-E), with the paper's weight switch and a branch recovery; in f64 (the
+//!   default) or, as [`mpc::single::Mpc`], the same code in f32 for a single-precision FPU
+//!   (with the analytic Jacobians of [`mpc::Jacobian::Analytic`]).
 //!
 //! # Units and sign conventions
 //! * SI everywhere: seconds, rad/s, tesla, A m^2, kg m^2, N m.

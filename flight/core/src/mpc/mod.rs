@@ -35,7 +35,8 @@
 //!    2 -> 1 only above threshold + hysteresis).
 //! 3. Continuation: GMRES (`K` Arnoldi steps, warm-started with the last
 //!    `U'`) on the forward-difference form of eq. 22-23 using the model
-//!    `x' = f(x, u_0)` and `t + h`, then `U += U' dt`.
+//!    `x' = f(x, u_0)` and `t + h` (or, with [`Jacobian::Analytic`], on eq. 22 itself with
+//!    exact directional derivatives), then `U += U' dt`.
 //!    `Output::f_norm` is `||F(U, x_k, t_k)||` before that step.
 //! 4. Recovery trigger if `||F||` is non-finite or above `f_norm_bound`, or the new
 //!    `U` has a non-finite entry, any `v_i <= 0`, or is out of bounds. With
@@ -50,7 +51,7 @@
 //!
 //! # Budget
 //! Every evaluation of `F` (one forward state and backward costate pass) is counted
-//! ([`Output::residual_evals`]); a projection sweep counts [`SWEEP_EVALS`]. An update never
+//! ([`Output::residual_evals`](crate::Output::residual_evals)); a projection sweep counts [`SWEEP_EVALS`]. An update never
 //! exceeds [`MpcSettings::max_residual_evals`]: the continuation uses
 //! `min(K, budget - 3)` GMRES iterations, a recovery's sweeps and Newton iterations
 //! (GMRES iterations cut to fit, line search resumed at the next update) are spread over
@@ -181,13 +182,13 @@ pub enum RecoveryReason {
 }
 
 impl RecoveryReason {
-    /// Code in [`Output::trigger`]: 0 none, 1 non-finite, 2 v <= 0, 3 out of bounds,
+    /// Code in [`Output::trigger`](crate::Output::trigger): 0 none, 1 non-finite, 2 v <= 0, 3 out of bounds,
     /// 4 residual, 5 gap, 6 commanded.
     pub fn code(self) -> u8 {
         self as u8
     }
 
-    /// The reason of a code of [`Output::trigger`] (`None` for 0 or an unknown code).
+    /// The reason of a code of [`Output::trigger`](crate::Output::trigger) (`None` for 0 or an unknown code).
     pub fn from_code(code: u8) -> Self {
         match code {
             1 => Self::NonFinite,
@@ -227,7 +228,8 @@ pub struct MpcSettings {
     pub alpha: f64,
     /// Continuation stabilisation `zeta` in `F' = -zeta F`, 1/s.
     pub zeta: f64,
-    /// Forward-difference step `h` of eq. 23, s (and U-direction scale).
+    /// Forward-difference step `h` of eq. 23, s (and U-direction scale); unused with
+    /// [`Jacobian::Analytic`].
     pub h: f64,
     /// Nominal control period, s (used when no previous sample exists).
     pub dt_s: f64,
@@ -273,7 +275,7 @@ pub struct MpcSettings {
     /// backward costate pass over the `N` steps; a projection sweep counts
     /// [`SWEEP_EVALS`]). The continuation step uses `min(K, budget - 3) + 3`; a recovery
     /// is spread over as many updates as it needs. Whatever the state, an update never
-    /// evaluates `F` more often ([`Output::residual_evals`]).
+    /// evaluates `F` more often ([`Output::residual_evals`](crate::Output::residual_evals)).
     pub max_residual_evals: usize,
     /// Measurement screening limits.
     pub limits: MeasurementLimits,

@@ -3,7 +3,7 @@
 //! mounted with `R = f32`. Settings, measurements and outputs stay f64 (converted once per
 //! update); times are kept in f64 and only the time since start and the period enter `R`.
 //! Forward differences of `F` are noise in f32 (`h = 1e-6` is below the resolution of `U`),
-//! so use it with [`Jacobian::Analytic`](super::Jacobian::Analytic) (the flight config
+//! so use it with [`Jacobian::Analytic`] (the flight config
 //! rejects f32 with difference Jacobians).
 
 /// The scalar of this instantiation.
