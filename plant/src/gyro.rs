@@ -1,7 +1,8 @@
 //! Rate gyro: ideal (truth + protocol quantisation) or realistic (white noise, constant
-//! bias, bias random walk, range saturation), sampled at its own rate and held.
+//! bias, bias random walk, range saturation), sampled at its own rate and held. In either
+//! mode, optional misalignment/scale/cross-axis errors.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -36,6 +37,8 @@ pub struct Gyro {
     /// The bias walk steps between samples, so not before the first.
     samples_taken: u64,
     held: GyroSample,
+    /// Misalignment/scale/cross-axis matrix (`[gyro.errors]`).
+    errors: Option<Matrix3<f64>>,
 }
 
 impl Gyro {
@@ -55,6 +58,9 @@ impl Gyro {
                 fresh: false,
                 t_s: 0.0,
             },
+            errors: cfg.errors.as_ref().map(|e| {
+                crate::sensor_errors::error_matrix(e, seed, crate::sensor_errors::GYRO_ERRORS_STREAM)
+            }),
         }
     }
 
@@ -65,7 +71,10 @@ impl Gyro {
 
     /// Take a sample of the true body rate `w_true` at `t_s`.
     pub fn take(&mut self, t_s: f64, w_true: &Vector3<f64>) {
-        let mut m = *w_true;
+        let mut m = match self.errors {
+            Some(e) => e * w_true,
+            None => *w_true,
+        };
         if self.cfg.mode == SensorMode::Realistic {
             if self.samples_taken > 0 {
                 let s = self.cfg.bias_walk_rad_s_per_sqrt_s * self.clock.period_s().sqrt();

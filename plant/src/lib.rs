@@ -7,8 +7,8 @@
 //! - [`orbit`]: Kepler propagation (+ J2 secular); [`igrf`]: IGRF-14 and centred dipole;
 //!   [`field`]: the field along the orbit in ECI, interpolated between coarse evaluations;
 //! - [`attitude`]: quaternion + Euler equations, RK4; [`disturbances`]: optional torques;
-//! - [`actuator`]: the x-axis magnetorquer; [`gyro`], [`magnetometer`] with [`quantise`] and
-//!   [`sample_clock`]: the sensors;
+//! - [`actuator`]: the x-axis magnetorquer (with an optional PWM drive); [`gyro`],
+//!   [`magnetometer`] with [`quantise`], [`sample_clock`] and [`sensor_errors`]: the sensors;
 //! - [`scenario`]: settings; [`truth_log`]: truth CSV; [`simulation`]: the whole plant;
 //! - [`end`]: how a run ends (stop requests, divergence); [`output`]: output folders and files.
 
@@ -32,6 +32,7 @@ pub mod pacing;
 pub mod quantise;
 pub mod sample_clock;
 pub mod scenario;
+pub mod sensor_errors;
 pub mod simulation;
 pub mod time;
 pub mod truth_log;

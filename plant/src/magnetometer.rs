@@ -1,7 +1,8 @@
 //! Magnetometer: ideal (body-axis truth + protocol quantisation) or realistic (white noise,
-//! constant bias and the torquer's own field), sampled at its own rate and held.
+//! constant bias and the torquer's own field), sampled at its own rate and held. In either
+//! mode, optional misalignment/scale/cross-axis errors and the coil's field from its current.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -33,6 +34,10 @@ pub struct Magnetometer {
     rng: ChaCha20Rng,
     clock: SampleClock,
     held: MagSample,
+    /// Misalignment/scale/cross-axis matrix (`[magnetometer.errors]`).
+    errors: Option<Matrix3<f64>>,
+    /// Coil field per ampere at the sensor (`[magnetometer.coil_coupling]`), T/A.
+    coil_t_per_a: Option<Vector3<f64>>,
 }
 
 impl Magnetometer {
@@ -50,6 +55,10 @@ impl Magnetometer {
                 fresh: false,
                 t_s: 0.0,
             },
+            errors: cfg.errors.as_ref().map(|e| {
+                crate::sensor_errors::error_matrix(e, seed, crate::sensor_errors::MAG_ERRORS_STREAM)
+            }),
+            coil_t_per_a: cfg.coil_coupling.as_ref().map(|c| Vector3::from(c.t_per_a)),
         }
     }
 
@@ -58,9 +67,17 @@ impl Magnetometer {
         self.clock.due(t_s)
     }
 
-    /// Take a sample of body field `b_body_t` with the torquer producing `m_x_am2`.
-    pub fn take(&mut self, t_s: f64, b_body_t: &Vector3<f64>, m_x_am2: f64) {
+    /// Take a sample of body field `b_body_t` with the torquer producing `m_x_am2` from a coil
+    /// current `coil_a` (A).
+    pub fn take(&mut self, t_s: f64, b_body_t: &Vector3<f64>, m_x_am2: f64, coil_a: f64) {
         let mut m = *b_body_t;
+        // The sensor's axes and gains see the total field at it, the coil's included.
+        if let Some(c) = self.coil_t_per_a {
+            m += c * coil_a;
+        }
+        if let Some(e) = self.errors {
+            m = e * m;
+        }
         if self.cfg.mode == SensorMode::Realistic {
             m.x += self.cfg.torquer_coupling_t_per_am2 * m_x_am2;
             for i in 0..3 {

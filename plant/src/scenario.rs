@@ -186,6 +186,114 @@ pub struct ActuatorSettings {
     pub time_constant_s: f64,
     /// With no valid command for longer than this, the dipole is forced to 0, s; 0 = never.
     pub command_timeout_s: f64,
+    /// `[actuator.pwm]`: PWM drive from a fixed supply (off when absent: the dipole is the
+    /// held command, with the optional lag above).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pwm: Option<PwmSettings>,
+}
+
+/// `[actuator.pwm]`: an H-bridge driving the coil from a fixed supply with edge-aligned PWM.
+///
+/// The command sets the duty `|m| / m_full` (rounded to `duty_steps`, capped at 1) and the
+/// polarity; within each PWM period the bridge applies the supply for the on-time and shorts
+/// the coil for the rest, so the current rises and decays with the coil's L/R.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PwmSettings {
+    /// PWM frequency, Hz; its period must divide `sim.control_period_s`.
+    pub frequency_hz: f64,
+    /// Duty resolution: the on-time is a whole number of 1/`duty_steps` of a period.
+    pub duty_steps: u32,
+    /// Supply voltage across the coil when on, V.
+    pub supply_v: f64,
+    /// Coil resistance, ohm.
+    pub coil_resistance_ohm: f64,
+    /// Coil inductance, H (L/R is the current's rise and decay time constant).
+    pub coil_inductance_h: f64,
+    /// Dipole per ampere of coil current (turns x area x core gain), A m^2 per A.
+    pub dipole_per_amp_am2_per_a: f64,
+}
+
+impl Default for PwmSettings {
+    fn default() -> Self {
+        // The figures of scenarios/realistic_pwm.toml (reasoned there).
+        PwmSettings {
+            frequency_hz: 200.0,
+            duty_steps: 256,
+            supply_v: 5.0,
+            coil_resistance_ohm: 25.0,
+            coil_inductance_h: 0.125,
+            dipole_per_amp_am2_per_a: 50.0,
+        }
+    }
+}
+
+impl PwmSettings {
+    /// Coil time constant L/R, s.
+    pub fn time_constant_s(&self) -> f64 {
+        self.coil_inductance_h / self.coil_resistance_ohm
+    }
+
+    /// Steady-state coil current with the supply on, V/R, A.
+    pub fn full_current_a(&self) -> f64 {
+        self.supply_v / self.coil_resistance_ohm
+    }
+
+    /// Dipole at 100 % duty in steady state (the supply limit), A m^2.
+    pub fn full_dipole_am2(&self) -> f64 {
+        self.dipole_per_amp_am2_per_a * self.full_current_a()
+    }
+
+    /// PWM period, s.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.frequency_hz
+    }
+}
+
+/// Misalignment, scale-factor and cross-axis errors of a 3-axis sensor, drawn once per run
+/// from the scenario seed: measured = (I + S + C) R(delta) truth, with S diagonal
+/// (N(0, scale_factor_sigma^2)), C off-diagonal (N(0, cross_axis_sigma^2)) and R(delta) the
+/// rotation by a vector of N(0, misalignment_sigma_rad^2) components.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorErrors {
+    /// Standard deviation of each misalignment angle, rad.
+    pub misalignment_sigma_rad: f64,
+    /// Standard deviation of each axis's scale-factor error (0.01 = 1 %).
+    pub scale_factor_sigma: f64,
+    /// Standard deviation of each cross-axis coupling term.
+    pub cross_axis_sigma: f64,
+}
+
+impl Default for SensorErrors {
+    fn default() -> Self {
+        // Datasheet-class MEMS/AMR figures: ~0.5 deg mounting, 0.5 % scale, 0.3 % cross-axis.
+        SensorErrors {
+            misalignment_sigma_rad: 0.0087,
+            scale_factor_sigma: 0.005,
+            cross_axis_sigma: 0.003,
+        }
+    }
+}
+
+/// `[magnetometer.coil_coupling]`: the torquer coil's field at the magnetometer, proportional
+/// to the coil current (a 3 x 1 calibration matrix: one coil). Needs `[actuator.pwm]`, which
+/// models the current.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CoilCoupling {
+    /// Field at the sensor per ampere of coil current, body axes, T/A.
+    pub t_per_a: [f64; 3],
+}
+
+impl Default for CoilCoupling {
+    fn default() -> Self {
+        // 1e-6 T per A m^2 on x (the realistic mode's old coupling) at 50 A m^2/A, plus a
+        // tenth of it off-axis.
+        CoilCoupling {
+            t_per_a: [5.0e-5, 5.0e-6, -5.0e-6],
+        }
+    }
 }
 
 impl Default for ActuatorSettings {
@@ -195,6 +303,7 @@ impl Default for ActuatorSettings {
             m_max_am2: 10.0,
             time_constant_s: 0.0,
             command_timeout_s: 1.0,
+            pwm: None,
         }
     }
 }
@@ -225,6 +334,10 @@ pub struct GyroSettings {
     pub bias_walk_rad_s_per_sqrt_s: f64,
     /// Measurement range per axis, rad/s; beyond it the output clips and flags saturation.
     pub range_rad_s: f64,
+    /// `[gyro.errors]`: misalignment, scale-factor and cross-axis errors (any mode; none
+    /// when absent).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub errors: Option<SensorErrors>,
 }
 
 impl Default for GyroSettings {
@@ -238,6 +351,7 @@ impl Default for GyroSettings {
             bias_rad_s: [1.0e-3, -7.0e-4, 5.0e-4],
             bias_walk_rad_s_per_sqrt_s: 1.0e-5,
             range_rad_s: protocol::scale::RATE_MAX_RAD_S,
+            errors: None,
         }
     }
 }
@@ -261,6 +375,14 @@ pub struct MagnetometerSettings {
     pub torquer_coupling_t_per_am2: f64,
     /// Measurement range per axis, T.
     pub range_t: f64,
+    /// `[magnetometer.coil_coupling]`: the coil's field from its current (any mode; none when
+    /// absent).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub coil_coupling: Option<CoilCoupling>,
+    /// `[magnetometer.errors]`: misalignment, scale-factor and cross-axis errors (any mode;
+    /// none when absent).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub errors: Option<SensorErrors>,
 }
 
 impl Default for MagnetometerSettings {
@@ -272,6 +394,8 @@ impl Default for MagnetometerSettings {
             bias_t: [3.0e-7, -2.0e-7, 1.5e-7],
             torquer_coupling_t_per_am2: 1.0e-6,
             range_t: protocol::scale::FIELD_MAX_T,
+            coil_coupling: None,
+            errors: None,
         }
     }
 }
@@ -392,6 +516,64 @@ fn multiple_of_step(key: &str, v: f64, step: f64) -> Result<(), Error> {
             format!("must be an integer multiple of sim.integrator_step_s = {step}, got {v}"),
         ))
     }
+}
+
+fn validate_pwm(p: &PwmSettings, act: &ActuatorSettings, cp: f64) -> Result<(), Error> {
+    // 1 Hz .. 100 kHz: below, a PWM period is longer than most control periods; above, the
+    // sub-steps at its edges would cost ~ 2e6 RK4 steps per simulated second.
+    let f = within("actuator.pwm.frequency_hz", p.frequency_hz, 1.0, 1e5)?;
+    if !is_multiple(cp, 1.0 / f) {
+        return Err(Error::invalid(
+            "actuator.pwm.frequency_hz",
+            format!("its period must divide sim.control_period_s = {cp} into whole PWM periods, got {f} Hz"),
+        ));
+    }
+    if !(2..=65_536).contains(&p.duty_steps) {
+        return Err(Error::invalid(
+            "actuator.pwm.duty_steps",
+            format!("must be in 2..=65536, got {}", p.duty_steps),
+        ));
+    }
+    within("actuator.pwm.supply_v", p.supply_v, 1e-3, 1e3)?;
+    within("actuator.pwm.coil_resistance_ohm", p.coil_resistance_ohm, 1e-3, 1e6)?;
+    within("actuator.pwm.coil_inductance_h", p.coil_inductance_h, 1e-9, 1e3)?;
+    within(
+        "actuator.pwm.dipole_per_amp_am2_per_a",
+        p.dipole_per_amp_am2_per_a,
+        1e-6,
+        1e6,
+    )?;
+    if act.time_constant_s != 0.0 {
+        return Err(Error::invalid(
+            "actuator.time_constant_s",
+            "must be 0 with [actuator.pwm] (the coil's L/R sets the current's rise)",
+        ));
+    }
+    Ok(())
+}
+
+fn validate_errors(table: &str, e: &SensorErrors) -> Result<(), Error> {
+    // Bounds: a 0.1 rad (5.7 deg) misalignment or a 10 % scale error is a broken sensor, not
+    // a calibration residual.
+    within(
+        &format!("{table}.misalignment_sigma_rad"),
+        e.misalignment_sigma_rad,
+        0.0,
+        0.1,
+    )?;
+    within(
+        &format!("{table}.scale_factor_sigma"),
+        e.scale_factor_sigma,
+        0.0,
+        0.1,
+    )?;
+    within(
+        &format!("{table}.cross_axis_sigma"),
+        e.cross_axis_sigma,
+        0.0,
+        0.1,
+    )?;
+    Ok(())
 }
 
 /// Largest |omega0| a scenario may start with, rad/s: the flight software's screening limit
@@ -569,6 +751,9 @@ impl Scenario {
         positive("actuator.m_max_am2", act.m_max_am2)?;
         non_negative("actuator.time_constant_s", act.time_constant_s)?;
         non_negative("actuator.command_timeout_s", act.command_timeout_s)?;
+        if let Some(p) = &act.pwm {
+            validate_pwm(p, act, cp)?;
+        }
 
         let g = &self.gyro;
         positive("gyro.sample_period_s", g.sample_period_s)?;
@@ -580,6 +765,9 @@ impl Scenario {
             g.bias_walk_rad_s_per_sqrt_s,
         )?;
         positive("gyro.range_rad_s", g.range_rad_s)?;
+        if let Some(e) = &g.errors {
+            validate_errors("gyro.errors", e)?;
+        }
 
         let m = &self.magnetometer;
         positive("magnetometer.sample_period_s", m.sample_period_s)?;
@@ -591,6 +779,28 @@ impl Scenario {
             m.torquer_coupling_t_per_am2,
         )?;
         positive("magnetometer.range_t", m.range_t)?;
+        if let Some(c) = &m.coil_coupling {
+            all("magnetometer.coil_coupling.t_per_a", &c.t_per_a, finite)?;
+            // 1e-3 T/A is already a field of 100 uT at 0.1 A, twice the Earth's.
+            for &k in &c.t_per_a {
+                within("magnetometer.coil_coupling.t_per_a", k, -1e-3, 1e-3)?;
+            }
+            if act.pwm.is_none() {
+                return Err(Error::invalid(
+                    "magnetometer.coil_coupling",
+                    "needs [actuator.pwm], which models the coil current",
+                ));
+            }
+            if m.mode == SensorMode::Realistic && m.torquer_coupling_t_per_am2 != 0.0 {
+                return Err(Error::invalid(
+                    "magnetometer.torquer_coupling_t_per_am2",
+                    "must be 0 with [magnetometer.coil_coupling] (the coil's field would be counted twice)",
+                ));
+            }
+        }
+        if let Some(e) = &m.errors {
+            validate_errors("magnetometer.errors", e)?;
+        }
 
         all(
             "disturbances.residual_dipole_am2",

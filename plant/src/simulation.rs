@@ -32,6 +32,9 @@ pub struct Simulation {
     residual: Vector3<f64>,
     gravity_gradient: bool,
     mu: f64,
+    /// Scratch of the PWM sub-stepping (edges, then (offset, length) sub-steps).
+    pwm_edges: Vec<f64>,
+    pwm_segments: Vec<(f64, f64)>,
 }
 
 impl Simulation {
@@ -82,6 +85,8 @@ impl Simulation {
             residual: Vector3::from(s.disturbances.residual_dipole_am2),
             gravity_gradient: s.disturbances.gravity_gradient,
             mu: o.mu_km3_s2,
+            pwm_edges: Vec::new(),
+            pwm_segments: Vec::new(),
         };
         sim.sample_sensors();
         Ok(sim)
@@ -130,6 +135,9 @@ impl Simulation {
     }
 
     fn step(&mut self, h: f64) {
+        if self.actuator.has_pwm() {
+            return self.step_pwm(h);
+        }
         let t0 = self.time_s();
         self.actuator.check_timeout(t0);
         let track = &mut self.track;
@@ -151,6 +159,40 @@ impl Simulation {
         self.actuator.finish_step(h);
     }
 
+    /// A step with a PWM drive: one RK4 sub-step between each pair of PWM edges, so the
+    /// dipole within each is the smooth exponential of the coil's L/R towards a constant drive
+    /// level (RK4 then integrates it to its usual order; across an edge it would not).
+    fn step_pwm(&mut self, h: f64) {
+        let t0 = self.time_s();
+        self.actuator.check_timeout(t0);
+        let mut edges = std::mem::take(&mut self.pwm_edges);
+        let mut segments = std::mem::take(&mut self.pwm_segments);
+        self.actuator.segments(t0, h, &mut edges, &mut segments);
+        let (res, gg, mu, j) = (self.residual, self.gravity_gradient, self.mu, self.inertia);
+        let has_res = res != Vector3::zeros();
+        for &(s0, len) in &segments {
+            let ts = t0 + s0;
+            self.actuator.begin_segment(ts + 0.5 * len);
+            let track = &mut self.track;
+            let act = &self.actuator;
+            self.state = rk4_step(&self.state, len, &self.inertia, |tau, st| {
+                let (b_eci, r_eci) = track.at(ts + tau);
+                let b = eci_to_body(&st.q, &b_eci);
+                let mut torque = Vector3::new(0.0, -b.z, b.y) * act.dipole_at(tau);
+                if has_res {
+                    torque += residual_dipole(&res, &b);
+                }
+                if gg {
+                    torque += gravity_gradient(mu, &eci_to_body(&st.q, &r_eci), &j);
+                }
+                torque
+            });
+            self.actuator.finish_step(len);
+        }
+        self.pwm_edges = edges;
+        self.pwm_segments = segments;
+    }
+
     fn sample_sensors(&mut self) {
         let t = self.time_s();
         if self.gyro.due(t) {
@@ -159,7 +201,12 @@ impl Simulation {
         if self.mag.due(t) {
             let (b_eci, _) = self.track.at(t);
             let b = eci_to_body(&self.state.q, &b_eci);
-            self.mag.take(t, &b, self.actuator.applied_am2());
+            self.mag.take(
+                t,
+                &b,
+                self.actuator.applied_am2(),
+                self.actuator.coil_current_a(),
+            );
         }
     }
 
@@ -209,6 +256,16 @@ impl Simulation {
     /// Dipole being produced now, A m^2.
     pub fn applied_dipole_am2(&self) -> f64 {
         self.actuator.applied_am2()
+    }
+
+    /// Coil current now, A (0 without `[actuator.pwm]`, which models it).
+    pub fn coil_current_a(&self) -> f64 {
+        self.actuator.coil_current_a()
+    }
+
+    /// Duty of the held command after rounding to the PWM resolution (0 without PWM).
+    pub fn pwm_duty(&self) -> f64 {
+        self.actuator.duty()
     }
 
     /// Whether the command watchdog has switched the torquer off.

@@ -79,6 +79,7 @@ fn gyro_bias_random_walk_increments_match_settings() {
         bias_walk_rad_s_per_sqrt_s: 1e-2,
         sample_period_s: 0.1,
         range_rad_s: 1e9,
+        errors: None,
     };
     let mut g = Gyro::new(&cfg, 7, 0.02);
     let mut d = Vec::new();
@@ -121,7 +122,7 @@ fn magnetometer_noise_bias_and_torquer_coupling_statistics() {
     for k in 0..N {
         let t = k as f64 * 0.1;
         assert!(m.due(t));
-        m.take(t, &b, mx);
+        m.take(t, &b, mx, 0.0);
         let s = m.read();
         for i in 0..3 {
             xs[i].push(s.field_t[i]);
