@@ -138,6 +138,7 @@ fn step_messages(tick: u16) -> Vec<(Message, f64)> {
                 faults: 0,
                 compute_time_s: 7e-6,
                 compute_time_saturated: false,
+                measuring: false,
             }),
             10.0,
         ),

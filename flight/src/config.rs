@@ -38,6 +38,45 @@ pub struct FlightToml {
     pub bdot: Option<BdotToml>,
     /// `[flight.mpc]`.
     pub mpc: Option<MpcToml>,
+    /// `[flight.schedule]`: measure/actuate phases (off when absent).
+    pub schedule: Option<ScheduleToml>,
+}
+
+/// `[flight.schedule]`: a cycle of control periods whose first ones hold the torquer off so
+/// the magnetometer samples no coil field.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleToml {
+    /// Control periods per cycle (2..=600; default 10).
+    pub cycle_periods: Option<u32>,
+    /// Measure (torquer off) periods at the start of each cycle (1..cycle_periods; default 2).
+    pub blank_periods: Option<u32>,
+}
+
+/// The measure/actuate schedule: in each cycle of `cycle_periods` control periods the first
+/// `blank_periods` command 0 (measure phase); the others apply the law's dipole divided by
+/// the duty (actuate phase), clipped to the torquer's limit, so the cycle's mean is the law's
+/// command. The laws see the limit times the duty (the mean the cycle can deliver), so the
+/// MPC predicts with what the schedule can apply on average. Only magnetometer samples taken
+/// after a whole period with 0 commanded are used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Schedule {
+    /// Control periods per cycle.
+    pub cycle_periods: u32,
+    /// Measure periods at the start of each cycle.
+    pub blank_periods: u32,
+}
+
+impl Schedule {
+    /// Fraction of the cycle the torquer can act, (cycle - blank) / cycle.
+    pub fn duty(&self) -> f64 {
+        (self.cycle_periods - self.blank_periods) as f64 / self.cycle_periods as f64
+    }
+
+    /// Whether step `pos` (0-based within the cycle) is in the measure phase.
+    pub fn measuring(&self, pos: u32) -> bool {
+        pos < self.blank_periods
+    }
 }
 
 /// `[flight.bdot]`.
@@ -156,6 +195,8 @@ pub struct FlightConfig {
     /// Wall-clock wait for the plant's first Sync, s, from the start of
     /// [`crate::FlightNode::run`]; then [`crate::node::FlightError::NoPlant`].
     pub wait_start_s: f64,
+    /// Measure/actuate schedule (`[flight.schedule]`); `None`: the torquer acts every period.
+    pub schedule: Option<Schedule>,
 }
 
 impl Default for FlightConfig {
@@ -173,6 +214,7 @@ impl Default for FlightConfig {
             peer_timeout_s: 10.0,
             // Time to start the plant by hand after the OBC (scripts use --ready-file instead).
             wait_start_s: 60.0,
+            schedule: None,
         }
     }
 }
@@ -289,6 +331,28 @@ impl FlightConfig {
             });
         }
         c.set_wait_start_s(t.wait_start_s)?;
+        if let Some(s) = t.schedule {
+            let cycle = s.cycle_periods.unwrap_or(10);
+            if !(2..=600).contains(&cycle) {
+                return Err(ConfigError::Value {
+                    key: "flight.schedule.cycle_periods",
+                    why: format!("must be in 2..=600, got {cycle}"),
+                });
+            }
+            let blank = s.blank_periods.unwrap_or(2);
+            if !(1..cycle).contains(&blank) {
+                return Err(ConfigError::Value {
+                    key: "flight.schedule.blank_periods",
+                    why: format!(
+                        "must be in 1..{cycle} (at least one measure and one actuate period per cycle of flight.schedule.cycle_periods), got {blank}"
+                    ),
+                });
+            }
+            c.schedule = Some(Schedule {
+                cycle_periods: cycle,
+                blank_periods: blank,
+            });
+        }
         if let Some(b) = t.bdot {
             if let Some(l) = b.law {
                 c.bdot.law = match l.as_str() {
@@ -483,14 +547,25 @@ impl FlightConfig {
         Ok(())
     }
 
-    /// The configured controller, sized by (N, k_max).
+    /// The configured controller, sized by (N, k_max). With a schedule its dipole limit is
+    /// the torquer's times the duty: the mean a cycle can deliver.
     pub fn build_controller(&self) -> Box<dyn Controller + Send> {
         use flight_core::bdot::Bdot;
         use flight_core::mpc::Mpc;
+        let duty = self.schedule.map_or(1.0, |s| s.duty());
         match self.controller {
-            ControllerChoice::Bdot => Box::new(Bdot::new(self.bdot)),
+            ControllerChoice::Bdot => {
+                let mut b = self.bdot;
+                if self.schedule.is_some() {
+                    b.m_max *= duty;
+                }
+                Box::new(Bdot::new(b))
+            }
             ControllerChoice::Mpc => {
-                let s = self.mpc;
+                let mut s = self.mpc;
+                if self.schedule.is_some() {
+                    s.m_max *= duty;
+                }
                 match (s.n, s.k_max) {
                     (5, 3) => Box::new(Mpc::<5, 3>::new(s)),
                     (5, 5) => Box::new(Mpc::<5, 5>::new(s)),
@@ -622,6 +697,22 @@ mod tests {
             e.contains("flight.wait_start_s") && e.contains("at most"),
             "{e}"
         );
+        for (text, key) in [
+            ("[schedule]\ncycle_periods = 1", "flight.schedule.cycle_periods"),
+            ("[schedule]\ncycle_periods = 601", "flight.schedule.cycle_periods"),
+            ("[schedule]\nblank_periods = 0", "flight.schedule.blank_periods"),
+            (
+                "[schedule]\ncycle_periods = 4\nblank_periods = 4",
+                "flight.schedule.blank_periods",
+            ),
+            ("[schedule]\nblank = 1", "unknown field `blank`"),
+        ] {
+            let e = FlightConfig::from_toml_str(text).unwrap_err().to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
+        let s = FlightConfig::from_toml_str("[schedule]").unwrap().schedule.unwrap();
+        assert_eq!((s.cycle_periods, s.blank_periods, s.duty()), (10, 2, 0.8));
+        assert!(FlightConfig::default().schedule.is_none());
         let e = FlightConfig::from_toml_str("[mpc]\nhorizon = 3")
             .unwrap_err()
             .to_string();

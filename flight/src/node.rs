@@ -186,6 +186,13 @@ pub struct FlightNode {
     rejected_since_report: bool,
     quiet: bool,
     syncs: SyncTrack,
+    /// Position of the next step in the measure/actuate cycle (with `[flight.schedule]`).
+    cycle_pos: u32,
+    /// Dipole commanded for the previous step: 0 means the coil had a whole period off, so
+    /// this step's magnetometer sample holds no coil field (used with a schedule).
+    prev_m_x: f64,
+    /// B-dot with a schedule: the law's last output, held between its updates.
+    held_output: Output,
 }
 
 /// The flight node's own bus log: every frame it reads (before any check) and sends.
@@ -284,6 +291,9 @@ impl FlightNode {
             rejected_since_report: false,
             quiet: false,
             syncs: SyncTrack::default(),
+            cycle_pos: 0,
+            prev_m_x: 0.0,
+            held_output: Output::ZERO,
         }
     }
 
@@ -533,6 +543,9 @@ impl FlightNode {
         self.last_gyro = None;
         self.last_mag = None;
         self.next_heartbeat_s = f64::NEG_INFINITY;
+        self.cycle_pos = 0;
+        self.prev_m_x = 0.0;
+        self.held_output = Output::ZERO;
         self.log(&format!(
             "plant restarted at tick {}, t = {} s (its run had got to tick {}, t = {} s): controller, held samples and heartbeat schedule reset",
             s.tick, s.time_s, from.0, from.1
@@ -547,14 +560,20 @@ impl FlightNode {
     ) -> Result<bool, FlightError> {
         let t = step.sync.time_s;
         let tick = step.sync.tick;
+        let schedule = self.cfg.schedule;
+        let measuring = schedule.is_some_and(|s| s.measuring(self.cycle_pos));
         if let Some(g) = step.gyro {
             if g.fresh || self.last_gyro.is_none() {
                 self.last_gyro = Some((t, g));
             }
         }
-        if let Some(m) = step.mag {
+        // With a schedule, only a sample taken after a whole period with the torquer off.
+        let mag_clean = schedule.is_none() || self.prev_m_x == 0.0;
+        let mut mag_taken = false;
+        if let Some(m) = step.mag.filter(|_| mag_clean) {
             if m.fresh || self.last_mag.is_none() {
                 self.last_mag = Some((t, m));
+                mag_taken = m.fresh;
             }
         }
         let mut faults = 0u8;
@@ -566,7 +585,14 @@ impl FlightNode {
         if needs_gyro && !age_ok(self.last_gyro.map(|x| x.0)) {
             faults |= fault::GYRO_STALE;
         }
-        if !age_ok(self.last_mag.map(|x| x.0)) {
+        // A schedule takes one clean sample per cycle: its age may grow by a cycle.
+        let cycle_s = schedule.map_or(0.0, |s| {
+            s.cycle_periods as f64 * self.syncs.period.unwrap_or(0.0)
+        });
+        let mag_age_ok = self.last_mag.is_some_and(|(ts, _)| {
+            (-1e-9..=self.cfg.max_sample_age_s + cycle_s + 1e-9).contains(&(t - ts))
+        });
+        if !mag_age_ok {
             faults |= fault::MAG_STALE;
         }
         let sat = self
@@ -593,12 +619,22 @@ impl FlightNode {
                 omega_rad_s: self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]),
                 b_body_t: self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]),
             };
-            let bdot_held =
-                self.cfg.controller == ControllerChoice::Bdot && step.mag.is_some_and(|m| !m.fresh);
+            let bdot = self.cfg.controller == ControllerChoice::Bdot;
+            let bdot_held = if schedule.is_some() {
+                bdot && !mag_taken
+            } else {
+                bdot && step.mag.is_some_and(|m| !m.fresh)
+            };
             if !bdot_held {
                 let start = Instant::now();
                 output = self.controller.update(&meas);
                 compute = start.elapsed().as_secs_f64();
+                if bdot {
+                    self.held_output = output;
+                }
+            } else if schedule.is_some() {
+                // The law runs once per clean sample; its command holds until the next.
+                output = self.held_output;
             }
             if !output.m_x_am2.is_finite() {
                 output = Output::REJECTED;
@@ -658,7 +694,23 @@ impl FlightNode {
                 _ => FlightMode::Detumble,
             }
         };
-        let m_x = if valid { output.m_x_am2 } else { 0.0 };
+        let m_x = match schedule {
+            _ if !valid => 0.0,
+            None => output.m_x_am2,
+            Some(_) if measuring => 0.0,
+            // The law's limit is the torquer's times the duty: dividing restores the torquer's.
+            Some(s) => {
+                let limit = match self.cfg.controller {
+                    ControllerChoice::Bdot => self.cfg.bdot.m_max,
+                    ControllerChoice::Mpc => self.cfg.mpc.m_max,
+                };
+                (output.m_x_am2 / s.duty()).clamp(-limit, limit)
+            }
+        };
+        self.prev_m_x = m_x;
+        if let Some(s) = schedule {
+            self.cycle_pos = (self.cycle_pos + 1) % s.cycle_periods;
+        }
         let counter = (tick & 0x0F) as u8;
         let reported_compute = if self.report_compute_time {
             compute
@@ -683,6 +735,7 @@ impl FlightNode {
                 faults,
                 compute_time_s: reported_compute,
                 compute_time_saturated: false,
+                measuring,
             }),
         ];
         if self.cfg.controller == ControllerChoice::Mpc {

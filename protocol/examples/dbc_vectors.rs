@@ -123,8 +123,11 @@ fn main() {
                 (Message::Sync(sy), s)
             }
             4 => {
+                // The measuring flag comes from the tick, not a new draw: the vectors of the
+                    // other frames stay as they were.
+                let tick = r.next() as u16;
                 let fs = FlightStatus {
-                    tick: r.next() as u16,
+                    tick,
                     mode: [
                         FlightMode::Init,
                         FlightMode::Safe,
@@ -141,16 +144,18 @@ fn main() {
                     faults: r.next() as u8,
                     compute_time_s: r.uniform(0.0, 0.07),
                     compute_time_saturated: false,
+                    measuring: tick & 1 == 1,
                 };
                 let us = (fs.compute_time_s * 1e6).round().min(65535.0);
                 let s = format!(
-                    r#""Tick":{},"Mode":{},"Controller":{},"Faults":{},"ComputeTime":{},"ComputeSaturated":{}"#,
+                    r#""Tick":{},"Mode":{},"Controller":{},"Faults":{},"ComputeTime":{},"ComputeSaturated":{},"Measuring":{}"#,
                     fs.tick,
                     fs.mode as u8,
                     fs.controller as u8,
                     fs.faults,
                     us,
-                    b(fs.compute_time_s * 1e6 > 65535.5)
+                    b(fs.compute_time_s * 1e6 > 65535.5),
+                    b(fs.measuring)
                 );
                 (Message::FlightStatus(fs), s)
             }

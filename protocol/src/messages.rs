@@ -307,6 +307,9 @@ pub struct FlightStatus {
     pub compute_time_s: f64,
     /// The sender clipped the compute time (it was longer than 65.535 ms).
     pub compute_time_saturated: bool,
+    /// The sender's measure/actuate schedule is in a measure phase (torquer held off while
+    /// the magnetometer samples); always false without a schedule.
+    pub measuring: bool,
 }
 
 /// Fault bits of [`FlightStatus::faults`] and the heartbeats.
@@ -335,7 +338,7 @@ impl FlightStatus {
             .map_err(|NotFinite| EncodeError::NotFinite {
                 field: "compute_time_s",
             })?;
-        d[1] |= flag(sat || self.compute_time_saturated, FLAG0);
+        d[1] |= flag(sat || self.compute_time_saturated, FLAG0) | flag(self.measuring, FLAG1);
         d[2] = (self.mode as u8) | ((self.controller as u8) << 4);
         d[3] = self.faults;
         put16(d, 4, self.tick.to_le_bytes());
@@ -355,6 +358,7 @@ impl FlightStatus {
             tick: get_u16(d, 4),
             compute_time_s: get_u16(d, 6) as f64 * 1e-6,
             compute_time_saturated: d[1] & FLAG0 != 0,
+            measuring: d[1] & FLAG1 != 0,
         })
     }
 }
