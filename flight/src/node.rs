@@ -193,6 +193,28 @@ pub struct FlightNode {
     prev_m_x: f64,
     /// B-dot with a schedule: the law's last output, held between its updates.
     held_output: Output,
+    /// MPC with a schedule: the last clean field sample turned with the gyro rate since
+    /// (sim time, body field T), so the law sees a field that moves with the body between
+    /// clean samples instead of one that jumps once per cycle.
+    field_estimate: Option<(f64, [f64; 3])>,
+}
+
+/// `b` (body axes) after the body turned at `w` (rad/s, body axes) for `dt` s: an inertially
+/// fixed vector turns by -w dt in body axes (Rodrigues' formula).
+fn turn_with_body(b: [f64; 3], w: [f64; 3], dt: f64) -> [f64; 3] {
+    let n = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    if !(n * dt).is_finite() || n * dt == 0.0 {
+        return b;
+    }
+    let u = [w[0] / n, w[1] / n, w[2] / n];
+    let (s, c) = (-n * dt).sin_cos();
+    let ub = u[0] * b[0] + u[1] * b[1] + u[2] * b[2];
+    let x = [
+        u[1] * b[2] - u[2] * b[1],
+        u[2] * b[0] - u[0] * b[2],
+        u[0] * b[1] - u[1] * b[0],
+    ];
+    core::array::from_fn(|i| b[i] * c + x[i] * s + u[i] * ub * (1.0 - c))
 }
 
 /// The flight node's own bus log: every frame it reads (before any check) and sends.
@@ -294,6 +316,7 @@ impl FlightNode {
             cycle_pos: 0,
             prev_m_x: 0.0,
             held_output: Output::ZERO,
+            field_estimate: None,
         }
     }
 
@@ -546,6 +569,7 @@ impl FlightNode {
         self.cycle_pos = 0;
         self.prev_m_x = 0.0;
         self.held_output = Output::ZERO;
+        self.field_estimate = None;
         self.log(&format!(
             "plant restarted at tick {}, t = {} s (its run had got to tick {}, t = {} s): controller, held samples and heartbeat schedule reset",
             s.tick, s.time_s, from.0, from.1
@@ -614,10 +638,20 @@ impl FlightNode {
         let mut compute = 0.0;
         let mut valid = !stale;
         if valid {
+            let omega = self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]);
+            let mut b_body_t = self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]);
+            if schedule.is_some() && self.cfg.controller == ControllerChoice::Mpc {
+                let est = match self.field_estimate {
+                    Some((te, b)) if !mag_taken => turn_with_body(b, omega, t - te),
+                    _ => b_body_t,
+                };
+                self.field_estimate = Some((t, est));
+                b_body_t = est;
+            }
             let meas = Measurement {
                 t_s: t,
-                omega_rad_s: self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]),
-                b_body_t: self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]),
+                omega_rad_s: omega,
+                b_body_t,
             };
             let bdot = self.cfg.controller == ControllerChoice::Bdot;
             let bdot_held = if schedule.is_some() {
@@ -836,6 +870,16 @@ mod tests {
             mag_follows: true,
             last: false,
         }
+    }
+
+    #[test]
+    fn a_held_field_turns_opposite_to_the_body() {
+        // Body spinning at +0.5 rad/s about z for 1 s: a field along body x is seen turned
+        // by -0.5 rad about z.
+        let b = turn_with_body([1.0, 0.0, 0.0], [0.0, 0.0, 0.5], 1.0);
+        let want = [0.5f64.cos(), -(0.5f64.sin()), 0.0];
+        assert!((0..3).all(|i| (b[i] - want[i]).abs() < 1e-15), "{b:?}");
+        assert_eq!(turn_with_body([1.0, 2.0, 3.0], [0.0; 3], 1.0), [1.0, 2.0, 3.0]);
     }
 
     #[test]
