@@ -698,9 +698,18 @@ mod tests {
             "{e}"
         );
         for (text, key) in [
-            ("[schedule]\ncycle_periods = 1", "flight.schedule.cycle_periods"),
-            ("[schedule]\ncycle_periods = 601", "flight.schedule.cycle_periods"),
-            ("[schedule]\nblank_periods = 0", "flight.schedule.blank_periods"),
+            (
+                "[schedule]\ncycle_periods = 1",
+                "flight.schedule.cycle_periods",
+            ),
+            (
+                "[schedule]\ncycle_periods = 601",
+                "flight.schedule.cycle_periods",
+            ),
+            (
+                "[schedule]\nblank_periods = 0",
+                "flight.schedule.blank_periods",
+            ),
             (
                 "[schedule]\ncycle_periods = 4\nblank_periods = 4",
                 "flight.schedule.blank_periods",
@@ -710,7 +719,10 @@ mod tests {
             let e = FlightConfig::from_toml_str(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");
         }
-        let s = FlightConfig::from_toml_str("[schedule]").unwrap().schedule.unwrap();
+        let s = FlightConfig::from_toml_str("[schedule]")
+            .unwrap()
+            .schedule
+            .unwrap();
         assert_eq!((s.cycle_periods, s.blank_periods, s.duty()), (10, 2, 0.8));
         assert!(FlightConfig::default().schedule.is_none());
         let e = FlightConfig::from_toml_str("[mpc]\nhorizon = 3")

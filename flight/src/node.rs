@@ -879,7 +879,10 @@ mod tests {
         let b = turn_with_body([1.0, 0.0, 0.0], [0.0, 0.0, 0.5], 1.0);
         let want = [0.5f64.cos(), -(0.5f64.sin()), 0.0];
         assert!((0..3).all(|i| (b[i] - want[i]).abs() < 1e-15), "{b:?}");
-        assert_eq!(turn_with_body([1.0, 2.0, 3.0], [0.0; 3], 1.0), [1.0, 2.0, 3.0]);
+        assert_eq!(
+            turn_with_body([1.0, 2.0, 3.0], [0.0; 3], 1.0),
+            [1.0, 2.0, 3.0]
+        );
     }
 
     #[test]

@@ -98,7 +98,10 @@ impl Actuator {
         Actuator {
             m_max: s.m_max_am2,
             // With PWM the lag is the coil's own L/R (the scenario keeps time_constant_s 0).
-            tau: s.pwm.as_ref().map_or(s.time_constant_s, |p| p.time_constant_s()),
+            tau: s
+                .pwm
+                .as_ref()
+                .map_or(s.time_constant_s, |p| p.time_constant_s()),
             timeout: s.command_timeout_s,
             target: 0.0,
             applied: 0.0,

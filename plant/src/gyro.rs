@@ -59,7 +59,11 @@ impl Gyro {
                 t_s: 0.0,
             },
             errors: cfg.errors.as_ref().map(|e| {
-                crate::sensor_errors::error_matrix(e, seed, crate::sensor_errors::GYRO_ERRORS_STREAM)
+                crate::sensor_errors::error_matrix(
+                    e,
+                    seed,
+                    crate::sensor_errors::GYRO_ERRORS_STREAM,
+                )
             }),
         }
     }

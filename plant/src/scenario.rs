@@ -535,8 +535,18 @@ fn validate_pwm(p: &PwmSettings, act: &ActuatorSettings, cp: f64) -> Result<(), 
         ));
     }
     within("actuator.pwm.supply_v", p.supply_v, 1e-3, 1e3)?;
-    within("actuator.pwm.coil_resistance_ohm", p.coil_resistance_ohm, 1e-3, 1e6)?;
-    within("actuator.pwm.coil_inductance_h", p.coil_inductance_h, 1e-9, 1e3)?;
+    within(
+        "actuator.pwm.coil_resistance_ohm",
+        p.coil_resistance_ohm,
+        1e-3,
+        1e6,
+    )?;
+    within(
+        "actuator.pwm.coil_inductance_h",
+        p.coil_inductance_h,
+        1e-9,
+        1e3,
+    )?;
     within(
         "actuator.pwm.dipole_per_amp_am2_per_a",
         p.dipole_per_amp_am2_per_a,

@@ -34,9 +34,13 @@ fn the_coil_current_reaches_the_periodic_steady_state_of_the_l_r_circuit() {
     // Periodic solution of L di/dt = V u(t) - R i with u = 1 for duty*T, then 0: at the end of
     // a period (the off phase ends) m = full (1 - e^-on/tau) e^-off/tau / (1 - e^-T/tau).
     let (on, off) = (duty * period, (1.0 - duty) * period);
-    let want = full * (1.0 - (-on / tau).exp()) * (-off / tau).exp() / (1.0 - (-period / tau).exp());
+    let want =
+        full * (1.0 - (-on / tau).exp()) * (-off / tau).exp() / (1.0 - (-period / tau).exp());
     let got = sim.applied_dipole_am2();
-    assert!((got - want).abs() < 1e-9 * full, "end-of-period dipole {got} vs {want}");
+    assert!(
+        (got - want).abs() < 1e-9 * full,
+        "end-of-period dipole {got} vs {want}"
+    );
     assert!((sim.coil_current_a() - got / p.dipole_per_amp_am2_per_a).abs() < 1e-15);
     // Mid on-phase the dipole is higher: the ripple is resolved, not averaged away.
     sim.advance(0.5 * on).unwrap();
@@ -107,7 +111,8 @@ fn sensor_errors_are_seeded_and_shape_the_measurement_as_configured() {
     s.initial.omega0_rad_s = [0.05, -0.02, 0.03];
     let w = Vector3::from(s.initial.omega0_rad_s);
     let lsb = protocol::scale::RATE_LSB_RAD_S;
-    let measure = |s: &Scenario| Vector3::from(Simulation::new(s).unwrap().sample_gyro().rate_rad_s);
+    let measure =
+        |s: &Scenario| Vector3::from(Simulation::new(s).unwrap().sample_gyro().rate_rad_s);
     // Misalignment only: a rotation, so the norm is kept but the direction is not.
     s.gyro.errors = Some(SensorErrors {
         misalignment_sigma_rad: 0.02,
@@ -130,7 +135,10 @@ fn sensor_errors_are_seeded_and_shape_the_measurement_as_configured() {
     let g = measure(&s);
     s.initial.omega0_rad_s = [0.05, 0.0, 0.0];
     let gx = measure(&s);
-    assert!(gx.y == 0.0 && gx.z == 0.0 && (gx.x - 0.05).abs() > lsb, "{gx:?}");
+    assert!(
+        gx.y == 0.0 && gx.z == 0.0 && (gx.x - 0.05).abs() > lsb,
+        "{gx:?}"
+    );
     assert!((gx.x - g.x).abs() <= lsb);
     // The magnetometer's own matrix, on its own stream: the gyro's is unchanged by it.
     s.magnetometer.errors = Some(SensorErrors::default());
@@ -153,15 +161,36 @@ fn sensor_errors_are_seeded_and_shape_the_measurement_as_configured() {
 fn bad_pwm_and_error_settings_name_their_key() {
     let base = plant::scenario::Scenario::default().to_toml_string();
     for (extra, key) in [
-        ("[actuator.pwm]\nfrequency_hz = 0.0\n", "actuator.pwm.frequency_hz"),
-        ("[actuator.pwm]\nfrequency_hz = 123.0\n", "actuator.pwm.frequency_hz"),
-        ("[actuator.pwm]\nduty_steps = 1\n", "actuator.pwm.duty_steps"),
-        ("[actuator.pwm]\ncoil_inductance_h = -1.0\n", "actuator.pwm.coil_inductance_h"),
+        (
+            "[actuator.pwm]\nfrequency_hz = 0.0\n",
+            "actuator.pwm.frequency_hz",
+        ),
+        (
+            "[actuator.pwm]\nfrequency_hz = 123.0\n",
+            "actuator.pwm.frequency_hz",
+        ),
+        (
+            "[actuator.pwm]\nduty_steps = 1\n",
+            "actuator.pwm.duty_steps",
+        ),
+        (
+            "[actuator.pwm]\ncoil_inductance_h = -1.0\n",
+            "actuator.pwm.coil_inductance_h",
+        ),
         ("[actuator.pwm]\nsupply_v = nan\n", "actuator.pwm.supply_v"),
         ("[actuator.pwm]\nvolts = 5.0\n", "volts"),
-        ("[magnetometer.coil_coupling]\nt_per_a = [1e-5, 0.0, 0.0]\n", "magnetometer.coil_coupling"),
-        ("[gyro.errors]\nscale_factor_sigma = 0.5\n", "gyro.errors.scale_factor_sigma"),
-        ("[magnetometer.errors]\nmisalignment_sigma_rad = -0.1\n", "magnetometer.errors.misalignment_sigma_rad"),
+        (
+            "[magnetometer.coil_coupling]\nt_per_a = [1e-5, 0.0, 0.0]\n",
+            "magnetometer.coil_coupling",
+        ),
+        (
+            "[gyro.errors]\nscale_factor_sigma = 0.5\n",
+            "gyro.errors.scale_factor_sigma",
+        ),
+        (
+            "[magnetometer.errors]\nmisalignment_sigma_rad = -0.1\n",
+            "magnetometer.errors.misalignment_sigma_rad",
+        ),
     ] {
         let text = format!("{base}\n{extra}");
         let e = Scenario::from_toml_str(&text).unwrap_err().to_string();
@@ -177,7 +206,10 @@ fn bad_pwm_and_error_settings_name_their_key() {
     let e = s.validate().unwrap_err().to_string();
     assert!(e.contains("torquer_coupling_t_per_am2"), "{e}");
     // The shipped scenario parses, and the new tables survive a round trip.
-    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/realistic_pwm.toml");
+    let shipped = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/realistic_pwm.toml"
+    );
     let r = Scenario::from_path(shipped).unwrap();
     assert!(r.actuator.pwm.is_some() && r.magnetometer.coil_coupling.is_some());
     assert_eq!(Scenario::from_toml_str(&r.to_toml_string()).unwrap(), r);

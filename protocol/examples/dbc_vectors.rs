@@ -124,7 +124,7 @@ fn main() {
             }
             4 => {
                 // The measuring flag comes from the tick, not a new draw: the vectors of the
-                    // other frames stay as they were.
+                // other frames stay as they were.
                 let tick = r.next() as u16;
                 let fs = FlightStatus {
                     tick,

@@ -48,8 +48,12 @@ fn run(name: &str, s: Scenario, mut f: FlightConfig, controller: ControllerChoic
     o.out_dir = Some(dir.clone());
     o.quiet = true;
     let summary = run_in_process(&o).expect("run");
-    let (mut mag, mut cmd, mut measuring, mut truth) =
-        (HashMap::new(), HashMap::new(), HashMap::new(), HashMap::new());
+    let (mut mag, mut cmd, mut measuring, mut truth) = (
+        HashMap::new(),
+        HashMap::new(),
+        HashMap::new(),
+        HashMap::new(),
+    );
     let log = std::fs::File::open(dir.join("bus.log")).unwrap();
     let mut tick = 0u16;
     for r in bus::candump::Reader::new(std::io::BufReader::new(log)) {
@@ -109,10 +113,17 @@ fn with_blanking_the_used_samples_are_the_true_field_and_without_it_they_carry_t
             (err - coil).amax() <= 1.01 * LSB,
             "tick {k}: error {err:?} vs coil {coil:?}"
         );
-        let prev_cmd = if k == 0 { Some(0.0) } else { r.cmd.get(&(k - 1)).copied() };
+        let prev_cmd = if k == 0 {
+            Some(0.0)
+        } else {
+            r.cmd.get(&(k - 1)).copied()
+        };
         if prev_cmd == Some(0.0) {
             // The samples the flight software uses: a whole period off before them.
-            assert!(err.amax() <= 1.01 * LSB, "tick {k}: blanked sample error {err:?}");
+            assert!(
+                err.amax() <= 1.01 * LSB,
+                "tick {k}: blanked sample error {err:?}"
+            );
             clean += 1;
         } else if coil.norm() > 1e-6 {
             dirty += 1;
@@ -123,19 +134,37 @@ fn with_blanking_the_used_samples_are_the_true_field_and_without_it_they_carry_t
         assert_eq!(on, k % 10 < 2, "tick {k}");
         if on {
             measure += 1;
-            assert_eq!(r.cmd[&k], 0.0, "tick {k}: the torquer must be off while measuring");
+            assert_eq!(
+                r.cmd[&k], 0.0,
+                "tick {k}: the torquer must be off while measuring"
+            );
         }
     }
-    assert!(clean >= 55 && measure >= 55, "clean {clean}, measure {measure}");
-    assert!(dirty > 100, "the actuate phases must drive the coil: {dirty}");
+    assert!(
+        clean >= 55 && measure >= 55,
+        "clean {clean}, measure {measure}"
+    );
+    assert!(
+        dirty > 100,
+        "the actuate phases must drive the coil: {dirty}"
+    );
     // Duty scaling: the actuate phases use the full torquer (8 A m^2 law limit / 0.8).
-    assert!(r.summary.max_abs_m_x_am2 > 8.0 + 1e-6, "{}", r.summary.table());
+    assert!(
+        r.summary.max_abs_m_x_am2 > 8.0 + 1e-6,
+        "{}",
+        r.summary.table()
+    );
     assert!(r.summary.max_abs_m_x_am2 <= 10.0 + 1e-6);
 
     // Without the schedule every sample after a driven period carries the coil's field.
     let (mut s2, _) = scenario(30.0);
     s2.flight = None;
-    let r2 = run("noblank", s2.clone(), FlightConfig::default(), ControllerChoice::Mpc);
+    let r2 = run(
+        "noblank",
+        s2.clone(),
+        FlightConfig::default(),
+        ControllerChoice::Mpc,
+    );
     let mut worst: f64 = 0.0;
     for (&k, m) in &r2.mag {
         let Some(&(b, mx)) = r2.truth.get(&k) else {
@@ -156,7 +185,10 @@ fn b_dot_runs_with_the_schedule_and_commands_only_in_actuate_phases() {
     assert_eq!(r.summary.frames_rejected, 0);
     assert_eq!(r.summary.commands_missed, 0);
     let driven = r.cmd.values().filter(|m| m.abs() > 1.0).count();
-    assert!(driven > 100, "B-dot must command in actuate phases: {driven}");
+    assert!(
+        driven > 100,
+        "B-dot must command in actuate phases: {driven}"
+    );
     for (&k, &m) in &r.cmd {
         if k % 10 < 2 {
             assert_eq!(m, 0.0, "tick {k}");
@@ -165,6 +197,9 @@ fn b_dot_runs_with_the_schedule_and_commands_only_in_actuate_phases() {
     // The law's command holds over the actuate phase (it runs on clean samples only).
     for c in 0..3u16 {
         let k0 = 10 * c + 3;
-        assert!((3..10).all(|i| r.cmd[&(10 * c + i)] == r.cmd[&k0]), "cycle {c}");
+        assert!(
+            (3..10).all(|i| r.cmd[&(10 * c + i)] == r.cmd[&k0]),
+            "cycle {c}"
+        );
     }
 }
