@@ -214,3 +214,38 @@ fn bad_pwm_and_error_settings_name_their_key() {
     assert!(r.actuator.pwm.is_some() && r.magnetometer.coil_coupling.is_some());
     assert_eq!(Scenario::from_toml_str(&r.to_toml_string()).unwrap(), r);
 }
+
+#[test]
+fn a_pwm_run_with_sensor_errors_repeats_bit_for_bit() {
+    let mut s = pwm_scenario();
+    s.initial.omega0_rad_s = [0.1, 0.1, 0.1];
+    s.gyro.mode = SensorMode::Realistic;
+    s.gyro.errors = Some(SensorErrors::default());
+    s.magnetometer.errors = Some(SensorErrors::default());
+    s.magnetometer.coil_coupling = Some(CoilCoupling::default());
+    s.magnetometer.torquer_coupling_t_per_am2 = 0.0;
+    let run = |s: &Scenario| {
+        let mut sim = Simulation::new(s).unwrap();
+        let mut out = Vec::new();
+        for k in 0..50 {
+            sim.command_dipole(if k % 10 < 2 {
+                0.0
+            } else {
+                7.3 - 0.3 * k as f64
+            });
+            sim.advance(0.1).unwrap();
+            let t = sim.truth();
+            out.push((
+                t.w_rad_s,
+                t.mx_am2,
+                sim.sample_gyro().rate_rad_s,
+                sim.sample_mag().field_t,
+            ));
+        }
+        out
+    };
+    let a = run(&s);
+    assert_eq!(a, run(&s));
+    s.sim.seed = 9;
+    assert_ne!(a, run(&s));
+}
