@@ -186,6 +186,35 @@ pub struct FlightNode {
     rejected_since_report: bool,
     quiet: bool,
     syncs: SyncTrack,
+    /// Position of the next step in the measure/actuate cycle (with `[flight.schedule]`).
+    cycle_pos: u32,
+    /// Dipole commanded for the previous step: 0 means the coil had a whole period off, so
+    /// this step's magnetometer sample holds no coil field (used with a schedule).
+    prev_m_x: f64,
+    /// B-dot with a schedule: the law's last output, held between its updates.
+    held_output: Output,
+    /// MPC with a schedule: the last clean field sample turned with the gyro rate since
+    /// (sim time, body field T), so the law sees a field that moves with the body between
+    /// clean samples instead of one that jumps once per cycle.
+    field_estimate: Option<(f64, [f64; 3])>,
+}
+
+/// `b` (body axes) after the body turned at `w` (rad/s, body axes) for `dt` s: an inertially
+/// fixed vector turns by -w dt in body axes (Rodrigues' formula).
+fn turn_with_body(b: [f64; 3], w: [f64; 3], dt: f64) -> [f64; 3] {
+    let n = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    if !(n * dt).is_finite() || n * dt == 0.0 {
+        return b;
+    }
+    let u = [w[0] / n, w[1] / n, w[2] / n];
+    let (s, c) = (-n * dt).sin_cos();
+    let ub = u[0] * b[0] + u[1] * b[1] + u[2] * b[2];
+    let x = [
+        u[1] * b[2] - u[2] * b[1],
+        u[2] * b[0] - u[0] * b[2],
+        u[0] * b[1] - u[1] * b[0],
+    ];
+    core::array::from_fn(|i| b[i] * c + x[i] * s + u[i] * ub * (1.0 - c))
 }
 
 /// The flight node's own bus log: every frame it reads (before any check) and sends.
@@ -284,6 +313,10 @@ impl FlightNode {
             rejected_since_report: false,
             quiet: false,
             syncs: SyncTrack::default(),
+            cycle_pos: 0,
+            prev_m_x: 0.0,
+            held_output: Output::ZERO,
+            field_estimate: None,
         }
     }
 
@@ -533,6 +566,10 @@ impl FlightNode {
         self.last_gyro = None;
         self.last_mag = None;
         self.next_heartbeat_s = f64::NEG_INFINITY;
+        self.cycle_pos = 0;
+        self.prev_m_x = 0.0;
+        self.held_output = Output::ZERO;
+        self.field_estimate = None;
         self.log(&format!(
             "plant restarted at tick {}, t = {} s (its run had got to tick {}, t = {} s): controller, held samples and heartbeat schedule reset",
             s.tick, s.time_s, from.0, from.1
@@ -547,14 +584,20 @@ impl FlightNode {
     ) -> Result<bool, FlightError> {
         let t = step.sync.time_s;
         let tick = step.sync.tick;
+        let schedule = self.cfg.schedule;
+        let measuring = schedule.is_some_and(|s| s.measuring(self.cycle_pos));
         if let Some(g) = step.gyro {
             if g.fresh || self.last_gyro.is_none() {
                 self.last_gyro = Some((t, g));
             }
         }
-        if let Some(m) = step.mag {
+        // With a schedule, only a sample taken after a whole period with the torquer off.
+        let mag_clean = schedule.is_none() || self.prev_m_x == 0.0;
+        let mut mag_taken = false;
+        if let Some(m) = step.mag.filter(|_| mag_clean) {
             if m.fresh || self.last_mag.is_none() {
                 self.last_mag = Some((t, m));
+                mag_taken = m.fresh;
             }
         }
         let mut faults = 0u8;
@@ -566,7 +609,14 @@ impl FlightNode {
         if needs_gyro && !age_ok(self.last_gyro.map(|x| x.0)) {
             faults |= fault::GYRO_STALE;
         }
-        if !age_ok(self.last_mag.map(|x| x.0)) {
+        // A schedule takes one clean sample per cycle: its age may grow by a cycle.
+        let cycle_s = schedule.map_or(0.0, |s| {
+            s.cycle_periods as f64 * self.syncs.period.unwrap_or(0.0)
+        });
+        let mag_age_ok = self.last_mag.is_some_and(|(ts, _)| {
+            (-1e-9..=self.cfg.max_sample_age_s + cycle_s + 1e-9).contains(&(t - ts))
+        });
+        if !mag_age_ok {
             faults |= fault::MAG_STALE;
         }
         let sat = self
@@ -588,17 +638,37 @@ impl FlightNode {
         let mut compute = 0.0;
         let mut valid = !stale;
         if valid {
+            let omega = self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]);
+            let mut b_body_t = self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]);
+            if schedule.is_some() && self.cfg.controller == ControllerChoice::Mpc {
+                let est = match self.field_estimate {
+                    Some((te, b)) if !mag_taken => turn_with_body(b, omega, t - te),
+                    _ => b_body_t,
+                };
+                self.field_estimate = Some((t, est));
+                b_body_t = est;
+            }
             let meas = Measurement {
                 t_s: t,
-                omega_rad_s: self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]),
-                b_body_t: self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]),
+                omega_rad_s: omega,
+                b_body_t,
             };
-            let bdot_held =
-                self.cfg.controller == ControllerChoice::Bdot && step.mag.is_some_and(|m| !m.fresh);
+            let bdot = self.cfg.controller == ControllerChoice::Bdot;
+            let bdot_held = if schedule.is_some() {
+                bdot && !mag_taken
+            } else {
+                bdot && step.mag.is_some_and(|m| !m.fresh)
+            };
             if !bdot_held {
                 let start = Instant::now();
                 output = self.controller.update(&meas);
                 compute = start.elapsed().as_secs_f64();
+                if bdot {
+                    self.held_output = output;
+                }
+            } else if schedule.is_some() {
+                // The law runs once per clean sample; its command holds until the next.
+                output = self.held_output;
             }
             if !output.m_x_am2.is_finite() {
                 output = Output::REJECTED;
@@ -658,7 +728,23 @@ impl FlightNode {
                 _ => FlightMode::Detumble,
             }
         };
-        let m_x = if valid { output.m_x_am2 } else { 0.0 };
+        let m_x = match schedule {
+            _ if !valid => 0.0,
+            None => output.m_x_am2,
+            Some(_) if measuring => 0.0,
+            // The law's limit is the torquer's times the duty: dividing restores the torquer's.
+            Some(s) => {
+                let limit = match self.cfg.controller {
+                    ControllerChoice::Bdot => self.cfg.bdot.m_max,
+                    ControllerChoice::Mpc => self.cfg.mpc.m_max,
+                };
+                (output.m_x_am2 / s.duty()).clamp(-limit, limit)
+            }
+        };
+        self.prev_m_x = m_x;
+        if let Some(s) = schedule {
+            self.cycle_pos = (self.cycle_pos + 1) % s.cycle_periods;
+        }
         let counter = (tick & 0x0F) as u8;
         let reported_compute = if self.report_compute_time {
             compute
@@ -683,6 +769,7 @@ impl FlightNode {
                 faults,
                 compute_time_s: reported_compute,
                 compute_time_saturated: false,
+                measuring,
             }),
         ];
         if self.cfg.controller == ControllerChoice::Mpc {
@@ -783,6 +870,19 @@ mod tests {
             mag_follows: true,
             last: false,
         }
+    }
+
+    #[test]
+    fn a_held_field_turns_opposite_to_the_body() {
+        // Body spinning at +0.5 rad/s about z for 1 s: a field along body x is seen turned
+        // by -0.5 rad about z.
+        let b = turn_with_body([1.0, 0.0, 0.0], [0.0, 0.0, 0.5], 1.0);
+        let want = [0.5f64.cos(), -(0.5f64.sin()), 0.0];
+        assert!((0..3).all(|i| (b[i] - want[i]).abs() < 1e-15), "{b:?}");
+        assert_eq!(
+            turn_with_body([1.0, 2.0, 3.0], [0.0; 3], 1.0),
+            [1.0, 2.0, 3.0]
+        );
     }
 
     #[test]
