@@ -477,3 +477,76 @@ impl<B: CanBus> CanBus for TransportBus<B> {
         }
     }
 }
+
+/// A passive listener that decodes a recorded CSP run: it sees every CFP frame on the bus (as
+/// candump does) and returns the native frame each completed packet between the plant and the
+/// flight node carries, once, whichever node it was for (`hil csp-decode`, the VM's CSP test).
+///
+/// It keeps one reassembler per node, as each node's own interface would, and takes from each
+/// only the packets that node would accept from the other one (broadcasts included, its own
+/// echoes not), so a broadcast is decoded once.
+pub struct CspSniffer {
+    addrs: CspAddrs,
+    to_plant: Reassembler<POOL>,
+    to_flight: Reassembler<POOL>,
+    /// Frames seen.
+    pub frames: u64,
+    /// Packets decoded into native frames.
+    pub packets: u64,
+    /// Completed packets with no native message (unknown port, bad CRC32, other nodes).
+    pub packets_rejected: u64,
+}
+
+impl CspSniffer {
+    /// A listener for a run of `version` between the nodes at `addrs`.
+    pub fn new(version: Version, addrs: CspAddrs) -> Result<Self, String> {
+        addrs.plant(version).validate()?;
+        Ok(Self {
+            addrs,
+            to_plant: Reassembler::new(version, addrs.plant),
+            to_flight: Reassembler::new(version, addrs.flight),
+            frames: 0,
+            packets: 0,
+            packets_rejected: 0,
+        })
+    }
+
+    /// The reassembly counters of the plant's and the flight node's side.
+    pub fn counters(&self) -> (&Counters, &Counters) {
+        (self.to_plant.counters(), self.to_flight.counters())
+    }
+
+    /// One frame seen on the bus at `now_ms` (a wrapping millisecond clock, for the
+    /// reassembly timeout): the native frames of the packets it completed (at most one per
+    /// direction), in the order plant-bound, flight-bound.
+    pub fn take(&mut self, now_ms: u32, frame: &CanFrame) -> [Option<CanFrame>; 2] {
+        let sides = [
+            (&mut self.to_plant, self.addrs.plant, self.addrs.flight),
+            (&mut self.to_flight, self.addrs.flight, self.addrs.plant),
+        ];
+        let mut out = [None, None];
+        let mut rejected = 0;
+        for (slot, (rx, local, peer)) in out.iter_mut().zip(sides) {
+            let version = rx.version();
+            let Ok(Some(p)) = rx.receive_frame(now_ms, frame) else {
+                continue;
+            };
+            let mut p = *p;
+            let ok = p.id.dst == local
+                && p.id.src == peer
+                && (p.id.flags & FLAG_CRC32 == 0 || crc32::verify(&mut p, version).is_ok());
+            *slot = PORTS
+                .iter()
+                .find(|m| m.port == p.id.dport)
+                .filter(|_| ok)
+                .and_then(|m| CanFrame::standard(m.id, p.payload()));
+            if slot.is_none() && p.id.src == peer {
+                rejected += 1;
+            }
+        }
+        self.frames += 1;
+        self.packets += out.iter().flatten().count() as u64;
+        self.packets_rejected += rejected;
+        out
+    }
+}

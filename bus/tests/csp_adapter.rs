@@ -327,3 +327,45 @@ fn wire_faults_lose_messages_but_never_pass_a_wrong_one() {
         });
     }
 }
+
+#[test]
+fn a_sniffer_decodes_both_directions_once_each() {
+    use bus::csp::{CspAddrs, CspSniffer};
+    for version in [Version::V1, Version::V2] {
+        rt().block_on(async {
+            let bus = VirtualBus::new();
+            let mut plant = CspBus::new(bus.connect(), CspConfig::plant(version)).unwrap();
+            let mut flight = CspBus::new(bus.connect(), CspConfig::flight(version)).unwrap();
+            let mut wire = bus.connect();
+            let mut sniffer = CspSniffer::new(version, CspAddrs::default()).unwrap();
+            // Every message kind from each side (peer-addressed and broadcast alike), with a
+            // native frame the CSP side must ignore in between.
+            let mut sent = Vec::new();
+            for f in natives() {
+                plant.send(&f).await.unwrap();
+                flight.send(&f).await.unwrap();
+                sent.extend([f, f]);
+            }
+            wire.send(&natives()[0]).await.unwrap();
+            let mut got = Vec::new();
+            let mut t = 0u32;
+            while let Some(w) = wire.try_recv() {
+                t += 1;
+                got.extend(sniffer.take(t, &w).into_iter().flatten());
+            }
+            assert_eq!(got, sent, "{version:?}: each packet decoded once, in order");
+            assert_eq!(sniffer.packets, sent.len() as u64);
+            assert_eq!(sniffer.packets_rejected, 0);
+        });
+    }
+}
+
+#[test]
+fn a_sniffer_refuses_clashing_addresses() {
+    use bus::csp::{CspAddrs, CspSniffer};
+    let same = CspAddrs {
+        plant: 3,
+        flight: 3,
+    };
+    assert!(CspSniffer::new(Version::V2, same).is_err());
+}

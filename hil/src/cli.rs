@@ -166,6 +166,22 @@ enum Cmd {
     /// Replays a recorded candump log's sensor frames into flight software and compares its
     /// answers with the recorded commands (exit status 1 on a mismatch).
     Replay(crate::replay::ReplayArgs),
+    /// Decodes a candump log of a CSP run (its 29-bit CFP frames, e.g. `candump -L vcan0`)
+    /// into the native frames its packets carry between plant and flight, written as a candump
+    /// log to stdout (each stamped with the time of its packet's last frame); counts on stderr.
+    CspDecode {
+        /// The candump log (`candump -l` or `-L` format).
+        log: PathBuf,
+        /// csp1 or csp2: the run's transport.
+        #[arg(long)]
+        transport: bus::csp::Transport,
+        /// The plant's CSP address.
+        #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
+        csp_plant_addr: u16,
+        /// The flight computer's CSP address.
+        #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
+        csp_flight_addr: u16,
+    },
     /// Merges ensemble JSON-lines files (shards) and prints the statistics as JSON.
     Merge {
         /// Files written by `hil ensemble`.
@@ -405,6 +421,32 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             Ok(0)
         }
         Cmd::Replay(args) => crate::replay::run_replay(args).map(|()| 0),
+        Cmd::CspDecode {
+            log,
+            transport,
+            csp_plant_addr,
+            csp_flight_addr,
+        } => {
+            let bus::csp::Transport::Csp(version) = transport else {
+                return Err("csp-decode: --transport must be csp1 or csp2".into());
+            };
+            let addrs = bus::csp::CspAddrs {
+                plant: csp_plant_addr,
+                flight: csp_flight_addr,
+            };
+            let file = std::fs::File::open(&log)
+                .map_err(|e| format!("cannot open {}: {e}", log.display()))?;
+            let stdout = std::io::stdout().lock();
+            let counts = crate::csp_decode::decode(
+                std::io::BufReader::new(file),
+                std::io::BufWriter::new(stdout),
+                version,
+                addrs,
+            )
+            .map_err(|e| format!("{}: {e}", log.display()))?;
+            eprintln!("{counts}");
+            Ok(0)
+        }
         Cmd::Merge { files } => {
             if files.is_empty() {
                 return Err("merge: give the JSON-lines files of the shards".into());
