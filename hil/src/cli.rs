@@ -1,6 +1,6 @@
 //! The `hil` command line: arguments, loading a scenario with the flags on top, and
 //! dispatching each subcommand to the library.
-use crate::ensemble::{self, MemberResult, Perturbation};
+use crate::ensemble::{self, records, Ensemble, Perturbation, Record};
 use crate::processes::run_two_processes;
 use crate::run::{run_in_process, RunOptions};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -8,7 +8,7 @@ use flight::{ControllerChoice, FlightConfig};
 use plant::end::{RunEnd, StopFlag};
 use plant::output;
 use plant::scenario::Scenario;
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -80,6 +80,31 @@ pub(crate) struct Common {
     fault_seed: Option<u64>,
 }
 
+impl Common {
+    /// The flags given, by name (a member rerun takes all of them from its record).
+    fn given(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        let mut add = |set: bool, name| {
+            if set {
+                v.push(name)
+            }
+        };
+        add(self.scenario.is_some(), "--scenario");
+        add(self.controller.is_some(), "--controller");
+        add(self.flight_settings.is_some(), "--flight-settings");
+        add(self.minutes.is_some(), "--minutes");
+        add(self.seed.is_some(), "--seed");
+        add(self.drop.is_some(), "--drop");
+        add(self.duplicate.is_some(), "--duplicate");
+        add(self.corrupt.is_some(), "--corrupt");
+        add(self.truncate.is_some(), "--truncate");
+        add(self.delay.is_some(), "--delay");
+        add(self.delay_frames.is_some(), "--delay-frames");
+        add(self.fault_seed.is_some(), "--fault-seed");
+        v
+    }
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// One closed-loop run; writes truth.csv, bus.log, flight_status.csv, summary.json, figures.
@@ -112,8 +137,17 @@ enum Cmd {
         /// Print only errors.
         #[arg(long, short)]
         quiet: bool,
+        /// Rerun member K of an ensemble from its record in FILE (a results file of `hil
+        /// ensemble`), with every output of a run; checks that the results equal the record
+        /// (exit status 1 if not). Takes the scenario, controller and seeds from the record.
+        #[arg(long, num_args = 2, value_names = ["FILE", "K"])]
+        member: Option<Vec<String>>,
     },
-    /// A seeded ensemble: N runs with perturbed initial rates, in parallel; one JSON line each.
+    /// A seeded ensemble: N runs with perturbed initial rates (and the dispersions of the
+    /// scenario's [ensemble] table), in parallel; one JSON line each, with the member's inputs.
+    /// A progress bar on stderr (when a terminal); the statistics on stdout with --out (on
+    /// stderr without, where stdout carries the lines). Exit status 1 if a member failed (its
+    /// line says why).
     Ensemble {
         #[command(flatten)]
         common: Common,
@@ -155,17 +189,75 @@ enum Cmd {
     /// Replays a recorded candump log's sensor frames into flight software and compares its
     /// answers with the recorded commands (exit status 1 on a mismatch).
     Replay(crate::replay::ReplayArgs),
-    /// Merges ensemble JSON-lines files (shards) and prints the statistics as JSON.
+    /// Merges ensemble JSON-lines files (shards) and prints the statistics as JSON. Refuses
+    /// shards of different ensembles and members recorded twice; failed or missing members
+    /// are named on stderr and make the exit status 1 (unless --allow-incomplete).
     Merge {
         /// Files written by `hil ensemble`.
         files: Vec<PathBuf>,
+        /// Exit status 0 even when members failed or are missing (still reported).
+        #[arg(long)]
+        allow_incomplete: bool,
+    },
+    /// Draws the detumble-time distribution (CDF, one curve per ensemble, e.g. per controller)
+    /// of ensemble results files: DIR/detumble_cdf.png and .svg.
+    EnsemblePlot {
+        /// Files written by `hil ensemble` (shards of one or more ensembles).
+        files: Vec<PathBuf>,
+        /// Output folder (created); existing figures only with --force.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Overwrite existing detumble_cdf.png/.svg.
+        #[arg(long)]
+        force: bool,
     },
 }
 
+/// A scenario file and its `[ensemble]` table (read by `hil ensemble` only; the plant does
+/// not know it, so it is taken out before the scenario is parsed).
+fn read_scenario(p: &std::path::Path) -> Result<(Scenario, Option<toml::Value>), String> {
+    let text =
+        std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+    let mut table: toml::Table =
+        toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+    let Some(ens) = table.remove("ensemble") else {
+        return Scenario::from_toml_str(&text)
+            .map(|s| (s, None))
+            .map_err(|e| format!("{}: {e}", p.display()));
+    };
+    let rest = toml::to_string(&table).map_err(|e| e.to_string())?;
+    Scenario::from_toml_str(&rest)
+        .map(|s| (s, Some(ens)))
+        .map_err(|e| format!("{} (read without its [ensemble] table): {e}", p.display()))
+}
+
+/// What `load` read.
+struct Loaded {
+    opts: RunOptions,
+    /// The scenario's `[ensemble]` table.
+    ensemble: Option<toml::Value>,
+    /// The `--flight-settings` file's text.
+    flight_settings_toml: Option<String>,
+}
+
 fn load(common: &Common) -> Result<RunOptions, String> {
-    let scenario = match &common.scenario {
-        Some(p) => Scenario::from_path(p).map_err(|e| format!("{}: {e}", p.display()))?,
-        None => Scenario::default(),
+    let l = load_all(common)?;
+    if l.ensemble.is_some() {
+        eprintln!("hil: note: the scenario's [ensemble] table is for `hil ensemble`; this run uses the nominal values");
+    }
+    Ok(l.opts)
+}
+
+fn load_all(common: &Common) -> Result<Loaded, String> {
+    let (scenario, ensemble) = match &common.scenario {
+        Some(p) => read_scenario(p)?,
+        None => (Scenario::default(), None),
+    };
+    let flight_settings_toml = match &common.flight_settings {
+        Some(p) => Some(
+            std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?,
+        ),
+        None => None,
     };
     let mut flight = match (&common.flight_settings, &scenario.flight) {
         (Some(p), _) => FlightConfig::from_path(p).map_err(|e| e.to_string())?,
@@ -208,11 +300,47 @@ fn load(common: &Common) -> Result<RunOptions, String> {
     }
     scenario.validate().map_err(|e| e.to_string())?;
     // The flight software's model takes the plant's inertia and m_max unless set explicitly.
-    Ok(RunOptions {
+    Ok(Loaded {
+        opts: RunOptions {
+            scenario,
+            flight,
+            ..RunOptions::paper(ControllerChoice::Mpc)
+        },
+        ensemble,
+        flight_settings_toml,
+    })
+}
+
+/// The run options of member K, from its record in `file`, and the record.
+fn member_from_record(file: &std::path::Path, k: &str) -> Result<(RunOptions, Record), String> {
+    let index: usize = k
+        .parse()
+        .map_err(|_| format!("--member FILE K: K must be a member index, got {k:?}"))?;
+    let rec = records::find_member(file, index)?;
+    let (Some(inputs), Some(info)) = (rec.inputs(), rec.ensemble()) else {
+        return Err(format!(
+            "{}: member {index}'s record has no inputs (written by an older version): rerun the ensemble",
+            file.display()
+        ));
+    };
+    let scenario = Scenario::from_toml_str(&inputs.scenario_toml)
+        .map_err(|e| format!("member {index}'s recorded scenario: {e}"))?;
+    let mut flight = match (&inputs.flight_settings_toml, &scenario.flight) {
+        (Some(t), _) => FlightConfig::from_toml_str(t).map_err(|e| e.to_string())?,
+        (None, Some(t)) => {
+            FlightConfig::from_toml_str(&toml::to_string(t).map_err(|e| e.to_string())?)
+                .map_err(|e| e.to_string())?
+        }
+        (None, None) => FlightConfig::default(),
+    };
+    flight.controller = <ControllerChoice as ValueEnum>::from_str(&info.controller, true)
+        .map_err(|_| format!("member {index}: unknown controller {:?}", info.controller))?;
+    let opts = RunOptions {
         scenario,
         flight,
         ..RunOptions::paper(ControllerChoice::Mpc)
-    })
+    };
+    Ok((opts, rec))
 }
 
 /// "figures: a.png, a.svg, ..." for the files drawn.
@@ -236,8 +364,25 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             no_plots,
             flight_bus_log,
             quiet,
+            member,
         } => {
-            let mut opts = load(&common)?;
+            let rerun = match &member {
+                Some(v) => {
+                    let given = common.given();
+                    if !given.is_empty() {
+                        return Err(format!("--member takes every setting from the member's record; leave out {}", given.join(", ")));
+                    }
+                    if bus != "virtual" {
+                        return Err("--member reruns on the in-process bus, as the ensemble ran".into());
+                    }
+                    Some(member_from_record(std::path::Path::new(&v[0]), &v[1])?)
+                }
+                None => None,
+            };
+            let mut opts = match &rerun {
+                Some((o, _)) => o.clone(),
+                None => load(&common)?,
+            };
             opts.out_dir = Some(out.clone());
             match pacing.timing()? {
                 plant::node::Timing::Realtime { speed } => opts.realtime_speed = Some(speed),
@@ -268,6 +413,9 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                     print!("{}", s.table());
                 }
                 reached = Some(s.duration_s);
+                if let Some((o, rec)) = &rerun {
+                    check_rerun(o, rec, &s)?;
+                }
                 (s.end, Some(dir))
             } else {
                 let end = run_two_processes(
@@ -318,7 +466,8 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             out,
             force,
         } => {
-            let base = load(&common)?;
+            let loaded = load_all(&common)?;
+            let base = loaded.opts;
             // A perturbation, not a new initial condition: 1 rad/s keeps every member (within
             // 5 sigma) under the 20 rad/s limit of a scenario's initial rate.
             if !(sigma_rad_s.is_finite() && (0.0..=1.0).contains(&sigma_rad_s)) {
@@ -326,6 +475,16 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                     "--sigma-rad-s must be within 0..=1 rad/s, got {sigma_rad_s}"
                 ));
             }
+            let dispersions = match loaded.ensemble {
+                Some(v) => {
+                    let d = ensemble::dispersion::Dispersions::from_value(v).map_err(|e| {
+                        format!("{}: {e}", common.scenario.as_deref().unwrap_or(std::path::Path::new("")).display())
+                    })?;
+                    d.check_keys(&base.scenario)?;
+                    Some(d)
+                }
+                None => None,
+            };
             if let Some(path) = &out {
                 output::check_new_file(path, force)?;
             }
@@ -339,10 +498,22 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                     .map(|n| n.get())
                     .unwrap_or(1)
             });
-            let p = Perturbation {
-                omega_sigma_rad_s: sigma_rad_s,
-                vary_seed,
+            let e = Ensemble {
+                dispersions,
+                flight_settings_toml: loaded.flight_settings_toml,
+                ..Ensemble::new(
+                    base,
+                    Perturbation {
+                        omega_sigma_rad_s: sigma_rad_s,
+                        vary_seed,
+                    },
+                    runs,
+                )
             };
+            // Every member's inputs are made (and checked) before the file is created.
+            for &k in &indices {
+                e.member(k)?;
+            }
             let mut sink: Box<dyn Write + Send> = match &out {
                 Some(path) => Box::new(
                     std::fs::File::create(path)
@@ -350,22 +521,61 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                 ),
                 None => Box::new(std::io::stdout()),
             };
-            let results = ensemble::run_members(&base, &p, &indices, jobs, |r| {
-                if let Ok(line) = serde_json::to_string(r) {
-                    let _ = writeln!(sink, "{line}");
-                    let _ = sink.flush();
+            let bar = member_progress(indices.len());
+            let mut write_error = None;
+            let records = ensemble::run_ensemble(&e, &indices, jobs, |r| {
+                let line = r.to_line().and_then(|line| {
+                    writeln!(sink, "{line}")
+                        .and_then(|()| sink.flush())
+                        .map_err(|e| e.to_string())
+                });
+                if let (Err(err), None) = (line, &write_error) {
+                    write_error = Some(err);
+                }
+                if let Some(b) = &bar {
+                    b.inc(1);
                 }
             })?;
-            let st = ensemble::stats(&results);
-            eprintln!(
-                "{}",
-                serde_json::to_string_pretty(&st).map_err(|e| e.to_string())?
-            );
+            if let Some(b) = bar {
+                b.finish_and_clear();
+            }
+            if let Some(err) = write_error {
+                return Err(format!("cannot write the results: {err}"));
+            }
+            let done: Vec<_> = records
+                .iter()
+                .filter_map(|r| match r {
+                    Record::Done(m) => Some(m.clone()),
+                    Record::Failed(_) => None,
+                })
+                .collect();
+            let st = ensemble::stats(&done);
+            let text = serde_json::to_string_pretty(&st).map_err(|e| e.to_string())?;
+            if out.is_some() {
+                println!("{text}");
+            } else {
+                eprintln!("{text}");
+            }
             if st.diverged > 0 {
                 eprintln!(
                     "hil: {} of {} members diverged (their state went non-finite; `\"diverged\": true` in their lines)",
                     st.diverged, st.runs
                 );
+            }
+            let failed: Vec<String> = records
+                .iter()
+                .filter_map(|r| match r {
+                    Record::Failed(f) => Some(format!("member {}: {}", f.index, f.failed)),
+                    Record::Done(_) => None,
+                })
+                .collect();
+            if !failed.is_empty() {
+                return Err(format!(
+                    "{} of {} members failed (their lines say why; `hil run --member FILE K` reruns one): {}",
+                    failed.len(),
+                    records.len(),
+                    failed.join("; ")
+                ));
             }
             Ok(0)
         }
@@ -383,33 +593,130 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             Ok(0)
         }
         Cmd::Replay(args) => crate::replay::run_replay(args).map(|()| 0),
-        Cmd::Merge { files } => {
+        Cmd::Merge {
+            files,
+            allow_incomplete,
+        } => {
             if files.is_empty() {
                 return Err("merge: give the JSON-lines files of the shards".into());
             }
-            let mut all: Vec<MemberResult> = Vec::new();
-            for f in &files {
-                let file = std::fs::File::open(f)
-                    .map_err(|e| format!("cannot open {}: {e}", f.display()))?;
-                for (k, line) in std::io::BufReader::new(file).lines().enumerate() {
-                    let line = line.map_err(|e| format!("{}:{}: {e}", f.display(), k + 1))?;
-                    if line.trim().is_empty() {
-                        continue;
-                    }
-                    all.push(serde_json::from_str(&line).map_err(|e| {
-                        format!("{}:{}: not an ensemble result: {e}", f.display(), k + 1)
-                    })?);
-                }
-            }
-            all.sort_by_key(|m| m.index);
-            all.dedup_by_key(|m| m.index);
+            let m = records::merge(records::read_files(&files)?)?;
             println!(
                 "{}",
-                serde_json::to_string_pretty(&ensemble::stats(&all)).map_err(|e| e.to_string())?
+                serde_json::to_string_pretty(&ensemble::stats(&m.results))
+                    .map_err(|e| e.to_string())?
             );
+            match m.incomplete() {
+                Some(why) if allow_incomplete => {
+                    eprintln!("hil: merge: incomplete ensemble: {why}");
+                    Ok(0)
+                }
+                Some(why) => Err(format!(
+                    "incomplete ensemble (the statistics above are over the {} members that ran): {why}",
+                    m.results.len()
+                )),
+                None => Ok(0),
+            }
+        }
+        Cmd::EnsemblePlot { files, out, force } => {
+            if files.is_empty() {
+                return Err("ensemble-plot: give the JSON-lines files of the ensembles".into());
+            }
+            for f in ["detumble_cdf.png", "detumble_cdf.svg"] {
+                output::check_new_file(&out.join(f), force)?;
+            }
+            let curves = cdf_curves(records::read_files(&files)?)?;
+            let files = plot::plot_detumble_cdf(&curves, &out).map_err(|e| e.to_string())?;
+            println!("{}", figures_line(&files));
             Ok(0)
         }
     }
+}
+
+/// One CDF curve per ensemble in `all` (grouped by their settings, each checked as by merge).
+fn cdf_curves(all: Vec<records::Located>) -> Result<Vec<plot::CdfCurve>, String> {
+    let mut groups: Vec<(Option<ensemble::EnsembleInfo>, Vec<records::Located>)> = Vec::new();
+    for l in all {
+        let info = l.record.ensemble().cloned();
+        match groups.iter_mut().find(|(i, _)| *i == info) {
+            Some((_, v)) => v.push(l),
+            None => groups.push((info, vec![l])),
+        }
+    }
+    let mut curves = Vec::new();
+    for (_, g) in groups {
+        let m = records::merge(g)?;
+        if let Some(why) = m.incomplete() {
+            eprintln!("hil: ensemble-plot: incomplete ensemble: {why}");
+        }
+        let (controller, duration_s) = match &m.info {
+            Some(i) => (i.controller.clone(), i.duration_s),
+            None => (
+                m.results.first().map(|r| r.controller.clone()).unwrap_or_default(),
+                m.results
+                    .iter()
+                    .filter_map(|r| r.detumble_all_s)
+                    .fold(0.0, f64::max),
+            ),
+        };
+        let st = ensemble::stats(&m.results);
+        curves.push(plot::CdfCurve {
+            name: format!(
+                "{controller} ({}/{} detumbled{})",
+                st.detumbled,
+                st.runs,
+                m.info
+                    .as_ref()
+                    .map(|i| format!(", sigma {} rad/s, {}", i.sigma_rad_s, &i.scenario_hash[..8.min(i.scenario_hash.len())]))
+                    .unwrap_or_default()
+            ),
+            times_min: m
+                .results
+                .iter()
+                .filter(|r| !r.diverged)
+                .filter_map(|r| r.detumble_all_s.map(|t| t / 60.0))
+                .collect(),
+            members: m.results.len() + m.failed.len() + m.missing.len(),
+            horizon_min: duration_s / 60.0,
+        });
+    }
+    Ok(curves)
+}
+
+/// A progress bar of members done on stderr (hidden when stderr is not a terminal).
+fn member_progress(n: usize) -> Option<indicatif::ProgressBar> {
+    let pb = indicatif::ProgressBar::with_draw_target(
+        Some(n as u64),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} members  {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    Some(pb)
+}
+
+/// Compares a member rerun's results with its record; an error naming what differs.
+fn check_rerun(o: &RunOptions, rec: &Record, s: &crate::run::Summary) -> Result<(), String> {
+    let rerun = ensemble::result_from_summary(rec.index(), o, s);
+    match rec {
+        Record::Done(m) => {
+            let d = records::differences(m, &rerun);
+            if !d.is_empty() {
+                return Err(format!(
+                    "member {}'s rerun differs from its record: {}",
+                    m.index,
+                    d.join("; ")
+                ));
+            }
+            eprintln!("hil: member {}: the rerun's results equal the ensemble record", m.index);
+        }
+        Record::Failed(f) => eprintln!(
+            "hil: member {} failed in the ensemble ({}); this rerun completed",
+            f.index, f.failed
+        ),
+    }
+    Ok(())
 }
 
 /// Parses the command line and runs it; the `hil` binary is this function.

@@ -13,12 +13,14 @@
 
 #![warn(missing_docs)]
 
+mod cdf;
 mod csv;
 mod decimate;
 mod figure;
 
 use std::path::{Path, PathBuf};
 
+pub use cdf::{plot_detumble_cdf, CdfCurve};
 use figure::{Figure, Panel, Series, YAxis};
 use plotters::style::RGBColor;
 
