@@ -311,38 +311,6 @@ fn load_all(common: &Common) -> Result<Loaded, String> {
     })
 }
 
-/// The run options of member K, from its record in `file`, and the record.
-fn member_from_record(file: &std::path::Path, k: &str) -> Result<(RunOptions, Record), String> {
-    let index: usize = k
-        .parse()
-        .map_err(|_| format!("--member FILE K: K must be a member index, got {k:?}"))?;
-    let rec = records::find_member(file, index)?;
-    let (Some(inputs), Some(info)) = (rec.inputs(), rec.ensemble()) else {
-        return Err(format!(
-            "{}: member {index}'s record has no inputs (written by an older version): rerun the ensemble",
-            file.display()
-        ));
-    };
-    let scenario = Scenario::from_toml_str(&inputs.scenario_toml)
-        .map_err(|e| format!("member {index}'s recorded scenario: {e}"))?;
-    let mut flight = match (&inputs.flight_settings_toml, &scenario.flight) {
-        (Some(t), _) => FlightConfig::from_toml_str(t).map_err(|e| e.to_string())?,
-        (None, Some(t)) => {
-            FlightConfig::from_toml_str(&toml::to_string(t).map_err(|e| e.to_string())?)
-                .map_err(|e| e.to_string())?
-        }
-        (None, None) => FlightConfig::default(),
-    };
-    flight.controller = <ControllerChoice as ValueEnum>::from_str(&info.controller, true)
-        .map_err(|_| format!("member {index}: unknown controller {:?}", info.controller))?;
-    let opts = RunOptions {
-        scenario,
-        flight,
-        ..RunOptions::paper(ControllerChoice::Mpc)
-    };
-    Ok((opts, rec))
-}
-
 /// "figures: a.png, a.svg, ..." for the files drawn.
 fn figures_line(files: &[PathBuf]) -> String {
     let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
@@ -375,7 +343,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                     if bus != "virtual" {
                         return Err("--member reruns on the in-process bus, as the ensemble ran".into());
                     }
-                    Some(member_from_record(std::path::Path::new(&v[0]), &v[1])?)
+                    Some(ensemble::rerun::member_from_record(std::path::Path::new(&v[0]), &v[1])?)
                 }
                 None => None,
             };
@@ -414,7 +382,8 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                 }
                 reached = Some(s.duration_s);
                 if let Some((o, rec)) = &rerun {
-                    check_rerun(o, rec, &s)?;
+                    let note = ensemble::rerun::check_rerun(o, rec, &s)?;
+                    eprintln!("hil: {note}");
                 }
                 (s.end, Some(dir))
             } else {
@@ -694,29 +663,6 @@ fn member_progress(n: usize) -> Option<indicatif::ProgressBar> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     Some(pb)
-}
-
-/// Compares a member rerun's results with its record; an error naming what differs.
-fn check_rerun(o: &RunOptions, rec: &Record, s: &crate::run::Summary) -> Result<(), String> {
-    let rerun = ensemble::result_from_summary(rec.index(), o, s);
-    match rec {
-        Record::Done(m) => {
-            let d = records::differences(m, &rerun);
-            if !d.is_empty() {
-                return Err(format!(
-                    "member {}'s rerun differs from its record: {}",
-                    m.index,
-                    d.join("; ")
-                ));
-            }
-            eprintln!("hil: member {}: the rerun's results equal the ensemble record", m.index);
-        }
-        Record::Failed(f) => eprintln!(
-            "hil: member {} failed in the ensemble ({}); this rerun completed",
-            f.index, f.failed
-        ),
-    }
-    Ok(())
 }
 
 /// Parses the command line and runs it; the `hil` binary is this function.

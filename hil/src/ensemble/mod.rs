@@ -9,6 +9,7 @@
 
 pub mod dispersion;
 pub mod records;
+pub mod rerun;
 
 use crate::run::{run_in_process, RunOptions, Summary};
 use dispersion::{fnv64, Dispersions};
