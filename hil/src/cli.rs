@@ -172,6 +172,10 @@ enum Cmd {
         /// Overwrite an existing --out file.
         #[arg(long)]
         force: bool,
+        /// Check the settings and make every member's inputs, run nothing; prints the
+        /// ensemble's settings record (JSON).
+        #[arg(long)]
+        dry_run: bool,
     },
     /// Draws the B-dot versus MPC comparison figure from two run folders.
     Compare {
@@ -434,6 +438,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             jobs,
             out,
             force,
+            dry_run,
         } => {
             let loaded = load_all(&common)?;
             let base = loaded.opts;
@@ -482,6 +487,13 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             // Every member's inputs are made (and checked) before the file is created.
             for &k in &indices {
                 e.member(k)?;
+            }
+            if dry_run {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&e.info()).map_err(|e| e.to_string())?
+                );
+                return Ok(0);
             }
             let mut sink: Box<dyn Write + Send> = match &out {
                 Some(path) => Box::new(
