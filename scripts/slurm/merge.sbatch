@@ -7,7 +7,10 @@ set -uo pipefail
 dir=${1:?usage: merge.sbatch ENSEMBLE-DIR}
 hil=$(cat "$dir/hil.path")
 shopt -s nullglob
-shards=("$dir"/shards/shard-*.jsonl)
+shards=()
+for f in "$dir"/shards/shard-*.jsonl; do
+  if [ -f "$f" ]; then shards+=("$f"); else echo "merge: $f is not a file: left out"; fi
+done
 if [ ${#shards[@]} = 0 ]; then
   echo "incomplete: no shard file at all (every task failed before writing; see $dir/logs)" | tee "$dir/status"
   exit 1
