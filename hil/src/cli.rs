@@ -648,7 +648,12 @@ fn cdf_curves(all: Vec<records::Located>) -> Result<Vec<plot::CdfCurve>, String>
                 st.runs,
                 m.info
                     .as_ref()
-                    .map(|i| format!(", sigma {} rad/s, {}", i.sigma_rad_s, &i.scenario_hash[..8.min(i.scenario_hash.len())]))
+                    .map(|i| format!(
+                        ", sigma {} rad/s{}, scenario {}",
+                        i.sigma_rad_s,
+                        if i.dispersions_hash == "none" { "" } else { ", dispersed" },
+                        &i.scenario_hash[..8.min(i.scenario_hash.len())]
+                    ))
                     .unwrap_or_default()
             ),
             times_min: m
