@@ -342,12 +342,20 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                 Some(v) => {
                     let given = common.given();
                     if !given.is_empty() {
-                        return Err(format!("--member takes every setting from the member's record; leave out {}", given.join(", ")));
+                        return Err(format!(
+                            "--member takes every setting from the member's record; leave out {}",
+                            given.join(", ")
+                        ));
                     }
                     if bus != "virtual" {
-                        return Err("--member reruns on the in-process bus, as the ensemble ran".into());
+                        return Err(
+                            "--member reruns on the in-process bus, as the ensemble ran".into()
+                        );
                     }
-                    Some(ensemble::rerun::member_from_record(std::path::Path::new(&v[0]), &v[1])?)
+                    Some(ensemble::rerun::member_from_record(
+                        std::path::Path::new(&v[0]),
+                        &v[1],
+                    )?)
                 }
                 None => None,
             };
@@ -452,7 +460,14 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             let dispersions = match loaded.ensemble {
                 Some(v) => {
                     let d = ensemble::dispersion::Dispersions::from_value(v).map_err(|e| {
-                        format!("{}: {e}", common.scenario.as_deref().unwrap_or(std::path::Path::new("")).display())
+                        format!(
+                            "{}: {e}",
+                            common
+                                .scenario
+                                .as_deref()
+                                .unwrap_or(std::path::Path::new(""))
+                                .display()
+                        )
                     })?;
                     d.check_keys(&base.scenario)?;
                     Some(d)
@@ -633,7 +648,10 @@ fn cdf_curves(all: Vec<records::Located>) -> Result<Vec<plot::CdfCurve>, String>
         let (controller, duration_s) = match &m.info {
             Some(i) => (i.controller.clone(), i.duration_s),
             None => (
-                m.results.first().map(|r| r.controller.clone()).unwrap_or_default(),
+                m.results
+                    .first()
+                    .map(|r| r.controller.clone())
+                    .unwrap_or_default(),
                 m.results
                     .iter()
                     .filter_map(|r| r.detumble_all_s)
@@ -651,7 +669,11 @@ fn cdf_curves(all: Vec<records::Located>) -> Result<Vec<plot::CdfCurve>, String>
                     .map(|i| format!(
                         ", sigma {} rad/s{}, scenario {}",
                         i.sigma_rad_s,
-                        if i.dispersions_hash == "none" { "" } else { ", dispersed" },
+                        if i.dispersions_hash == "none" {
+                            ""
+                        } else {
+                            ", dispersed"
+                        },
                         &i.scenario_hash[..8.min(i.scenario_hash.len())]
                     ))
                     .unwrap_or_default()
@@ -676,8 +698,10 @@ fn member_progress(n: usize) -> Option<indicatif::ProgressBar> {
         indicatif::ProgressDrawTarget::stderr(),
     );
     pb.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} members  {elapsed} (eta {eta})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} members  {elapsed} (eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     Some(pb)
 }

@@ -146,9 +146,12 @@ fn shards_merge_to_the_whole_and_mixed_shards_are_refused() {
     let s1b = dir.join("s1b.jsonl");
     write(&s1b, &run_ensemble(&other, &[1], 1, |_| {}).unwrap());
     let err = records::merge(records::read_files(&[s0.clone(), s1b]).unwrap()).unwrap_err();
-    assert!(err.contains("another ensemble") && err.contains("sigma_rad_s"), "{err}");
+    assert!(
+        err.contains("another ensemble") && err.contains("sigma_rad_s"),
+        "{err}"
+    );
     // One shard alone: the others are named as missing.
-    let m = records::merge(records::read_files(&[s0.clone()]).unwrap()).unwrap();
+    let m = records::merge(records::read_files(std::slice::from_ref(&s0)).unwrap()).unwrap();
     assert_eq!(m.missing, vec![1, 3]);
     assert!(m.incomplete().unwrap().contains("1, 3"));
     // A failed member's line is kept and reported, with its inputs.
@@ -175,7 +178,10 @@ fn shards_merge_to_the_whole_and_mixed_shards_are_refused() {
     ])
     .unwrap();
     let why = m.incomplete().unwrap();
-    assert!(why.contains("member 1 failed: the bus failed") && why.contains("2, 3"), "{why}");
+    assert!(
+        why.contains("member 1 failed: the bus failed") && why.contains("2, 3"),
+        "{why}"
+    );
     // A line that is not a record names its file and line.
     let bad = dir.join("bad.jsonl");
     std::fs::write(&bad, "{\"index\": 1}\n").unwrap();

@@ -104,7 +104,9 @@ fn normal(seed: u64, stream: u64, index: usize, j: u64) -> f64 {
 
 /// One step of a key path: a table key, then optionally an array element.
 fn split_key(key: &str) -> Result<Vec<(String, Option<usize>)>, String> {
-    let bad = || format!("[ensemble.dispersions] key {key:?}: expected a dotted scenario key such as \"orbit.mean_anomaly_deg\" or \"initial.omega0_rad_s[0]\"");
+    let bad = || {
+        format!("[ensemble.dispersions] key {key:?}: expected a dotted scenario key such as \"orbit.mean_anomaly_deg\" or \"initial.omega0_rad_s[0]\"")
+    };
     let mut out = Vec::new();
     for part in key.split('.') {
         let (name, idx) = match part.split_once('[') {
@@ -136,7 +138,11 @@ fn float_at<'a>(root: &'a mut toml::Value, key: &str) -> Result<&'a mut f64, Str
     for (name, idx) in &path {
         let table = match v {
             toml::Value::Table(t) => t,
-            _ => return Err(format!("[ensemble.dispersions] key {key:?}: {at} is not a table")),
+            _ => {
+                return Err(format!(
+                    "[ensemble.dispersions] key {key:?}: {at} is not a table"
+                ))
+            }
         };
         let keys: Vec<String> = table.keys().cloned().collect();
         v = table.get_mut(name).ok_or_else(|| {
@@ -146,11 +152,19 @@ fn float_at<'a>(root: &'a mut toml::Value, key: &str) -> Result<&'a mut f64, Str
                 keys.join(", ")
             )
         })?;
-        at = if at.is_empty() { name.clone() } else { format!("{at}.{name}") };
+        at = if at.is_empty() {
+            name.clone()
+        } else {
+            format!("{at}.{name}")
+        };
         if let Some(i) = idx {
             let arr = match v {
                 toml::Value::Array(a) => a,
-                _ => return Err(format!("[ensemble.dispersions] key {key:?}: {at} is not an array")),
+                _ => {
+                    return Err(format!(
+                        "[ensemble.dispersions] key {key:?}: {at} is not an array"
+                    ))
+                }
             };
             let n = arr.len();
             v = arr.get_mut(*i).ok_or_else(|| {
@@ -192,18 +206,34 @@ impl Dispersions {
                 }
             };
             if !ok {
-                return Err(format!("[ensemble.dispersions] {key:?}: {}", match dist {
-                    Distribution::Uniform(r) => format!("uniform = {r:?} must be finite with lo < hi"),
-                    Distribution::Normal(n) => format!("normal sigma = {} must be finite and >= 0 (mean finite)", n.sigma),
-                }));
+                return Err(format!(
+                    "[ensemble.dispersions] {key:?}: {}",
+                    match dist {
+                        Distribution::Uniform(r) =>
+                            format!("uniform = {r:?} must be finite with lo < hi"),
+                        Distribution::Normal(n) => format!(
+                            "normal sigma = {} must be finite and >= 0 (mean finite)",
+                            n.sigma
+                        ),
+                    }
+                ));
             }
         }
         if let Some(a) = &d.attitude {
             match (a.uniform, a.sigma_deg) {
                 (true, None) => {}
                 (false, Some(s)) if s.is_finite() && s >= 0.0 => {}
-                (false, Some(s)) => return Err(format!("[ensemble] attitude.sigma_deg = {s} must be finite and >= 0")),
-                _ => return Err("[ensemble] attitude: give exactly one of uniform = true or sigma_deg = S".into()),
+                (false, Some(s)) => {
+                    return Err(format!(
+                        "[ensemble] attitude.sigma_deg = {s} must be finite and >= 0"
+                    ))
+                }
+                _ => {
+                    return Err(
+                        "[ensemble] attitude: give exactly one of uniform = true or sigma_deg = S"
+                            .into(),
+                    )
+                }
             }
         }
         Ok(d)
@@ -308,8 +338,10 @@ mod tests {
         let e = table("[ensemble.dispersions]\n\"orbit.mean_anomaly_deg\" = { uniform = [5, 1] }")
             .unwrap_err();
         assert!(e.contains("lo < hi"), "{e}");
-        let e = table("[ensemble.dispersions]\n\"gyro.noise_sigma_rad_s\" = { normal = { sigma = -1 } }")
-            .unwrap_err();
+        let e = table(
+            "[ensemble.dispersions]\n\"gyro.noise_sigma_rad_s\" = { normal = { sigma = -1 } }",
+        )
+        .unwrap_err();
         assert!(e.contains(">= 0"), "{e}");
         let e = table("[ensemble.dispersions]\n\"x\" = { triangular = [0, 1] }").unwrap_err();
         assert!(e.contains("triangular"), "{e}");
@@ -363,7 +395,10 @@ mod tests {
         let m = mean(&w);
         let sd = (w.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n as f64).sqrt();
         assert!((m - 0.1).abs() < 5.0 * 0.01 / (n as f64).sqrt(), "{m}");
-        assert!((sd - 0.01).abs() < 5.0 * 0.01 / (2.0 * n as f64).sqrt(), "{sd}");
+        assert!(
+            (sd - 0.01).abs() < 5.0 * 0.01 / (2.0 * n as f64).sqrt(),
+            "{sd}"
+        );
         // Other keys untouched.
         let mut s = base.clone();
         d.apply(&mut s, 1, 0).unwrap();
@@ -376,7 +411,10 @@ mod tests {
         let d = table("[ensemble.dispersions]\n\"actuator.m_max_am2\" = { uniform = [-20, -10] }")
             .unwrap();
         let e = d.apply(&mut Scenario::default(), 1, 3).unwrap_err();
-        assert!(e.contains("member 3") && e.contains("actuator.m_max_am2"), "{e}");
+        assert!(
+            e.contains("member 3") && e.contains("actuator.m_max_am2"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -392,6 +430,9 @@ mod tests {
         }
         // |r|^2 of a 3-D Gaussian with sigma 2 deg has mean 3 * 4 = 12 deg^2.
         let ms = sq / n as f64;
-        assert!((ms - 12.0).abs() < 5.0 * 12.0 * (2.0 / 3.0 / n as f64).sqrt(), "{ms}");
+        assert!(
+            (ms - 12.0).abs() < 5.0 * 12.0 * (2.0 / 3.0 / n as f64).sqrt(),
+            "{ms}"
+        );
     }
 }

@@ -27,8 +27,8 @@ pub fn read_files(files: &[PathBuf]) -> Result<Vec<Located>, String> {
             if line.trim().is_empty() {
                 continue;
             }
-            let record =
-                Record::from_line(&line).map_err(|e| format!("{at}: not an ensemble record: {e}"))?;
+            let record = Record::from_line(&line)
+                .map_err(|e| format!("{at}: not an ensemble record: {e}"))?;
             out.push(Located { record, at });
         }
     }

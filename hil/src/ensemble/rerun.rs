@@ -67,4 +67,3 @@ pub fn check_rerun(o: &RunOptions, rec: &Record, s: &Summary) -> Result<String, 
         )),
     }
 }
-
