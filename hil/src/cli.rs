@@ -717,3 +717,43 @@ pub fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(name: &str, text: &str) -> PathBuf {
+        let p = std::env::temp_dir().join(format!("hil-cli-{name}-{}.toml", std::process::id()));
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn the_ensemble_table_is_taken_out_of_the_scenario() {
+        let p = file(
+            "ens",
+            "[orbit]\nmean_anomaly_deg = 12.5\n[ensemble]\nvary_seed = true\n[ensemble.dispersions]\n\"orbit.raan_deg\" = { uniform = [0, 10] }\n",
+        );
+        let (s, ens) = read_scenario(&p).unwrap();
+        assert_eq!(s.orbit.mean_anomaly_deg, 12.5);
+        let d = ensemble::dispersion::Dispersions::from_value(ens.unwrap()).unwrap();
+        assert!(d.vary_seed && d.dispersions.contains_key("orbit.raan_deg"));
+        // A bad scenario key is still the plant's error, naming the file.
+        let q = file(
+            "bad",
+            "[orbit]\nmean_anomaly = 1.0\n[ensemble]\nvary_seed = true\n",
+        );
+        let e = read_scenario(&q).unwrap_err();
+        assert!(
+            e.contains(&q.display().to_string()) && e.contains("mean_anomaly"),
+            "{e}"
+        );
+        // Without the table the file is read as before.
+        let r = file("plain", "[orbit]\nmean_anomaly_deg = 3.0\n");
+        let (s, ens) = read_scenario(&r).unwrap();
+        assert_eq!((s.orbit.mean_anomaly_deg, ens), (3.0, None));
+        for f in [p, q, r] {
+            let _ = std::fs::remove_file(f);
+        }
+    }
+}
