@@ -147,7 +147,7 @@ fn float_at<'a>(root: &'a mut toml::Value, key: &str) -> Result<&'a mut f64, Str
         let keys: Vec<String> = table.keys().cloned().collect();
         v = table.get_mut(name).ok_or_else(|| {
             format!(
-                "[ensemble.dispersions] unknown scenario key {key:?}: no {name:?} in [{}] (its keys: {})",
+                "[ensemble.dispersions] unknown scenario key {key:?}: no {name:?} in [{}] (its keys: {}; an optional setting must be set in the scenario to be dispersed)",
                 if at.is_empty() { "the scenario" } else { &at },
                 keys.join(", ")
             )
@@ -179,6 +179,21 @@ fn float_at<'a>(root: &'a mut toml::Value, key: &str) -> Result<&'a mut f64, Str
         toml::Value::Integer(_) => Err(format!("[ensemble.dispersions] key {key:?} is an integer setting; only real-valued ones are dispersed (seeds: vary_seed, vary_fault_seed)")),
         other => Err(format!("[ensemble.dispersions] key {key:?} is a {}, not a real-valued setting", other.type_str())),
     }
+}
+
+/// `s` as a TOML value with every table present: a written scenario leaves out `[faults]`
+/// when no fault is set, but its keys can still be dispersed.
+fn scenario_value(s: &Scenario) -> Result<toml::Value, String> {
+    let mut v = toml::Value::try_from(s).map_err(|e| e.to_string())?;
+    if let toml::Value::Table(t) = &mut v {
+        if !t.contains_key("faults") {
+            t.insert(
+                "faults".into(),
+                toml::Value::try_from(&s.faults).map_err(|e| e.to_string())?,
+            );
+        }
+    }
+    Ok(v)
 }
 
 /// Hamilton product, scalar first.
@@ -241,7 +256,7 @@ impl Dispersions {
 
     /// Checks every key against `base` (before any member runs).
     pub fn check_keys(&self, base: &Scenario) -> Result<(), String> {
-        let mut v = toml::Value::try_from(base).map_err(|e| e.to_string())?;
+        let mut v = scenario_value(base)?;
         for key in self.dispersions.keys() {
             float_at(&mut v, key)?;
         }
@@ -299,7 +314,7 @@ impl Dispersions {
             }
         }
         if !self.dispersions.is_empty() {
-            let mut v = toml::Value::try_from(&*s).map_err(|e| e.to_string())?;
+            let mut v = scenario_value(s)?;
             for (key, dist) in &self.dispersions {
                 let f = float_at(&mut v, key)?;
                 let st = fnv64(key);
@@ -346,6 +361,11 @@ mod tests {
         let e = table("[ensemble.dispersions]\n\"x\" = { triangular = [0, 1] }").unwrap_err();
         assert!(e.contains("triangular"), "{e}");
         let base = Scenario::default();
+        // Fault settings and sensor errors are real-valued keys like any other.
+        table("[ensemble.dispersions]\n\"faults.bus.drop\" = { uniform = [0, 0.05] }\n\"faults.actuator.m_max_factor\" = { uniform = [0.5, 1] }\n\"gyro.bias_rad_s[1]\" = { normal = { sigma = 1e-4 } }")
+            .unwrap()
+            .check_keys(&base)
+            .unwrap();
         for (key, what) in [
             ("orbit.mean_anomaly", "unknown scenario key"),
             ("initial.omega0_rad_s", "is an array"),
@@ -404,6 +424,20 @@ mod tests {
         d.apply(&mut s, 1, 0).unwrap();
         assert_eq!(s.orbit.inclination_deg, base.orbit.inclination_deg);
         assert_eq!(s.initial.omega0_rad_s[0], base.initial.omega0_rad_s[0]);
+    }
+
+    #[test]
+    fn fault_settings_disperse_though_a_written_scenario_leaves_them_out() {
+        let d = table("[ensemble]\nvary_fault_seed = true\n[ensemble.dispersions]\n\"faults.bus.drop\" = { uniform = [0.01, 0.05] }")
+            .unwrap();
+        let mut s = Scenario::default();
+        let drawn = d.apply(&mut s, 1, 4).unwrap();
+        assert_eq!(s.faults.bus.drop, drawn["faults.bus.drop"]);
+        assert!((0.01..=0.05).contains(&s.faults.bus.drop));
+        assert_eq!(s.faults.bus.seed, Scenario::default().faults.bus.seed + 4);
+        // The member's scenario written and read back keeps the drawn value, to the bit.
+        let back = Scenario::from_toml_str(&s.to_toml_string()).unwrap();
+        assert_eq!(back.faults.bus.drop.to_bits(), s.faults.bus.drop.to_bits());
     }
 
     #[test]
