@@ -386,6 +386,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             );
             // The folder's lock is held until the figures are drawn.
             let mut reached = None;
+            let mut rerun_error = None;
             let (end, _dir) = if bus == "virtual" {
                 let dir = output::claim(&out, force, "hil run")?;
                 let s = run_in_process(&opts)?;
@@ -393,9 +394,12 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                     print!("{}", s.table());
                 }
                 reached = Some(s.duration_s);
+                // Checked now, reported after the figures are drawn (the outputs are kept).
                 if let Some((o, rec)) = &rerun {
-                    let note = ensemble::rerun::check_rerun(o, rec, &s)?;
-                    eprintln!("hil: {note}");
+                    match ensemble::rerun::check_rerun(o, rec, &s) {
+                        Ok(note) => eprintln!("hil: {note}"),
+                        Err(e) => rerun_error = Some(e),
+                    }
                 }
                 (s.end, Some(dir))
             } else {
@@ -434,6 +438,9 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             }
             if !quiet {
                 println!("output: {}", out.display());
+            }
+            if let Some(e) = rerun_error {
+                return Err(e);
             }
             Ok(end.exit_code())
         }
