@@ -603,8 +603,8 @@ impl FlightConfig {
     /// schedule its dipole limit is the torquer's times the duty: the mean a cycle can deliver.
     pub fn build_controller(&self) -> Box<dyn Controller + Send> {
         use flight_core::bdot::Bdot;
-        use flight_core::mpc::Mpc;
         use flight_core::mpc::single::Mpc as Mpc32;
+        use flight_core::mpc::Mpc;
         let duty = self.schedule.map_or(1.0, |s| s.duty());
         match self.controller {
             ControllerChoice::Bdot => {
