@@ -1,0 +1,160 @@
+//! docs/OUTPUTS.md stays complete: short B-dot and MPC runs write their folders, and every
+//! file they hold, every CSV column header and every JSON key (summary.json, plant_report.json,
+//! ensemble records and statistics) must be named in backticks in the document's section of
+//! its file. A failure names what is missing.
+
+use flight::ControllerChoice;
+use hil::ensemble::{self, Perturbation};
+use hil::run::{run_in_process, RunOptions};
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn doc() -> String {
+    std::fs::read_to_string(root().join("docs/OUTPUTS.md")).expect("docs/OUTPUTS.md")
+}
+
+/// The text of the `## ` section whose heading contains `heading` (up to the next `## `).
+fn section<'a>(doc: &'a str, heading: &str) -> &'a str {
+    let mut parts = doc.split("\n## ");
+    parts.next();
+    parts
+        .find(|s| s.lines().next().is_some_and(|h| h.contains(heading)))
+        .unwrap_or_else(|| panic!("docs/OUTPUTS.md has no section `## ...{heading}...`"))
+}
+
+/// The names in `names` that `text` does not hold in backticks.
+fn undocumented<'a>(text: &str, names: impl IntoIterator<Item = &'a String>) -> Vec<String> {
+    names
+        .into_iter()
+        .filter(|n| !text.contains(&format!("`{n}`")))
+        .cloned()
+        .collect()
+}
+
+/// Every object key in `v`, at any depth, except below the keys in `skip`.
+fn keys(v: &serde_json::Value, skip: &[&str], out: &mut BTreeSet<String>) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                out.insert(k.clone());
+                if !skip.contains(&k.as_str()) {
+                    keys(x, skip, out);
+                }
+            }
+        }
+        serde_json::Value::Array(a) => a.iter().for_each(|x| keys(x, skip, out)),
+        _ => {}
+    }
+}
+
+fn header(path: &Path) -> Vec<String> {
+    let t = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let first = t.lines().next().unwrap_or_default();
+    first.split(',').map(str::to_string).collect()
+}
+
+fn assert_documented(what: &str, missing: Vec<String>) {
+    assert!(
+        missing.is_empty(),
+        "docs/OUTPUTS.md does not document these {what}: {missing:?}"
+    );
+}
+
+fn run_folder(controller: ControllerChoice, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("it-outputs-doc-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut o = RunOptions::paper(controller);
+    o.scenario.sim.duration_s = 120.0;
+    o.out_dir = Some(dir.clone());
+    o.flight_bus_log = true;
+    let s = run_in_process(&o).expect("the run");
+    assert_eq!(s.status, "complete");
+    dir
+}
+
+#[test]
+fn every_file_column_and_key_written_is_documented() {
+    let doc = doc();
+    for (controller, name) in [
+        (ControllerChoice::Bdot, "bdot"),
+        (ControllerChoice::Mpc, "mpc"),
+    ] {
+        let dir = run_folder(controller, name);
+        let figures = plot::plot_run(&dir, name).expect("the figures");
+        assert!(figures.len() >= 4, "{figures:?}");
+        // A figure is named by its stem (each is written as .png and .svg).
+        let files: BTreeSet<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .map(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                match n.strip_suffix(".png").or_else(|| n.strip_suffix(".svg")) {
+                    Some(stem) => stem.to_string(),
+                    None => n,
+                }
+            })
+            .collect();
+        for f in ["truth.csv", "bus.log", "flight_status.csv", "flight_bus.log"] {
+            assert!(files.contains(f), "{name}: {f} written: {files:?}");
+        }
+        assert_documented(&format!("files of a {name} run"), undocumented(&doc, &files));
+        for f in ["truth.csv", "flight_status.csv"] {
+            let cols = header(&dir.join(f));
+            assert!(cols.len() > 5, "{f}: {cols:?}");
+            assert_documented(
+                &format!("{f} columns ({name} run)"),
+                undocumented(section(&doc, &format!("`{f}`")), &cols),
+            );
+        }
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        let mut k = BTreeSet::new();
+        // The scenario's keys are those of the scenario file, documented in scenarios/paper.toml.
+        keys(&summary, &["scenario"], &mut k);
+        assert!(k.len() > 30, "{k:?}");
+        assert_documented(
+            &format!("summary.json keys ({name} run)"),
+            undocumented(section(&doc, "`summary.json`"), &k),
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn plant_report_and_ensemble_keys_are_documented() {
+    let doc = doc();
+    let report: serde_json::Value =
+        serde_json::from_str(&plant::node::PlantReport::default().to_json()).unwrap();
+    let mut k = BTreeSet::new();
+    keys(&report, &[], &mut k);
+    assert!(k.len() > 15, "{k:?}");
+    assert_documented(
+        "plant_report.json keys",
+        undocumented(section(&doc, "`plant_report.json`"), &k),
+    );
+
+    let mut base = RunOptions::paper(ControllerChoice::Bdot);
+    base.scenario.sim.duration_s = 60.0;
+    let p = Perturbation {
+        omega_sigma_rad_s: 1e-3,
+        vary_seed: false,
+    };
+    let members = ensemble::run_members(&base, &p, &[0], 1, |_| {}).expect("one member");
+    let mut k = BTreeSet::new();
+    keys(&serde_json::to_value(&members[0]).unwrap(), &[], &mut k);
+    keys(
+        &serde_json::to_value(ensemble::stats(&members)).unwrap(),
+        &[],
+        &mut k,
+    );
+    assert!(k.len() > 15, "{k:?}");
+    assert_documented(
+        "ensemble record or statistics keys",
+        undocumented(section(&doc, "Ensemble"), &k),
+    );
+}
