@@ -5,10 +5,10 @@
 use flight_core::bdot::{BdotLaw, BdotSettings};
 use flight_core::mpc::{ApplyInput, FieldModel, MpcSettings, RecoveryMode};
 use flight_core::Controller;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Which control law the flight software runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum ControllerChoice {
     /// Single-axis B-dot (paper section III.B).
@@ -137,8 +137,8 @@ pub enum ConfigError {
     },
 }
 
-/// Resolved flight settings.
-#[derive(Debug, Clone)]
+/// Resolved flight settings (Serialize: the settings in force, for reports such as summary.json).
+#[derive(Debug, Clone, Serialize)]
 pub struct FlightConfig {
     /// The control law.
     pub controller: ControllerChoice,

@@ -132,7 +132,20 @@ pub const LOG_FILES: [&str; 4] = [
     "flight_bus.log",
 ];
 
-/// `summary.json`.
+/// The keys of summary.json that only an MPC run has: a B-dot run writes them as `null`
+/// ([`Summary::to_json`]), since no residual, dummy input or recovery exists there.
+pub const MPC_ONLY_KEYS: [&str; 8] = [
+    "max_f_norm",
+    "max_f_norm_no_switch",
+    "f_norm_over_1_5_steps",
+    "last_f_norm_over_1_5_s",
+    "min_v_am2",
+    "recoveries",
+    "recovery_triggers",
+    "max_residual_evals",
+];
+
+/// `summary.json` (written with [`Summary::to_json`]; docs/OUTPUTS.md says what each key means).
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     /// How the run ended:
@@ -148,6 +161,10 @@ pub struct Summary {
     /// Why the run did not complete, for people (absent when complete).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub status_detail: Option<String>,
+    /// Version of the `hil` tool that wrote the summary (its crate version).
+    pub hil_version: String,
+    /// Git commit `hil` was built from ("unknown" when built without git).
+    pub git_commit: String,
     /// How the run ended, as the plant reported it.
     #[serde(skip)]
     pub end: RunEnd,
@@ -213,21 +230,20 @@ pub struct Summary {
     pub realtime_factor: f64,
     /// The scenario in full.
     pub scenario: serde_json::Value,
-    /// The flight settings (Rust debug form of the core's settings).
-    pub settings: String,
+    /// The flight settings in force (`FlightConfig`: controller, node timing, the B-dot and
+    /// MPC settings), as structured JSON.
+    pub settings: serde_json::Value,
 }
 
 impl Summary {
     /// Builds the summary from the two reports.
     pub fn from_reports(opts: &RunOptions, p: &PlantReport, f: &FlightReport) -> Self {
         let d = &p.detumble;
-        let settings = match opts.flight.controller {
-            ControllerChoice::Bdot => format!("{:?}", opts.flight.bdot),
-            ControllerChoice::Mpc => format!("{:?}", opts.flight.mpc),
-        };
         Self {
             status: p.end.status().into(),
             status_detail: p.end.describe(),
+            hil_version: env!("CARGO_PKG_VERSION").into(),
+            git_commit: env!("HIL_GIT_COMMIT").into(),
             end: p.end.clone(),
             planned_duration_s: opts.scenario.sim.duration_s,
             controller: match opts.flight.controller {
@@ -271,8 +287,24 @@ impl Summary {
                 0.0
             },
             scenario: serde_json::to_value(&opts.scenario).unwrap_or(serde_json::Value::Null),
-            settings,
+            settings: serde_json::to_value(&opts.flight).unwrap_or(serde_json::Value::Null),
         }
+    }
+
+    /// The contents of summary.json: every field, with the [`MPC_ONLY_KEYS`] `null` in a
+    /// B-dot run (where they do not apply).
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
+        if self.controller != "mpc" {
+            if let Some(m) = v.as_object_mut() {
+                for k in MPC_ONLY_KEYS {
+                    if let Some(x) = m.get_mut(k) {
+                        *x = serde_json::Value::Null;
+                    }
+                }
+            }
+        }
+        v
     }
 
     /// The short table printed at the end of a run.
@@ -470,7 +502,7 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
     summary.faults_injected = FaultsInjected::from(injected);
     if let Some(dir) = &opts.out_dir {
         drop(flight); // flushes flight_status.csv
-        let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+        let json = serde_json::to_string_pretty(&summary.to_json()).map_err(|e| e.to_string())?;
         let path = dir.join("summary.json");
         std::fs::write(&path, json + "\n")
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;

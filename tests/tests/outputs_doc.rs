@@ -158,3 +158,52 @@ fn plant_report_and_ensemble_keys_are_documented() {
         undocumented(section(&doc, "Ensemble"), &k),
     );
 }
+
+/// summary.json says which tool wrote it, holds the settings as JSON (not Rust debug text),
+/// and `null` where a value does not apply (the MPC-only ones in a B-dot run).
+#[test]
+fn summary_json_is_structured_and_null_where_not_applicable() {
+    for (controller, name) in [
+        (ControllerChoice::Bdot, "sum-bdot"),
+        (ControllerChoice::Mpc, "sum-mpc"),
+    ] {
+        let dir = run_folder(controller, name);
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(s["status"], "complete");
+        assert_eq!(s["hil_version"], env!("CARGO_PKG_VERSION"), "{name}");
+        let commit = s["git_commit"].as_str().expect("git_commit");
+        assert!(
+            commit == "unknown"
+                || (commit.len() == 40 && commit.chars().all(|c| c.is_ascii_hexdigit())),
+            "{commit}"
+        );
+        let settings = &s["settings"];
+        assert!(settings.is_object(), "settings: {settings}");
+        assert_eq!(settings["controller"], s["controller"]);
+        assert_eq!(settings["mpc"]["n"], 20, "{settings}");
+        assert_eq!(settings["mpc"]["field_model"], "predict", "{settings}");
+        assert_eq!(settings["bdot"]["law"], "paper", "{settings}");
+        assert!(settings["mpc"]["tf_s"].as_f64().unwrap() > 0.0);
+        for k in hil::run::MPC_ONLY_KEYS {
+            assert!(s.get(k).is_some(), "{name}: {k} present");
+            let is_null = s[k].is_null();
+            match controller {
+                ControllerChoice::Bdot => assert!(is_null, "B-dot: {k} = {}", s[k]),
+                // The last time over 1.5 may be null in an MPC run too (never over it).
+                ControllerChoice::Mpc if k != "last_f_norm_over_1_5_s" => {
+                    assert!(!is_null, "MPC: {k} null")
+                }
+                ControllerChoice::Mpc => {}
+            }
+        }
+        if controller == ControllerChoice::Mpc {
+            assert!(s["min_v_am2"].as_f64().unwrap() > 0.0, "MPC's v > 0");
+            assert!(s["max_f_norm"].as_f64().unwrap() > 0.0);
+        }
+        // What applies to both stays a number.
+        assert!(s["max_abs_m_x_am2"].as_f64().unwrap() > 0.0, "{name}");
+    }
+}

@@ -10,6 +10,8 @@ use crate::{sanitize_dipole, Controller, Measurement, MeasurementLimits, Output}
 
 /// Which single-axis B-dot law to apply to the estimated `B'`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
 pub enum BdotLaw {
     /// Paper eq. 8, x component only: `m_x = -m_max B'_x / |B'|`.
     #[default]
@@ -22,6 +24,7 @@ pub enum BdotLaw {
 
 /// Tuning of [`Bdot`].
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct BdotSettings {
     /// Control law.
     pub law: BdotLaw,

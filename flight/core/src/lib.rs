@@ -126,6 +126,7 @@ pub trait Controller {
 
 /// Sanity limits shared by both controllers when screening measurements.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct MeasurementLimits {
     /// Largest credible body rate magnitude, rad/s (gyro range is ~ this).
     pub max_rate_rad_s: f64,

@@ -102,6 +102,8 @@ pub const DEFAULT_K: usize = 10;
 
 /// How the body field evolves inside the prediction horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
 pub enum FieldModel {
     /// `B` held at the last measurement (as in the paper's Hamiltonian).
     #[default]
@@ -112,6 +114,8 @@ pub enum FieldModel {
 
 /// Which `U[0]` is applied over `[t_k, t_k + dt)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
 pub enum ApplyInput {
     /// `U[0]` after the update at `t_k` (as in C/GMRES: the update integrates `U` to `t_k`).
     #[default]
@@ -123,6 +127,8 @@ pub enum ApplyInput {
 
 /// What an update does when a recovery trigger fires.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
 pub enum RecoveryMode {
     /// Re-solve `F = 0` spread over as many updates as the budget
     /// ([`MpcSettings::max_residual_evals`]) needs; `m_x = 0` meanwhile.
@@ -189,6 +195,7 @@ impl RecoveryReason {
 
 /// Tuning of [`Mpc`]. Paper values where given; the rest is documented.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct MpcSettings {
     /// Horizon steps; informational, overwritten with the const generic `N`.
     pub n: usize,
