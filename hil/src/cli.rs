@@ -139,12 +139,13 @@ enum Cmd {
         #[arg(long)]
         force: bool,
     },
-    /// Draws the B-dot versus MPC comparison figure from two run folders.
+    /// Draws the comparison figure of two run folders (a B-dot and an MPC run, in any order):
+    /// each panel is labelled with the controller its run's summary.json names, B-dot on top.
     Compare {
-        /// Output folder of a B-dot run.
-        bdot: PathBuf,
-        /// Output folder of an MPC run.
-        mpc: PathBuf,
+        /// Output folder of one run.
+        a: PathBuf,
+        /// Output folder of the other run.
+        b: PathBuf,
         /// Where to write comparison.png/.svg (existing ones only with --force).
         #[arg(long, default_value = "out")]
         out: PathBuf,
@@ -369,16 +370,11 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             }
             Ok(0)
         }
-        Cmd::Compare {
-            bdot,
-            mpc,
-            out,
-            force,
-        } => {
+        Cmd::Compare { a, b, out, force } => {
             for f in ["comparison.png", "comparison.svg"] {
                 output::check_new_file(&out.join(f), force)?;
             }
-            let files = plot::plot_comparison(&bdot, &mpc, &out).map_err(|e| e.to_string())?;
+            let files = crate::compare::compare_runs(&a, &b, &out)?;
             println!("{}", figures_line(&files));
             Ok(0)
         }

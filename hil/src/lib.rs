@@ -6,6 +6,7 @@
 //! the `hil` binary); the workspace's integration tests in `tests/` drive this library.
 
 pub mod cli;
+pub mod compare;
 pub mod ensemble;
 mod processes;
 pub mod replay;

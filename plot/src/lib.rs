@@ -457,23 +457,32 @@ pub fn plot_comparison(
     mpc_dir: &Path,
     out_dir: &Path,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    let bdot = load_run(bdot_dir)?;
-    let mpc = load_run(mpc_dir)?;
+    plot_comparison_labelled((bdot_dir, "B-dot"), (mpc_dir, "MPC"), out_dir)
+}
+
+/// [`plot_comparison`] of any two run folders, each panel titled with its run's label (`top`
+/// first).
+pub fn plot_comparison_labelled(
+    top: (&Path, &str),
+    bottom: (&Path, &str),
+    out_dir: &Path,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let a = load_run(top.0)?;
+    let b = load_run(bottom.0)?;
     std::fs::create_dir_all(out_dir).map_err(|source| PlotError::Io {
         path: out_dir.to_path_buf(),
         source,
     })?;
-    let span = bdot.span_min().max(mpc.span_min());
-    let sb = abs_rate_series(&bdot, span);
-    let sm = abs_rate_series(&mpc, span);
-    let top = log_top(&sb).max(log_top(&sm));
-    let panel = |title: &str, series| abs_rate_panel(title.to_string(), span, top, series);
+    let span = a.span_min().max(b.span_min());
+    let sa = abs_rate_series(&a, span);
+    let sb = abs_rate_series(&b, span);
+    let y_top = log_top(&sa).max(log_top(&sb));
+    let panel = |label: &str, series| {
+        abs_rate_panel(format!("{label}: |angular velocity|"), span, y_top, series)
+    };
     let fig = Figure {
         size: SIZE_COMPARISON,
-        panels: vec![
-            panel("B-dot: |angular velocity|", sb),
-            panel("MPC: |angular velocity|", sm),
-        ],
+        panels: vec![panel(top.1, sa), panel(bottom.1, sb)],
     };
     let mut out = Vec::new();
     fig.save(out_dir, "comparison", &mut out)?;
