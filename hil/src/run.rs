@@ -361,30 +361,36 @@ impl Summary {
     }
 }
 
-fn progress_bar(opts: &RunOptions) -> Option<Progress> {
+/// The progress bar (on stderr) and the plant's callback that moves it. Its length is the
+/// simulated duration in seconds, so that it moves with every call (a call at least every
+/// `PROGRESS_WALL_INTERVAL` of wall time), not only once per simulated minute.
+fn progress_bar(opts: &RunOptions) -> Option<(Progress, indicatif::ProgressBar)> {
     if !opts.progress || opts.quiet {
         return None;
     }
-    let total = opts.scenario.sim.duration_s / 60.0;
+    let total_s = opts.scenario.sim.duration_s;
     let pb = indicatif::ProgressBar::with_draw_target(
-        Some(total.ceil() as u64),
+        Some(total_s.ceil() as u64),
         indicatif::ProgressDrawTarget::stderr(),
     );
     pb.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} sim min  {msg}")
+        indicatif::ProgressStyle::with_template("{bar:40} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    Some(Box::new(move |t, w| {
-        pb.set_position((t / 60.0) as u64);
+    let bar = pb.clone();
+    let total_min = total_s / 60.0;
+    let callback: Progress = Box::new(move |t, w| {
+        pb.set_position(t as u64);
         let d = w.map(f64::to_degrees);
         pb.set_message(format!(
-            "w = [{:+.3} {:+.3} {:+.3}] deg/s",
-            d[0], d[1], d[2]
+            "{:.1}/{total_min:.1} sim min  w = [{:+.3} {:+.3} {:+.3}] deg/s",
+            t / 60.0,
+            d[0],
+            d[1],
+            d[2]
         ));
-        if t / 60.0 >= total - 1.0 {
-            pb.finish_and_clear();
-        }
-    }))
+    });
+    Some((callback, bar))
 }
 
 /// Runs plant and flight in this process on the virtual bus and writes the output folder.
@@ -442,8 +448,10 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
     let mut plant = PlantNode::new(sim, timing, outputs)
         .quiet(opts.quiet)
         .with_stop(stop.clone());
-    if let Some(p) = progress_bar(opts) {
+    let mut bar = None;
+    if let Some((p, b)) = progress_bar(opts) {
         plant = plant.with_progress(p);
+        bar = Some(b);
     }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -494,6 +502,9 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
         let injected = (pb.counts(), fb.counts());
         (p, f, injected)
     });
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     // The plant's error first: it usually causes the flight node's.
     let mut p = p?;
     let f = f?;

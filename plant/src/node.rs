@@ -291,8 +291,13 @@ pub enum PlantError {
     Sim(#[from] crate::Error),
 }
 
-/// Progress callback: simulated time and true rates, called about once per simulated minute.
+/// Progress callback: simulated time and true rates, called once per simulated minute and
+/// besides whenever [`PROGRESS_WALL_INTERVAL`] of wall time has passed since the last call (so
+/// that a run in real time, a simulated minute a wall minute, still moves).
 pub type Progress = Box<dyn FnMut(f64, [f64; 3]) + Send>;
+
+/// The longest wall time between two calls of a [`Progress`] callback (checked every step).
+pub const PROGRESS_WALL_INTERVAL: Duration = Duration::from_millis(250);
 
 /// The plant node.
 pub struct PlantNode {
@@ -777,6 +782,7 @@ impl PlantNode {
         let steps = (sc.sim.duration_s / dt + 1e-9).round() as u64;
         let hb_every = (1.0 / dt).round().max(1.0) as u64;
         let progress_every = (60.0 / dt).round().max(1.0) as u64;
+        let mut last_progress = Instant::now();
         let mut next_tick_at = Instant::now();
         self.heartbeat(bus, NodeState::Running, 0).await?;
         for k in 0..steps {
@@ -790,8 +796,9 @@ impl PlantNode {
                 break;
             };
             self.report.detumble.update(row.t_s, row.w_rad_s);
-            if k % progress_every == 0 {
-                if let Some(p) = self.progress.as_mut() {
+            if let Some(p) = self.progress.as_mut() {
+                if k % progress_every == 0 || last_progress.elapsed() >= PROGRESS_WALL_INTERVAL {
+                    last_progress = Instant::now();
                     p(row.t_s, row.w_rad_s);
                 }
             }
