@@ -109,9 +109,26 @@ enum Cmd {
         /// in real time).
         #[arg(long)]
         flight_bus_log: bool,
+        /// Also write the run as an MCAP file (raw and decoded frames, truth, flight status; see
+        /// `hil mcap`) at the end; an existing file only with --force.
+        #[arg(long)]
+        mcap: Option<PathBuf>,
         /// Print only errors.
         #[arg(long, short)]
         quiet: bool,
+    },
+    /// Writes a run folder (truth.csv, bus.log, flight_status.csv) as one MCAP file for
+    /// Foxglove or PlotJuggler: raw CAN frames, every frame decoded into its signals, the
+    /// truth state and the flight status, as JSON channels with JSON schemas.
+    Mcap {
+        /// The run folder (of `hil run` or `plant`).
+        run_dir: PathBuf,
+        /// The MCAP file (default: RUN_DIR/run.mcap); an existing one only with --force.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite an existing --out file.
+        #[arg(long)]
+        force: bool,
     },
     /// A seeded ensemble: N runs with perturbed initial rates, in parallel; one JSON line each.
     Ensemble {
@@ -236,8 +253,12 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             pacing,
             no_plots,
             flight_bus_log,
+            mcap,
             quiet,
         } => {
+            if let Some(m) = &mcap {
+                output::check_new_file(m, force)?;
+            }
             let mut opts = load(&common)?;
             opts.out_dir = Some(out.clone());
             match pacing.timing()? {
@@ -302,6 +323,12 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                     Ok(files) if !quiet => println!("{}", figures_line(&files)),
                     Ok(_) => {}
                     Err(e) => eprintln!("hil: warning: figures not drawn: {e}"),
+                }
+            }
+            if let Some(m) = &mcap {
+                let r = crate::mcap_export::export(&out, m)?;
+                if !quiet {
+                    println!("mcap: {} ({})", m.display(), r.describe());
                 }
             }
             if !quiet {
@@ -376,6 +403,17 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             }
             let files = crate::compare::compare_runs(&a, &b, &out)?;
             println!("{}", figures_line(&files));
+            Ok(0)
+        }
+        Cmd::Mcap {
+            run_dir,
+            out,
+            force,
+        } => {
+            let out = out.unwrap_or_else(|| run_dir.join("run.mcap"));
+            output::check_new_file(&out, force)?;
+            let r = crate::mcap_export::export(&run_dir, &out)?;
+            println!("{}: {}", out.display(), r.describe());
             Ok(0)
         }
         Cmd::Replay(args) => crate::replay::run_replay(args).map(|()| 0),

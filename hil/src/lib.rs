@@ -8,6 +8,7 @@
 pub mod cli;
 pub mod compare;
 pub mod ensemble;
+pub mod mcap_export;
 mod processes;
 pub mod replay;
 pub mod run;

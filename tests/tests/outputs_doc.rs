@@ -121,6 +121,15 @@ fn every_file_column_and_key_written_is_documented() {
             &format!("summary.json keys ({name} run)"),
             undocumented(section(&doc, "`summary.json`"), &k),
         );
+        let mcap = dir.join("run.mcap");
+        let r = hil::mcap_export::export(&dir, &mcap).expect("the MCAP export");
+        assert_eq!(r.skipped, 0, "{r:?}");
+        let topics: Vec<String> = r.messages.keys().cloned().collect();
+        assert!(topics.len() >= 9, "{topics:?}");
+        assert_documented(
+            &format!("MCAP topics ({name} run)"),
+            undocumented(section(&doc, "MCAP"), &topics),
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
