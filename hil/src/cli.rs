@@ -113,6 +113,11 @@ enum Cmd {
         /// `hil mcap`) at the end; an existing file only with --force.
         #[arg(long)]
         mcap: Option<PathBuf>,
+        /// Show a live dashboard in this terminal (rates, m_x, mode, ||F||, frames per id,
+        /// checker counters, missing and late commands, bus load) instead of the progress bar;
+        /// q stops the run. In-process runs only (on SocketCAN: `hil monitor --bus IFACE`).
+        #[arg(long)]
+        monitor: bool,
         /// Print only errors.
         #[arg(long, short)]
         quiet: bool,
@@ -129,6 +134,13 @@ enum Cmd {
         /// Overwrite an existing --out file.
         #[arg(long)]
         force: bool,
+    },
+    /// A live dashboard of the frames on a SocketCAN interface (a run of `hil run --bus`,
+    /// `plant` or a real OBC): it only listens. Ends at the plant's last step, or on q.
+    Monitor {
+        /// The CAN interface (vcan0, can0).
+        #[arg(long, default_value = "vcan0")]
+        bus: String,
     },
     /// A seeded ensemble: N runs with perturbed initial rates, in parallel; one JSON line each.
     Ensemble {
@@ -239,6 +251,19 @@ fn figures_line(files: &[PathBuf]) -> String {
     format!("figures: {}", names.join(", "))
 }
 
+/// The dashboard needs a terminal on stdin and stdout (keys in, screen out).
+fn check_terminal() -> Result<(), String> {
+    use std::io::IsTerminal;
+    if std::io::stdout().is_terminal() && std::io::stdin().is_terminal() {
+        Ok(())
+    } else {
+        Err(
+            "the monitor needs a terminal (stdin and stdout): run it in one, not through a pipe"
+                .into(),
+        )
+    }
+}
+
 /// The exit status of a command that did not fail.
 type Exit = u8;
 
@@ -254,10 +279,17 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             no_plots,
             flight_bus_log,
             mcap,
+            monitor,
             quiet,
         } => {
             if let Some(m) = &mcap {
                 output::check_new_file(m, force)?;
+            }
+            if monitor {
+                if bus != "virtual" {
+                    return Err(format!("--monitor watches the in-process bus; for --bus {bus} run `hil monitor --bus {bus}` in another terminal"));
+                }
+                check_terminal()?;
             }
             let mut opts = load(&common)?;
             opts.out_dir = Some(out.clone());
@@ -274,6 +306,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                 return Err("--flight-bus-log logs our flight node, which --flight external does not start: record the bus with candump instead".into());
             }
             opts.flight_bus_log = flight_bus_log;
+            opts.monitor = monitor;
             if bus == "virtual" && flight == FlightWhere::External {
                 return Err("--flight external needs a real bus: an outside node cannot reach the in-process bus (use --bus vcan0 or can0)".into());
             }
@@ -414,6 +447,26 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             output::check_new_file(&out, force)?;
             let r = crate::mcap_export::export(&run_dir, &out)?;
             println!("{}: {}", out.display(), r.describe());
+            Ok(0)
+        }
+        Cmd::Monitor { bus } => {
+            check_terminal()?;
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .map_err(|e| e.to_string())?;
+            let s = rt.block_on(async {
+                let mut b = bus::AnyBus::open_socketcan(&bus, &[]).map_err(|e| e.to_string())?;
+                crate::monitor::watch(&mut b, &bus, None, std::time::Duration::from_secs(1)).await
+            })?;
+            let c = s.checker.counts();
+            println!(
+                "hil monitor: {bus}: {} frames ({} accepted), {} commands missing, {} late",
+                s.ids.values().map(|c| c.total).sum::<u64>(),
+                c.ok,
+                s.commands_missing,
+                s.commands_late
+            );
             Ok(0)
         }
         Cmd::Replay(args) => crate::replay::run_replay(args).map(|()| 0),

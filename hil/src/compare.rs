@@ -23,15 +23,17 @@ pub fn controller_of(dir: &Path) -> Result<Option<String>, String> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
     };
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
     match v.get("controller") {
         Some(serde_json::Value::String(c)) => Ok(Some(c.clone())),
         // A failed run's summary holds only status and error.
         None if v.get("status").and_then(|s| s.as_str()) == Some("failed") => Err(format!(
             "{}: the run failed ({}): nothing to compare",
             path.display(),
-            v.get("error").and_then(|e| e.as_str()).unwrap_or("no error given")
+            v.get("error")
+                .and_then(|e| e.as_str())
+                .unwrap_or("no error given")
         )),
         _ => Err(format!(
             "{}: no \"controller\" string: not a hil run summary",
@@ -83,12 +85,8 @@ pub fn panels(a: &Path, b: &Path) -> Result<[Labelled; 2], String> {
 /// returns the files written.
 pub fn compare_runs(a: &Path, b: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
     let [top, bottom] = panels(a, b)?;
-    plot::plot_comparison_labelled(
-        (&top.dir, &top.label),
-        (&bottom.dir, &bottom.label),
-        out,
-    )
-    .map_err(|e| e.to_string())
+    plot::plot_comparison_labelled((&top.dir, &top.label), (&bottom.dir, &bottom.label), out)
+        .map_err(|e| e.to_string())
 }
 
 #[cfg(test)]
@@ -129,7 +127,10 @@ mod tests {
         assert!(e.contains("failed") && e.contains("disk full"), "{e}");
         let junk = run_dir("junk", Some("[1, 2]"));
         let e = panels(&m, &junk).unwrap_err();
-        assert!(e.contains("summary.json") && e.contains("not a hil run summary"), "{e}");
+        assert!(
+            e.contains("summary.json") && e.contains("not a hil run summary"),
+            "{e}"
+        );
         for d in [b, m, m2, bare, failed, junk] {
             let _ = std::fs::remove_dir_all(d);
         }

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod compare;
 pub mod ensemble;
 pub mod mcap_export;
+pub mod monitor;
 mod processes;
 pub mod replay;
 pub mod run;

@@ -315,7 +315,9 @@ fn schema_of(title: &str, sample: &Map<String, Value>) -> Vec<u8> {
             Value::Number(n) if n.is_f64() => json!({"type": "number"}),
             Value::Number(_) => json!({"type": "integer"}),
             Value::String(_) => json!({"type": "string"}),
-            Value::Array(a) => json!({"type": "array", "items": a.first().map(ty).unwrap_or(json!({}))}),
+            Value::Array(a) => {
+                json!({"type": "array", "items": a.first().map(ty).unwrap_or(json!({}))})
+            }
             // A number that was not finite (null), or anything else: either.
             _ => json!({"type": ["number", "null"]}),
         }
@@ -498,7 +500,15 @@ mod tests {
         assert_eq!(truth[1].1, 100_100_000_000);
         assert_eq!(truth[1].2["wx_rad_s"], 0.3);
         let und = msgs.iter().find(|m| m.0 == "/can/undecoded").unwrap();
-        assert!(und.2["error"].as_str().unwrap().to_lowercase().contains("crc"), "{}", und.2);
+        assert!(
+            und.2["error"]
+                .as_str()
+                .unwrap()
+                .to_lowercase()
+                .contains("crc"),
+            "{}",
+            und.2
+        );
         let _ = std::fs::remove_dir_all(&d);
     }
 

@@ -35,6 +35,8 @@ pub struct RunOptions {
     pub flight_bus_log: bool,
     /// Ends the run early (status "interrupted") once requested, e.g. by a signal.
     pub stop: Option<StopFlag>,
+    /// Show the live terminal dashboard (`crate::monitor`) instead of the progress bar.
+    pub monitor: bool,
 }
 
 impl RunOptions {
@@ -54,6 +56,7 @@ impl RunOptions {
             progress: false,
             flight_bus_log: false,
             stop: None,
+            monitor: false,
         }
     }
 }
@@ -365,7 +368,7 @@ impl Summary {
 /// simulated duration in seconds, so that it moves with every call (a call at least every
 /// `PROGRESS_WALL_INTERVAL` of wall time), not only once per simulated minute.
 fn progress_bar(opts: &RunOptions) -> Option<(Progress, indicatif::ProgressBar)> {
-    if !opts.progress || opts.quiet {
+    if !opts.progress || opts.quiet || opts.monitor {
         return None;
     }
     let total_s = opts.scenario.sim.duration_s;
@@ -414,8 +417,10 @@ pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
 fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
     let sim = Simulation::new(&opts.scenario).map_err(|e| e.to_string())?;
     let mut outputs = Outputs::default();
+    // Under the monitor, log lines on stderr would tear its screen.
+    let quiet_nodes = opts.quiet || opts.monitor;
     let mut flight = FlightNode::new(opts.flight.clone())
-        .quiet(opts.quiet)
+        .quiet(quiet_nodes)
         .report_compute_time(opts.realtime_speed.is_some());
     if let Some(dir) = &opts.out_dir {
         std::fs::create_dir_all(dir)
@@ -446,7 +451,7 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
     // without answers.
     let stop = opts.stop.clone().unwrap_or_default();
     let mut plant = PlantNode::new(sim, timing, outputs)
-        .quiet(opts.quiet)
+        .quiet(quiet_nodes)
         .with_stop(stop.clone());
     let mut bar = None;
     if let Some((p, b)) = progress_bar(opts) {
@@ -471,9 +476,11 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
         // Bus faults on each node's transmit path, with separate seeded streams.
         let mut pb = FaultyBus::new(bus.connect(), spec_p);
         let mut fb = FaultyBus::new(bus.connect(), spec_f);
+        // The monitor only listens: the run is the same with it.
+        let monitor_node = opts.monitor.then(|| bus.connect());
         // A block, so that the two futures (and their borrows of `pb`, `fb`) end before the
         // fault counts are read.
-        let (p, f) = {
+        let nodes = async {
         let pf = plant.run(&mut pb);
         let ff = flight.run(&mut fb);
         tokio::pin!(pf, ff);
@@ -497,6 +504,29 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
             }
         };
         (p, f)
+        };
+        let (p, f) = match monitor_node {
+            None => nodes.await,
+            Some(mut node) => {
+                tokio::pin!(nodes);
+                let stop = stop.clone();
+                // Owns the node: when the monitor ends, it leaves the bus (a node nobody reads
+                // would queue every frame and stop virtual time).
+                let watch = async move {
+                    crate::monitor::watch(&mut node, "in-process run", Some(stop), Duration::from_secs(1)).await
+                };
+                tokio::select! {
+                    r = &mut nodes => r,
+                    w = watch => {
+                        // The monitor ended (the plant's last step, or it failed): the run
+                        // goes on to its end without it.
+                        if let Err(e) = w {
+                            eprintln!("hil: {e}");
+                        }
+                        nodes.await
+                    }
+                }
+            }
         };
         let p = p.map_err(|e| format!("the plant node failed: {e}"));
         let injected = (pb.counts(), fb.counts());

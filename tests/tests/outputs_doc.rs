@@ -98,10 +98,18 @@ fn every_file_column_and_key_written_is_documented() {
                 }
             })
             .collect();
-        for f in ["truth.csv", "bus.log", "flight_status.csv", "flight_bus.log"] {
+        for f in [
+            "truth.csv",
+            "bus.log",
+            "flight_status.csv",
+            "flight_bus.log",
+        ] {
             assert!(files.contains(f), "{name}: {f} written: {files:?}");
         }
-        assert_documented(&format!("files of a {name} run"), undocumented(&doc, &files));
+        assert_documented(
+            &format!("files of a {name} run"),
+            undocumented(&doc, &files),
+        );
         for f in ["truth.csv", "flight_status.csv"] {
             let cols = header(&dir.join(f));
             assert!(cols.len() > 5, "{f}: {cols:?}");

@@ -1,0 +1,442 @@
+//! A live terminal dashboard of a run (`hil run --monitor`, `hil monitor --bus vcan0`).
+//!
+//! The monitor is a passive node on the bus: it only receives, so the run does exactly what it
+//! would do without it (same frames, same logs). From the frames it shows the measured rates
+//! (Gyro), the commanded m_x (DipoleCommand), the flight mode and faults (FlightStatus), ||F||
+//! (MpcStatus), frames per id per simulated second, its own E2E checker's counters, the
+//! commands missing or late at the next Sync, and the bus load. `q` (or Esc) asks the run to
+//! stop, as Ctrl-C does; the dashboard redraws at most every [`REDRAW`] of wall time.
+
+use bus::{CanBus, CanFrame};
+use plant::end::StopFlag;
+use protocol::checker::Checker;
+use protocol::{fault, Message};
+use ratatui::layout::{Constraint, Layout};
+use ratatui::text::Line;
+use ratatui::widgets::{Block, Paragraph};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+/// The longest wall time between two redraws (and key reads).
+pub const REDRAW: Duration = Duration::from_millis(200);
+
+/// Bits of a classic CAN frame with 8 data bytes and an 11-bit id, with the 3-bit interframe
+/// space, without stuff bits (so the load shown is a lower bound, by up to ~20 %).
+pub const BITS_PER_FRAME: f64 = 111.0;
+
+/// The bitrate the load is given against, bit/s (the protocol's recommended 1 Mbit/s).
+pub const BITRATE: f64 = 1e6;
+
+/// Per-id frame counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct IdCount {
+    /// Since the start.
+    pub total: u64,
+    /// In the simulated second being counted.
+    current: u64,
+    /// In the last whole simulated second.
+    pub per_s: u64,
+}
+
+/// What the monitor knows, from the frames seen so far.
+#[derive(Debug, Clone, Default)]
+pub struct Stats {
+    /// Simulated time of the last Sync, s.
+    pub t_s: f64,
+    /// Tick of the last Sync.
+    pub tick: Option<u16>,
+    /// Rates of the last Gyro frame, deg/s.
+    pub rates_deg_s: [f64; 3],
+    /// m_x of the last DipoleCommand, A m^2, and its enable flag.
+    pub m_x_am2: f64,
+    /// The last DipoleCommand's enable flag.
+    pub enabled: bool,
+    /// Mode of the last FlightStatus.
+    pub mode: Option<protocol::FlightMode>,
+    /// Faults of the last FlightStatus.
+    pub faults: u8,
+    /// ||F|| of the last MpcStatus, and the largest seen.
+    pub f_norm: Option<f32>,
+    /// The largest ||F|| seen.
+    pub max_f_norm: f32,
+    /// Frames per id.
+    pub ids: BTreeMap<u32, IdCount>,
+    /// The monitor's own E2E checker.
+    pub checker: Checker,
+    /// Steps whose DipoleCommand had not come when the next Sync came.
+    pub commands_missing: u64,
+    /// DipoleCommands that came after the next Sync (also counted in `commands_missing`).
+    pub commands_late: u64,
+    /// The plant said it finished (its `Finished` heartbeat).
+    pub finished: bool,
+    /// Frames in the last whole simulated second (for the load).
+    frames_last_s: u64,
+    frames_this_s: u64,
+    second: i64,
+    answered: bool,
+}
+
+impl Stats {
+    /// Counts `frame` and takes what it says.
+    pub fn on_frame(&mut self, frame: &CanFrame) {
+        let checked = self.checker.check(frame);
+        let decoded = checked.accepted().copied();
+        // A Sync opens the next simulated second before it is counted in it.
+        if let Some(Message::Sync(s)) = decoded.map(|d| d.message) {
+            let second = s.time_s.floor() as i64;
+            if second != self.second {
+                self.second = second;
+                self.frames_last_s = self.frames_this_s;
+                self.frames_this_s = 0;
+                for c in self.ids.values_mut() {
+                    c.per_s = c.current;
+                    c.current = 0;
+                }
+            }
+        }
+        let c = self.ids.entry(frame.raw_id()).or_default();
+        c.total += 1;
+        c.current += 1;
+        self.frames_this_s += 1;
+        let Some(d) = decoded else {
+            return;
+        };
+        match d.message {
+            Message::Sync(s) => {
+                if self.tick.is_some() && !self.answered {
+                    self.commands_missing += 1;
+                }
+                self.answered = false;
+                self.tick = Some(s.tick);
+                self.t_s = s.time_s;
+            }
+            Message::Gyro(g) => self.rates_deg_s = g.rate_rad_s.map(f64::to_degrees),
+            Message::DipoleCommand(c) => {
+                self.m_x_am2 = c.m_x_am2;
+                self.enabled = c.enable;
+                if Some(c.tick) == self.tick {
+                    self.answered = true;
+                } else {
+                    self.commands_late += 1;
+                }
+            }
+            Message::FlightStatus(s) => {
+                self.mode = Some(s.mode);
+                self.faults = s.faults;
+            }
+            Message::MpcStatus(s) => {
+                self.f_norm = Some(s.f_norm);
+                self.max_f_norm = self.max_f_norm.max(s.f_norm);
+            }
+            Message::PlantHeartbeat(protocol::PlantHeartbeat(h)) => {
+                self.finished = h.state == protocol::NodeState::Finished;
+            }
+            Message::Mag(_) | Message::FlightHeartbeat(_) => {}
+        }
+    }
+
+    /// Bus load of the last whole simulated second at [`BITRATE`], percent (a lower bound:
+    /// [`BITS_PER_FRAME`]).
+    pub fn load_percent(&self) -> f64 {
+        self.frames_last_s as f64 * BITS_PER_FRAME / BITRATE * 100.0
+    }
+
+    /// The dashboard's lines, panel by panel (title, lines).
+    pub fn panels(&self) -> Vec<(String, Vec<String>)> {
+        let fault_names = [
+            (fault::GYRO_STALE, "gyro stale"),
+            (fault::MAG_STALE, "mag stale"),
+            (fault::SENSOR_INVALID, "sensor invalid"),
+            (fault::FRAMES_REJECTED, "frames rejected"),
+            (fault::COMMAND_TIMEOUT, "command timeout"),
+            (fault::SOLVER_RECOVERED, "solver recovered"),
+            (fault::PEER_LOST, "peer lost"),
+            (fault::BUS_ERROR, "bus error"),
+        ];
+        let faults: Vec<&str> = fault_names
+            .iter()
+            .filter(|(b, _)| self.faults & b != 0)
+            .map(|(_, n)| *n)
+            .collect();
+        let r = self.rates_deg_s;
+        let control = vec![
+            format!(
+                "rates (gyro)  x {:+9.4}  y {:+9.4}  z {:+9.4} deg/s",
+                r[0], r[1], r[2]
+            ),
+            format!(
+                "m_x           {:+9.4} A m^2{}",
+                self.m_x_am2,
+                if self.enabled { "" } else { " (torquer off)" }
+            ),
+            format!(
+                "mode          {}",
+                self.mode.map(|m| format!("{m:?}")).unwrap_or("-".into())
+            ),
+            format!(
+                "||F||         {} (max {:.3})",
+                self.f_norm
+                    .map(|f| format!("{f:.4}"))
+                    .unwrap_or_else(|| "- (no MPC status)".into()),
+                self.max_f_norm
+            ),
+            format!(
+                "faults        {}",
+                if faults.is_empty() {
+                    "none".to_string()
+                } else {
+                    faults.join(", ")
+                }
+            ),
+        ];
+        let mut frames: Vec<String> = self
+            .ids
+            .iter()
+            .map(|(id, c)| {
+                let name = u16::try_from(*id)
+                    .ok()
+                    .and_then(protocol::name_of)
+                    .unwrap_or("?");
+                format!(
+                    "0x{id:03X} {name:<16} {:>5} /s {:>10} total",
+                    c.per_s, c.total
+                )
+            })
+            .collect();
+        frames.push(format!(
+            "bus load      {:.2} % of {} Mbit/s (no stuff bits)",
+            self.load_percent(),
+            BITRATE / 1e6
+        ));
+        let c = self.checker.counts();
+        let checks = vec![
+            format!("ok {}  lost {}  repeated {}", c.ok, c.lost, c.repeated),
+            format!(
+                "wrong sequence {}  crc error {}  wrong length {}",
+                c.wrong_sequence, c.crc_error, c.wrong_length
+            ),
+            format!("unknown id {}  invalid {}", c.unknown_id, c.invalid),
+            format!(
+                "commands missing at the next Sync {}  late {}",
+                self.commands_missing, self.commands_late
+            ),
+        ];
+        vec![
+            ("Control".into(), control),
+            ("Frames per simulated second".into(), frames),
+            ("E2E checker (monitor's) and commands".into(), checks),
+        ]
+    }
+
+    fn title(&self, source: &str) -> String {
+        format!(
+            " hil monitor: {source}  t = {:.1} min (tick {})  {}  q: stop the run ",
+            self.t_s / 60.0,
+            self.tick.map(|t| t.to_string()).unwrap_or("-".into()),
+            if self.finished { "finished" } else { "running" }
+        )
+    }
+}
+
+/// Draws the dashboard of `stats` into `frame`.
+pub fn draw(frame: &mut ratatui::Frame, stats: &Stats, source: &str) {
+    let panels = stats.panels();
+    let outer = Block::bordered().title(stats.title(source));
+    let inner = outer.inner(frame.area());
+    frame.render_widget(outer, frame.area());
+    let heights: Vec<Constraint> = panels
+        .iter()
+        .map(|(_, l)| Constraint::Length(l.len() as u16 + 2))
+        .collect();
+    let areas = Layout::vertical(heights).split(inner);
+    for ((title, lines), area) in panels.into_iter().zip(areas.iter()) {
+        let text: Vec<Line> = lines.into_iter().map(Line::from).collect();
+        frame.render_widget(
+            Paragraph::new(text).block(Block::bordered().title(title)),
+            *area,
+        );
+    }
+}
+
+/// Whether a key asking to stop (q, Esc, Ctrl-C in raw mode) is waiting.
+fn stop_key() -> bool {
+    use ratatui::crossterm::event::{self, Event, KeyCode, KeyModifiers};
+    while event::poll(Duration::ZERO).unwrap_or(false) {
+        if let Ok(Event::Key(k)) = event::read() {
+            let ctrl_c =
+                k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
+            if matches!(k.code, KeyCode::Char('q') | KeyCode::Esc) || ctrl_c {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// Restores the terminal however the monitor ends.
+struct Screen(ratatui::DefaultTerminal);
+
+impl Drop for Screen {
+    fn drop(&mut self) {
+        ratatui::restore();
+    }
+}
+
+/// Watches `bus` on the terminal until the plant's `Finished` heartbeat (then one last
+/// redraw, kept on screen for `linger`) or a bus error. A stop key requests `stop` as SIGINT
+/// would, and the monitor goes on until the run's end; without `stop` it ends the monitor.
+/// Returns the last stats.
+pub async fn watch<B: CanBus>(
+    bus: &mut B,
+    source: &str,
+    stop: Option<StopFlag>,
+    linger: Duration,
+) -> Result<Stats, String> {
+    let mut screen = Screen(
+        ratatui::try_init().map_err(|e| format!("monitor: cannot set up the terminal: {e}"))?,
+    );
+    let mut stats = Stats::default();
+    let mut last_draw = Instant::now() - REDRAW;
+    loop {
+        let wait = REDRAW.saturating_sub(last_draw.elapsed());
+        match tokio::time::timeout(wait, bus.recv()).await {
+            Ok(Ok(f)) => stats.on_frame(&f),
+            Ok(Err(e)) => return Err(format!("monitor: the bus failed: {e}")),
+            Err(_) => {}
+        }
+        if last_draw.elapsed() >= REDRAW || stats.finished {
+            if stop_key() {
+                match &stop {
+                    Some(s) => s.request(plant::end::SIGINT),
+                    None => return Ok(stats),
+                }
+            }
+            screen
+                .0
+                .draw(|f| draw(f, &stats, source))
+                .map_err(|e| format!("monitor: cannot draw: {e}"))?;
+            last_draw = Instant::now();
+            if stats.finished {
+                tokio::time::sleep(linger).await;
+                return Ok(stats);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::{DipoleCommand, FlightMode, FlightStatus, Gyro, MpcStatus, Sync};
+
+    fn frame(m: Message, counter: u8) -> CanFrame {
+        protocol::encode(&m, counter).unwrap()
+    }
+
+    fn sync(tick: u16) -> CanFrame {
+        frame(
+            Message::Sync(Sync {
+                tick,
+                time_s: tick as f64 * 0.1,
+                gyro_follows: true,
+                mag_follows: false,
+                last: false,
+            }),
+            (tick % 16) as u8,
+        )
+    }
+
+    fn command(tick: u16, counter: u8) -> CanFrame {
+        frame(
+            Message::DipoleCommand(DipoleCommand {
+                tick,
+                m_x_am2: 1.25,
+                enable: true,
+                saturated: false,
+            }),
+            counter,
+        )
+    }
+
+    /// Counts per id and second, missing and late commands, and the dashboard's text.
+    #[test]
+    fn frames_make_the_numbers_on_the_dashboard() {
+        let mut s = Stats::default();
+        for tick in 0..25u16 {
+            s.on_frame(&sync(tick));
+            s.on_frame(&frame(
+                Message::Gyro(Gyro {
+                    rate_rad_s: [0.1, -0.2, 0.0],
+                    saturated: [false; 3],
+                    fresh: true,
+                }),
+                (tick % 16) as u8,
+            ));
+            // Tick 7 unanswered; the answer to tick 12 comes after Sync 13.
+            match tick {
+                7 | 12 => {}
+                13 => {
+                    s.on_frame(&command(12, 12));
+                    s.on_frame(&command(13, 13));
+                }
+                _ => s.on_frame(&command(tick, (tick % 16) as u8)),
+            }
+            s.on_frame(&frame(
+                Message::FlightStatus(FlightStatus {
+                    tick,
+                    mode: FlightMode::MpcCondition1,
+                    controller: protocol::ControllerKind::Mpc,
+                    faults: fault::GYRO_STALE,
+                    compute_time_s: 0.0,
+                    compute_time_saturated: false,
+                }),
+                (tick % 16) as u8,
+            ));
+            s.on_frame(&frame(
+                Message::MpcStatus(MpcStatus {
+                    f_norm: 0.5,
+                    v_am2: 2.0,
+                    switched: false,
+                    recovered: false,
+                    v_saturated: false,
+                }),
+                (tick % 16) as u8,
+            ));
+        }
+        assert_eq!((s.commands_missing, s.commands_late), (2, 1));
+        assert_eq!(s.ids[&(protocol::id::SYNC as u32)].total, 25);
+        // The second from t = 1 s to 2 s (ticks 10..19) is the last whole one.
+        assert_eq!(s.ids[&(protocol::id::SYNC as u32)].per_s, 10);
+        assert_eq!(s.ids[&(protocol::id::DIPOLE_COMMAND as u32)].per_s, 10);
+        assert!(
+            (s.load_percent() - 50.0 * 111.0 / 1e4).abs() < 1e-9,
+            "{}",
+            s.load_percent()
+        );
+        assert_eq!(s.checker.counts().ok, 25 * 4 + 24);
+        let mut t = ratatui::Terminal::new(ratatui::backend::TestBackend::new(90, 30)).unwrap();
+        t.draw(|f| draw(f, &s, "test")).unwrap();
+        let screen: String = t
+            .backend()
+            .buffer()
+            .content()
+            .iter()
+            .map(|c| c.symbol())
+            .collect();
+        for want in [
+            "MpcCondition1",
+            "+1.2500 A m^2",
+            "-11.4600",
+            "0.5000",
+            "gyro stale",
+            "0x020 Sync",
+            "missing at the next Sync 2  late 1",
+            "t = 0.0 min (tick 24)",
+        ] {
+            assert!(
+                screen.contains(want),
+                "{want:?} not on the screen:\n{screen}"
+            );
+        }
+    }
+}
