@@ -17,9 +17,24 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 DBC = ROOT / "protocol" / "qli_adcs.dbc"
 
 
-def hil(*args):
-    return subprocess.run(["cargo", "run", "-q", "-p", "hil", "--", *args],
-                          cwd=ROOT, check=True, capture_output=True, text=True)
+def hil_binary():
+    """The `hil` binary of the test profile: the one `cargo test` (run first by test-all) has
+    built already, so this is no second build of the workspace."""
+    out = subprocess.run(["cargo", "build", "-q", "--profile", "test", "-p", "hil",
+                          "--message-format=json"], cwd=ROOT, check=True,
+                         capture_output=True, text=True).stdout
+    for line in out.splitlines():
+        m = json.loads(line)
+        if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "hil" and m.get("executable"):
+            return m["executable"]
+    raise RuntimeError("cargo built no hil binary")
+
+
+HIL = hil_binary()
+
+
+def hil(*args, check=True):
+    return subprocess.run([HIL, *args], cwd=ROOT, check=check, capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
@@ -142,8 +157,7 @@ def test_the_converter_gives_the_same_file_and_refuses_to_overwrite(run):
     again = out.parent / "again.mcap"
     hil("mcap", str(out), "--out", str(again))
     assert again.read_bytes() == mcap.read_bytes(), "same folder, same file"
-    r = subprocess.run(["cargo", "run", "-q", "-p", "hil", "--", "mcap", str(out), "--out", str(again)],
-                       cwd=ROOT, capture_output=True, text=True)
+    r = hil("mcap", str(out), "--out", str(again), check=False)
     assert r.returncode != 0 and "--force" in r.stderr
 
 
