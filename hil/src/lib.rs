@@ -2,7 +2,8 @@
 //!
 //! A thin layer over the `plant` and `flight` libraries that wires both to a bus (in-process
 //! by default, or two processes on SocketCAN), collects their reports and writes the output
-//! folder (truth log, bus log, flight status, summary.json, figures). Its own crate (library +
+//! folder (truth log, bus log, flight status, summary.json, figures; an MCAP file on request)
+//! and, with `--monitor`, shows a live dashboard of the bus. Its own crate (library +
 //! the `hil` binary); the workspace's integration tests in `tests/` drive this library.
 
 pub mod cli;
