@@ -145,6 +145,15 @@ enum Cmd {
         /// in real time).
         #[arg(long)]
         flight_bus_log: bool,
+        /// Also write the run as an MCAP file (raw and decoded frames, truth, flight status; see
+        /// `hil mcap`) at the end; an existing file only with --force.
+        #[arg(long)]
+        mcap: Option<PathBuf>,
+        /// Show a live dashboard in this terminal (rates, m_x, mode, ||F||, frames per id,
+        /// checker counters, missing and late commands, bus load) instead of the progress bar;
+        /// q stops the run. In-process runs only (on SocketCAN: `hil monitor --bus IFACE`).
+        #[arg(long)]
+        monitor: bool,
         /// Print only errors.
         #[arg(long, short)]
         quiet: bool,
@@ -153,6 +162,26 @@ enum Cmd {
         /// (exit status 1 if not). Takes the scenario, controller and seeds from the record.
         #[arg(long, num_args = 2, value_names = ["FILE", "K"])]
         member: Option<Vec<String>>,
+    },
+    /// Writes a run folder (truth.csv, bus.log, flight_status.csv) as one MCAP file for
+    /// Foxglove or PlotJuggler: raw CAN frames, every frame decoded into its signals, the
+    /// truth state and the flight status, as JSON channels with JSON schemas.
+    Mcap {
+        /// The run folder (of `hil run` or `plant`).
+        run_dir: PathBuf,
+        /// The MCAP file (default: RUN_DIR/run.mcap); an existing one only with --force.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite an existing --out file.
+        #[arg(long)]
+        force: bool,
+    },
+    /// A live dashboard of the frames on a SocketCAN interface (a run of `hil run --bus`,
+    /// `plant` or a real OBC): it only listens. Ends at the plant's last step, or on q.
+    Monitor {
+        /// The CAN interface (vcan0, can0).
+        #[arg(long, default_value = "vcan0")]
+        bus: String,
     },
     /// A seeded ensemble: N runs with perturbed initial rates (and the dispersions of the
     /// scenario's [ensemble] table), in parallel; one JSON line each, with the member's inputs.
@@ -188,12 +217,13 @@ enum Cmd {
         #[arg(long)]
         dry_run: bool,
     },
-    /// Draws the B-dot versus MPC comparison figure from two run folders.
+    /// Draws the comparison figure of two run folders (a B-dot and an MPC run, in any order):
+    /// each panel is labelled with the controller its run's summary.json names, B-dot on top.
     Compare {
-        /// Output folder of a B-dot run.
-        bdot: PathBuf,
-        /// Output folder of an MPC run.
-        mpc: PathBuf,
+        /// Output folder of one run.
+        a: PathBuf,
+        /// Output folder of the other run.
+        b: PathBuf,
         /// Where to write comparison.png/.svg (existing ones only with --force).
         #[arg(long, default_value = "out")]
         out: PathBuf,
@@ -348,6 +378,19 @@ fn figures_line(files: &[PathBuf]) -> String {
     format!("figures: {}", names.join(", "))
 }
 
+/// The dashboard needs a terminal on stdin and stdout (keys in, screen out).
+fn check_terminal() -> Result<(), String> {
+    use std::io::IsTerminal;
+    if std::io::stdout().is_terminal() && std::io::stdin().is_terminal() {
+        Ok(())
+    } else {
+        Err(
+            "the monitor needs a terminal (stdin and stdout): run it in one, not through a pipe"
+                .into(),
+        )
+    }
+}
+
 /// The exit status of a command that did not fail.
 type Exit = u8;
 
@@ -365,9 +408,20 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             pacing,
             no_plots,
             flight_bus_log,
+            mcap,
+            monitor,
             quiet,
             member,
         } => {
+            if let Some(m) = &mcap {
+                output::check_new_file(m, force)?;
+            }
+            if monitor {
+                if bus != "virtual" {
+                    return Err(format!("--monitor watches the in-process bus; for --bus {bus} run `hil monitor --bus {bus}` in another terminal"));
+                }
+                check_terminal()?;
+            }
             let rerun = match &member {
                 Some(v) => {
                     let given = common.given();
@@ -415,6 +469,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                 return Err("--flight-bus-log logs our flight node, which --flight external does not start: record the bus with candump instead".into());
             }
             opts.flight_bus_log = flight_bus_log;
+            opts.monitor = monitor;
             if bus == "virtual" && flight == FlightWhere::External {
                 return Err("--flight external needs a real bus: an outside node cannot reach the in-process bus (use --bus vcan0 or can0)".into());
             }
@@ -472,6 +527,12 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                     Ok(files) if !quiet => println!("{}", figures_line(&files)),
                     Ok(_) => {}
                     Err(e) => eprintln!("hil: warning: figures not drawn: {e}"),
+                }
+            }
+            if let Some(m) = &mcap {
+                let r = crate::mcap_export::export(&out, m)?;
+                if !quiet {
+                    println!("mcap: {} ({})", m.display(), r.describe());
                 }
             }
             if !quiet {
@@ -620,17 +681,43 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             }
             Ok(0)
         }
-        Cmd::Compare {
-            bdot,
-            mpc,
-            out,
-            force,
-        } => {
+        Cmd::Compare { a, b, out, force } => {
             for f in ["comparison.png", "comparison.svg"] {
                 output::check_new_file(&out.join(f), force)?;
             }
-            let files = plot::plot_comparison(&bdot, &mpc, &out).map_err(|e| e.to_string())?;
+            let files = crate::compare::compare_runs(&a, &b, &out)?;
             println!("{}", figures_line(&files));
+            Ok(0)
+        }
+        Cmd::Mcap {
+            run_dir,
+            out,
+            force,
+        } => {
+            let out = out.unwrap_or_else(|| run_dir.join("run.mcap"));
+            output::check_new_file(&out, force)?;
+            let r = crate::mcap_export::export(&run_dir, &out)?;
+            println!("{}: {}", out.display(), r.describe());
+            Ok(0)
+        }
+        Cmd::Monitor { bus } => {
+            check_terminal()?;
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .map_err(|e| e.to_string())?;
+            let s = rt.block_on(async {
+                let mut b = bus::AnyBus::open_socketcan(&bus, &[]).map_err(|e| e.to_string())?;
+                crate::monitor::watch(&mut b, &bus, None, std::time::Duration::from_secs(1)).await
+            })?;
+            let c = s.checker.counts();
+            println!(
+                "hil monitor: {bus}: {} frames ({} accepted), {} commands missing, {} late",
+                s.ids.values().map(|c| c.total).sum::<u64>(),
+                c.ok,
+                s.commands_missing,
+                s.commands_late
+            );
             Ok(0)
         }
         Cmd::Replay(args) => crate::replay::run_replay(args).map(|()| 0),

@@ -40,6 +40,8 @@ pub struct RunOptions {
     pub transport: Transport,
     /// The nodes' CSP addresses (with a CSP transport; default plant 2, flight 1).
     pub csp_addrs: CspAddrs,
+    /// Show the live terminal dashboard (`crate::monitor`) instead of the progress bar.
+    pub monitor: bool,
 }
 
 impl RunOptions {
@@ -61,6 +63,7 @@ impl RunOptions {
             stop: None,
             transport: Transport::Native,
             csp_addrs: CspAddrs::default(),
+            monitor: false,
         }
     }
 }
@@ -139,7 +142,20 @@ pub const LOG_FILES: [&str; 4] = [
     "flight_bus.log",
 ];
 
-/// `summary.json`.
+/// The keys of summary.json that only an MPC run has: a B-dot run writes them as `null`
+/// ([`Summary::to_json`]), since no residual, dummy input or recovery exists there.
+pub const MPC_ONLY_KEYS: [&str; 8] = [
+    "max_f_norm",
+    "max_f_norm_no_switch",
+    "f_norm_over_1_5_steps",
+    "last_f_norm_over_1_5_s",
+    "min_v_am2",
+    "recoveries",
+    "recovery_triggers",
+    "max_residual_evals",
+];
+
+/// `summary.json` (written with [`Summary::to_json`]; docs/OUTPUTS.md says what each key means).
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     /// How the run ended:
@@ -155,6 +171,10 @@ pub struct Summary {
     /// Why the run did not complete, for people (absent when complete).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub status_detail: Option<String>,
+    /// Version of the `hil` tool that wrote the summary (its crate version).
+    pub hil_version: String,
+    /// Git commit `hil` was built from ("unknown" when built without git).
+    pub git_commit: String,
     /// How the run ended, as the plant reported it.
     #[serde(skip)]
     pub end: RunEnd,
@@ -220,21 +240,20 @@ pub struct Summary {
     pub realtime_factor: f64,
     /// The scenario in full.
     pub scenario: serde_json::Value,
-    /// The flight settings (Rust debug form of the core's settings).
-    pub settings: String,
+    /// The flight settings in force (`FlightConfig`: controller, node timing, the B-dot and
+    /// MPC settings), as structured JSON.
+    pub settings: serde_json::Value,
 }
 
 impl Summary {
     /// Builds the summary from the two reports.
     pub fn from_reports(opts: &RunOptions, p: &PlantReport, f: &FlightReport) -> Self {
         let d = &p.detumble;
-        let settings = match opts.flight.controller {
-            ControllerChoice::Bdot => format!("{:?}", opts.flight.bdot),
-            ControllerChoice::Mpc => format!("{:?}", opts.flight.mpc),
-        };
         Self {
             status: p.end.status().into(),
             status_detail: p.end.describe(),
+            hil_version: env!("CARGO_PKG_VERSION").into(),
+            git_commit: env!("HIL_GIT_COMMIT").into(),
             end: p.end.clone(),
             planned_duration_s: opts.scenario.sim.duration_s,
             controller: match opts.flight.controller {
@@ -278,8 +297,24 @@ impl Summary {
                 0.0
             },
             scenario: serde_json::to_value(&opts.scenario).unwrap_or(serde_json::Value::Null),
-            settings,
+            settings: serde_json::to_value(&opts.flight).unwrap_or(serde_json::Value::Null),
         }
+    }
+
+    /// The contents of summary.json: every field, with the [`MPC_ONLY_KEYS`] `null` in a
+    /// B-dot run (where they do not apply).
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
+        if self.controller != "mpc" {
+            if let Some(m) = v.as_object_mut() {
+                for k in MPC_ONLY_KEYS {
+                    if let Some(x) = m.get_mut(k) {
+                        *x = serde_json::Value::Null;
+                    }
+                }
+            }
+        }
+        v
     }
 
     /// The short table printed at the end of a run.
@@ -336,30 +371,36 @@ impl Summary {
     }
 }
 
-fn progress_bar(opts: &RunOptions) -> Option<Progress> {
-    if !opts.progress || opts.quiet {
+/// The progress bar (on stderr) and the plant's callback that moves it. Its length is the
+/// simulated duration in seconds, so that it moves with every call (a call at least every
+/// `PROGRESS_WALL_INTERVAL` of wall time), not only once per simulated minute.
+fn progress_bar(opts: &RunOptions) -> Option<(Progress, indicatif::ProgressBar)> {
+    if !opts.progress || opts.quiet || opts.monitor {
         return None;
     }
-    let total = opts.scenario.sim.duration_s / 60.0;
+    let total_s = opts.scenario.sim.duration_s;
     let pb = indicatif::ProgressBar::with_draw_target(
-        Some(total.ceil() as u64),
+        Some(total_s.ceil() as u64),
         indicatif::ProgressDrawTarget::stderr(),
     );
     pb.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} sim min  {msg}")
+        indicatif::ProgressStyle::with_template("{bar:40} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    Some(Box::new(move |t, w| {
-        pb.set_position((t / 60.0) as u64);
+    let bar = pb.clone();
+    let total_min = total_s / 60.0;
+    let callback: Progress = Box::new(move |t, w| {
+        pb.set_position(t as u64);
         let d = w.map(f64::to_degrees);
         pb.set_message(format!(
-            "w = [{:+.3} {:+.3} {:+.3}] deg/s",
-            d[0], d[1], d[2]
+            "{:.1}/{total_min:.1} sim min  w = [{:+.3} {:+.3} {:+.3}] deg/s",
+            t / 60.0,
+            d[0],
+            d[1],
+            d[2]
         ));
-        if t / 60.0 >= total - 1.0 {
-            pb.finish_and_clear();
-        }
-    }))
+    });
+    Some((callback, bar))
 }
 
 /// Runs plant and flight in this process on the virtual bus and writes the output folder.
@@ -383,8 +424,10 @@ pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
 fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
     let sim = Simulation::new(&opts.scenario).map_err(|e| e.to_string())?;
     let mut outputs = Outputs::default();
+    // Under the monitor, log lines on stderr would tear its screen.
+    let quiet_nodes = opts.quiet || opts.monitor;
     let mut flight = FlightNode::new(opts.flight.clone())
-        .quiet(opts.quiet)
+        .quiet(quiet_nodes)
         .report_compute_time(opts.realtime_speed.is_some());
     if let Some(dir) = &opts.out_dir {
         std::fs::create_dir_all(dir)
@@ -415,10 +458,12 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
     // without answers.
     let stop = opts.stop.clone().unwrap_or_default();
     let mut plant = PlantNode::new(sim, timing, outputs)
-        .quiet(opts.quiet)
+        .quiet(quiet_nodes)
         .with_stop(stop.clone());
-    if let Some(p) = progress_bar(opts) {
+    let mut bar = None;
+    if let Some((p, b)) = progress_bar(opts) {
         plant = plant.with_progress(p);
+        bar = Some(b);
     }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -447,9 +492,12 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
             opts.transport,
             |v| opts.csp_addrs.flight(v),
         )?;
+        // The monitor only listens: the run is the same with it (under CSP it sees the CFP
+        // frames of the wire, not native ones).
+        let monitor_node = opts.monitor.then(|| bus.connect());
         // A block, so that the two futures (and their borrows of `pb`, `fb`) end before the
         // fault counts are read.
-        let (p, f) = {
+        let nodes = async {
         let pf = plant.run(&mut pb);
         let ff = flight.run(&mut fb);
         tokio::pin!(pf, ff);
@@ -474,6 +522,29 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
         };
         (p, f)
         };
+        let (p, f) = match monitor_node {
+            None => nodes.await,
+            Some(mut node) => {
+                tokio::pin!(nodes);
+                let stop = stop.clone();
+                // Owns the node: when the monitor ends, it leaves the bus (a node nobody reads
+                // would queue every frame and stop virtual time).
+                let watch = async move {
+                    crate::monitor::watch(&mut node, "in-process run", Some(stop), Duration::from_secs(1)).await
+                };
+                tokio::select! {
+                    r = &mut nodes => r,
+                    w = watch => {
+                        // The monitor ended (the plant's last step, or it failed): the run
+                        // goes on to its end without it.
+                        if let Err(e) = w {
+                            eprintln!("hil: {e}");
+                        }
+                        nodes.await
+                    }
+                }
+            }
+        };
         let p = p.map_err(|e| format!("the plant node failed: {e}"));
         let injected = (pb.inner().counts(), fb.inner().counts());
         if !opts.quiet {
@@ -497,6 +568,9 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
         }
         Ok::<_, String>((p, f, injected))
     })?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     // The plant's error first: it usually causes the flight node's.
     let mut p = p?;
     let f = f?;
@@ -505,7 +579,7 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
     summary.faults_injected = FaultsInjected::from(injected);
     if let Some(dir) = &opts.out_dir {
         drop(flight); // flushes flight_status.csv
-        let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+        let json = serde_json::to_string_pretty(&summary.to_json()).map_err(|e| e.to_string())?;
         let path = dir.join("summary.json");
         std::fs::write(&path, json + "\n")
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
