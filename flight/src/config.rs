@@ -59,7 +59,7 @@ pub struct ScheduleToml {
 /// command. The laws see the limit times the duty (the mean the cycle can deliver), so the
 /// MPC predicts with what the schedule can apply on average. Only magnetometer samples taken
 /// after a whole period with 0 commanded are used.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct Schedule {
     /// Control periods per cycle.
     pub cycle_periods: u32,
@@ -160,7 +160,8 @@ pub struct MpcToml {
 }
 
 /// Floating-point precision the MPC computes in (`flight.mpc.precision`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum MpcPrecision {
     /// f64: `flight_core::mpc::Mpc` (the default).
     #[default]

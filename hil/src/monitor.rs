@@ -389,6 +389,7 @@ mod tests {
                     faults: fault::GYRO_STALE,
                     compute_time_s: 0.0,
                     compute_time_saturated: false,
+                    measuring: false,
                 }),
                 (tick % 16) as u8,
             ));

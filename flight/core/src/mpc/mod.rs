@@ -118,6 +118,8 @@ use crate::MeasurementLimits;
 /// How the continuation and the recovery's Newton steps get the Jacobian-vector products
 /// `F'(U) v` (and the `F_x x' + F_t` term of eq. 22).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
 pub enum Jacobian {
     /// Forward differences `(F(U + h v) - F(U)) / h` with [`MpcSettings::h`] (eq. 23, the
     /// paper's C/GMRES), at `(x + h x', t + h)`.
