@@ -8,6 +8,7 @@
 //! * [`checker`]: the receiver side: classifies every frame (ok, repeated, wrong sequence,
 //!   CRC error, wrong length, unknown id) and counts.
 //! * [`scale`]: the scaled-integer encodings and the reasons for them.
+//! * [`slcan`]: the serial-line CAN (LAWICEL ASCII) lines of USB-CAN adapters and `slcand`.
 //! * [`CanFrame`]: a small concrete frame type (the bus's, the tests' and the fuzz targets').
 //!
 //! `PROTOCOL.md` beside this crate has the frame table and the timing; `qli_adcs.dbc` describes
@@ -20,6 +21,7 @@ pub mod e2e;
 mod frame;
 pub mod messages;
 pub mod scale;
+pub mod slcan;
 
 use embedded_can::{Frame, Id, StandardId};
 pub use frame::CanFrame;
