@@ -6,6 +6,7 @@
 //!   `socketcan` crate's tokio support, with id filters and error frames surfaced as errors.
 //! * [`candump`]: writing and reading `candump -l` logs, so any node can record what it sees.
 //! * [`faults`]: seeded fault injection on a node's transmit path ([`faults::FaultyBus`]).
+//! * [`slcan`]: a bridge from a serial line speaking slcan (LAWICEL ASCII) to any bus.
 //! * [`send_message`]: a node's send path (encode, record, send, transient errors survived).
 //!
 //! Dependencies: `embedded-can` (the frame trait), `protocol` (the frame type, and the
@@ -15,6 +16,7 @@
 pub mod candump;
 pub mod faults;
 mod send;
+pub mod slcan;
 #[cfg(target_os = "linux")]
 pub mod socketcan_bus;
 pub mod virtual_bus;

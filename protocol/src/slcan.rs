@@ -15,7 +15,8 @@
 //! | `Zn` | timestamps off (0) / on (1): a frame may then carry 4 more hex digits (ms) |
 //!
 //! Plus one line of this project, `X`: a step report of the flight firmware
-//! (`XTTTTCCCCCCCC`: tick and compute time in timer ticks, 4 and 8 hex digits). Linux's slcan
+//! (`XTTTTCCCCCCCCEEEE`: tick, compute time in timer ticks and serial lines refused so far,
+//! 4, 8 and 4 hex digits). Linux's slcan
 //! driver ignores lines that are not frames, so an `slcand` interface carries it harmlessly.
 //!
 //! The adapter's replies: `\r` (ok) and `\x07` (BEL, error). Bad input (garbage, a wrong
@@ -111,6 +112,8 @@ pub enum Command {
     Timestamps(bool),
     /// `X`: the flight firmware's step report (this project's extension).
     StepReport(StepReport),
+    /// The adapter's error reply (a BEL byte, `0x07`), as [`LineReader`] reads it.
+    ErrorReply,
 }
 
 /// What the flight firmware reports after answering a step: its tick and the timer ticks
@@ -121,6 +124,8 @@ pub struct StepReport {
     pub tick: u16,
     /// Compute time in timer ticks.
     pub ticks: u32,
+    /// Serial lines the firmware refused so far (saturating).
+    pub line_errors: u16,
 }
 
 /// Why a line was refused.
@@ -224,9 +229,10 @@ pub fn parse(line: &[u8]) -> Result<Command, ParseError> {
             _ => Err(ParseError::BadLength),
         },
         b'X' => match rest.len() {
-            12 => Ok(Command::StepReport(StepReport {
+            16 => Ok(Command::StepReport(StepReport {
                 tick: hex(&rest[..4])? as u16,
-                ticks: hex(&rest[4..])?,
+                ticks: hex(&rest[4..12])?,
+                line_errors: hex(&rest[12..])? as u16,
             })),
             _ => Err(ParseError::BadLength),
         },
@@ -363,10 +369,16 @@ pub fn emit(cmd: &Command) -> Line {
             l.push(if *on { b'1' } else { b'0' });
             l.end()
         }
+        Command::ErrorReply => {
+            let mut l = Line::new(ERROR);
+            l.len = 1; // a bare BEL, no `\r`
+            l
+        }
         Command::StepReport(r) => {
             let mut l = Line::new(b'X');
             l.hex(r.tick as u32, 4);
             l.hex(r.ticks, 8);
+            l.hex(r.line_errors as u32, 4);
             l.end()
         }
     }
@@ -430,8 +442,14 @@ impl LineReader {
         }
     }
 
-    /// Feeds one byte; at a line end, the parsed line (empty lines give `None`).
+    /// Feeds one byte; at a line end, the parsed line (empty lines give `None`). A BEL byte
+    /// is the adapter's error reply: [`Command::ErrorReply`] (a partial line before it is
+    /// counted as cut).
     pub fn push(&mut self, b: u8) -> Option<Result<Command, ParseError>> {
+        if b == ERROR {
+            self.discard_partial();
+            return Some(Ok(Command::ErrorReply));
+        }
         if b == b'\r' || b == b'\n' {
             let r = if self.overlong {
                 Some(Err(ParseError::Overlong))
@@ -529,6 +547,7 @@ mod tests {
             Command::StepReport(StepReport {
                 tick: 0xBEEF,
                 ticks: 0x0123_4567,
+                line_errors: 7,
             }),
         ] {
             let l = emit(&c);
@@ -624,8 +643,13 @@ mod tests {
                 2..=4 => HEX[((x >> 20) % 16) as usize],
                 _ => (x >> 24) as u8,
             };
-            if r.push(b).is_some() {
+            // A BEL (the error reply) cuts a partial line, which counts as a refused one.
+            if b == ERROR && r.pending() {
                 lines += 1;
+            }
+            match r.push(b) {
+                Some(Ok(Command::ErrorReply)) | None => {}
+                Some(_) => lines += 1,
             }
         }
         assert_eq!(r.counts().ok + r.counts().rejected(), lines);

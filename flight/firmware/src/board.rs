@@ -1,0 +1,171 @@
+//! Board support for QEMU's `mps2-an386` (Cortex-M4F): the vector table and reset code, the
+//! CMSDK APB UART0 (0x4000_4000) and timer 0 (0x4000_0000), semihosting for the start-up
+//! options, panics and faults. Written by hand: a few registers, no HAL crate models this
+//! QEMU board. On a real board this file is what changes (docs/OBC_GUIDE.md).
+
+use core::arch::{asm, global_asm};
+use core::ptr::{read_volatile, write_volatile};
+
+/// The APB timer's clock (the board's 25 MHz peripheral clock).
+pub const TIMER_HZ: f64 = 25.0e6;
+
+const TIMER_CTRL: *mut u32 = 0x4000_0000 as *mut u32;
+const TIMER_VALUE: *mut u32 = 0x4000_0004 as *mut u32;
+const TIMER_RELOAD: *mut u32 = 0x4000_0008 as *mut u32;
+const UART_DATA: *mut u32 = 0x4000_4000 as *mut u32;
+const UART_STATE: *mut u32 = 0x4000_4004 as *mut u32;
+const UART_CTRL: *mut u32 = 0x4000_4008 as *mut u32;
+const UART_BAUDDIV: *mut u32 = 0x4000_4010 as *mut u32;
+const STATE_TX_FULL: u32 = 1;
+const STATE_RX_FULL: u32 = 2;
+
+// The vector table (initial SP, reset, NMI, HardFault, MemManage, BusFault, UsageFault) and
+// the reset code: FPU on (CPACR CP10/CP11 full access: the hard-float ABI passes f64 in VFP
+// registers), .bss zeroed, then `firmware_main`.
+global_asm!(
+    ".section .vectors,\"a\",%progbits",
+    ".word __stack_top",
+    ".word reset",
+    ".word firmware_fault",
+    ".word firmware_fault",
+    ".word firmware_fault",
+    ".word firmware_fault",
+    ".word firmware_fault",
+    ".section .text.reset,\"ax\",%progbits",
+    ".global reset",
+    ".type reset,%function",
+    ".thumb_func",
+    "reset:",
+    "ldr r0, =__stack_top",
+    "mov sp, r0",
+    "ldr r0, =0xE000ED88",
+    "ldr r1, [r0]",
+    "orr r1, r1, #0xF00000",
+    "str r1, [r0]",
+    "dsb",
+    "isb",
+    "ldr r0, =__sbss",
+    "ldr r1, =__ebss",
+    "movs r2, #0",
+    "1:",
+    "cmp r0, r1",
+    "bhs 2f",
+    "str r2, [r0], #4",
+    "b 1b",
+    "2:",
+    "bl firmware_main",
+    "b .",
+    ".p2align 2",
+    ".ltorg",
+    ".size reset, . - reset",
+    ".global firmware_fault",
+    ".type firmware_fault,%function",
+    ".thumb_func",
+    "firmware_fault:",
+    "bl firmware_on_fault",
+    "b .",
+    ".size firmware_fault, . - firmware_fault",
+);
+
+fn semihost(op: u32, arg: usize) -> u32 {
+    let r;
+    // SAFETY: QEMU's semihosting handles the breakpoint; it only reads/writes the memory
+    // `arg` points to for the operations used here.
+    unsafe {
+        asm!("bkpt 0xab", inout("r0") op => r, in("r1") arg, options(nostack));
+    }
+    r
+}
+
+fn write0(s: &[u8]) {
+    semihost(0x04, s.as_ptr() as usize); // SYS_WRITE0
+}
+
+fn exit_failure() -> ! {
+    semihost(0x18, 0x2_0024); // SYS_EXIT, RunTimeErrorUnknown
+    loop {
+        core::hint::spin_loop();
+    }
+}
+
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo) -> ! {
+    write0(b"flight-firmware: PANIC\n\0");
+    exit_failure()
+}
+
+/// Called from the fault vectors.
+#[no_mangle]
+extern "C" fn firmware_on_fault() -> ! {
+    write0(b"flight-firmware: FAULT\n\0");
+    exit_failure()
+}
+
+/// The start-up options from the semihosting command line: (MPC rather than B-dot, compute
+/// time in FlightStatus).
+pub fn options() -> (bool, bool) {
+    let mut buf = [0u8; 64];
+    let mut block = [buf.as_mut_ptr() as usize, buf.len()];
+    // SYS_GET_CMDLINE: fills `buf`, sets block[1] to the length; 0 on success.
+    let ok = semihost(0x15, block.as_mut_ptr() as usize) == 0;
+    let line = if ok { &buf[..block[1].min(buf.len())] } else { &[][..] };
+    let has = |w: &[u8]| line.split(|&c| c == b' ').any(|x| x == w);
+    (!has(b"bdot"), has(b"time"))
+}
+
+/// Starts timer 0 free-running from 2^32 - 1, no interrupt.
+pub fn timer_start() {
+    // SAFETY: MMIO writes to timer 0.
+    unsafe {
+        write_volatile(TIMER_CTRL, 0);
+        write_volatile(TIMER_RELOAD, u32::MAX);
+        write_volatile(TIMER_VALUE, u32::MAX);
+        write_volatile(TIMER_CTRL, 1);
+    }
+}
+
+/// Timer 0 as a count up (it counts down), 25 MHz, wrapping.
+#[inline(always)]
+pub fn timer_ticks() -> u32 {
+    // SAFETY: MMIO read of the timer's counter.
+    !unsafe { read_volatile(TIMER_VALUE) }
+}
+
+/// UART0 on, transmit and receive, no interrupts.
+pub fn uart_init() {
+    // SAFETY: MMIO writes to UART0; QEMU wants a divider of at least 16.
+    unsafe {
+        write_volatile(UART_BAUDDIV, 16);
+        write_volatile(UART_CTRL, 3);
+    }
+}
+
+/// The next received byte, if one is there.
+#[inline(always)]
+pub fn uart_read() -> Option<u8> {
+    // SAFETY: MMIO reads of UART0.
+    unsafe {
+        if read_volatile(UART_STATE) & STATE_RX_FULL != 0 {
+            Some(read_volatile(UART_DATA) as u8)
+        } else {
+            None
+        }
+    }
+}
+
+/// Writes `bytes`, waiting (bounded) for room in the transmitter: a byte that finds it full
+/// for 10^6 polls is dropped, so a stuck line cannot hang the loop.
+pub fn uart_write(bytes: &[u8]) {
+    for &b in bytes {
+        let mut polls = 0u32;
+        // SAFETY: MMIO reads/writes of UART0.
+        unsafe {
+            while read_volatile(UART_STATE) & STATE_TX_FULL != 0 && polls < 1_000_000 {
+                polls += 1;
+            }
+            if polls < 1_000_000 {
+                write_volatile(UART_DATA, b as u32);
+            }
+        }
+    }
+}
