@@ -38,6 +38,9 @@ enum FlightWhere {
     Internal,
     /// Only the plant runs; another node on the bus must answer.
     External,
+    /// The flight firmware for a Cortex-M4F in QEMU, CAN over its UART in slcan lines
+    /// (in-process bus only; see hil/src/mcu.rs).
+    Mcu,
 }
 
 #[derive(clap::Args, Clone)]
@@ -261,7 +264,18 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             );
             // The folder's lock is held until the figures are drawn.
             let mut reached = None;
-            let (end, _dir) = if bus == "virtual" {
+            let (end, _dir) = if flight == FlightWhere::Mcu {
+                if bus != "virtual" || flight_bus_log {
+                    return Err("--flight mcu runs on the in-process bus, without --flight-bus-log (the bridge's frames are in bus.log)".into());
+                }
+                let dir = output::claim(&out, force, "hil run")?;
+                let (s, m) = crate::mcu::run_mcu(&opts)?;
+                if !quiet {
+                    print!("{}{}", s.table(), m.table());
+                }
+                reached = Some(s.duration_s);
+                (s.end, Some(dir))
+            } else if bus == "virtual" {
                 let dir = output::claim(&out, force, "hil run")?;
                 let s = run_in_process(&opts)?;
                 if !quiet {

@@ -7,6 +7,7 @@
 
 pub mod cli;
 pub mod ensemble;
+pub mod mcu;
 mod processes;
 pub mod replay;
 pub mod run;

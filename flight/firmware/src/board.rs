@@ -12,6 +12,10 @@ pub const TIMER_HZ: f64 = 25.0e6;
 const TIMER_CTRL: *mut u32 = 0x4000_0000 as *mut u32;
 const TIMER_VALUE: *mut u32 = 0x4000_0004 as *mut u32;
 const TIMER_RELOAD: *mut u32 = 0x4000_0008 as *mut u32;
+/// Timer 1: only written, to wake QEMU's main loop (see [`uart_read`]).
+const TIMER1_CTRL: *mut u32 = 0x4000_1000 as *mut u32;
+const TIMER1_VALUE: *mut u32 = 0x4000_1004 as *mut u32;
+const TIMER1_RELOAD: *mut u32 = 0x4000_1008 as *mut u32;
 const UART_DATA: *mut u32 = 0x4000_4000 as *mut u32;
 const UART_STATE: *mut u32 = 0x4000_4004 as *mut u32;
 const UART_CTRL: *mut u32 = 0x4000_4008 as *mut u32;
@@ -121,8 +125,15 @@ pub fn timer_start() {
         write_volatile(TIMER_RELOAD, u32::MAX);
         write_volatile(TIMER_VALUE, u32::MAX);
         write_volatile(TIMER_CTRL, 1);
+        write_volatile(TIMER1_CTRL, 0);
+        write_volatile(TIMER1_RELOAD, WAKE_TICKS);
+        write_volatile(TIMER1_VALUE, WAKE_TICKS);
+        write_volatile(TIMER1_CTRL, 1);
     }
 }
+
+/// Timer 1's short count (40 us of the 25 MHz clock).
+const WAKE_TICKS: u32 = 1000;
 
 /// Timer 0 as a count up (it counts down), 25 MHz, wrapping.
 #[inline(always)]
@@ -141,12 +152,20 @@ pub fn uart_init() {
 }
 
 /// The next received byte, if one is there.
+///
+/// QEMU's model of this UART holds one received byte and does not tell QEMU's main loop
+/// when the guest has taken it, so the next byte would wait for the main loop's next wake-up
+/// (about 1 ms, and much longer under `-icount`). Restarting timer 1 with a short count
+/// re-arms a guest-clock timer, which wakes the main loop: the next byte comes at once. On
+/// real hardware the write is harmless (timer 1 has no interrupt enabled).
 #[inline(always)]
 pub fn uart_read() -> Option<u8> {
-    // SAFETY: MMIO reads of UART0.
+    // SAFETY: MMIO reads of UART0, a write to the unused timer 1.
     unsafe {
         if read_volatile(UART_STATE) & STATE_RX_FULL != 0 {
-            Some(read_volatile(UART_DATA) as u8)
+            let b = read_volatile(UART_DATA) as u8;
+            write_volatile(TIMER1_VALUE, WAKE_TICKS);
+            Some(b)
         } else {
             None
         }

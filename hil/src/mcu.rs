@@ -1,0 +1,396 @@
+//! `hil run --flight mcu`: the flight firmware (`flight/firmware`, built for
+//! thumbv7em-none-eabihf) in QEMU's `mps2-an386` as the flight node of the loop.
+//!
+//! QEMU's UART0 is a TCP client of a socket here (`-serial tcp:127.0.0.1:PORT`); the slcan
+//! bridge ([`bus::slcan`]) connects it to the in-process bus the plant runs on, as a USB-CAN
+//! adapter would connect a board's UART to a CAN bus.
+//!
+//! Timing: QEMU runs with `-icount shift=8`: every guest instruction advances the guest's
+//! clock by exactly 256 ns, so the 25 MHz APB timer the firmware reads around each step moves
+//! by exactly 6.4 ticks per instruction. The firmware reports each step's ticks in its `X`
+//! line; here they become instructions (exact) and cycles at the CPI range of the Cortex-M4
+//! model of `scripts/mcu-cycles` (1.2-1.6, the high end for the deadline), and the deadline
+//! misses at 80 and 168 MHz against the control period. The guest's clock runs by
+//! instructions, not by the wall, so this holds however loaded the host is.
+//!
+//! The bus runs on the wall clock here (not the in-process bus's virtual time: the bus cannot
+//! see that QEMU is computing and would fire the plant's command timeout at once); the plant
+//! still waits in lockstep for each command, so the frames and their order are those of the
+//! host node's run (`tests/tests/mcu_loop.rs` checks bus.log byte for byte).
+
+use crate::run::{RunOptions, Summary};
+use bus::slcan::{bridge, BridgeOptions, BridgeReport};
+use bus::virtual_bus::VirtualBus;
+use bus::CanBus;
+use flight::{ControllerChoice, FlightReport};
+use plant::node::{Outputs, PlantNode, Timing};
+use plant::output::{create_line_log, create_log};
+use plant::simulation::Simulation;
+use plant::truth_log::TruthLog;
+use protocol::{decode, FlightMode, Message};
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Timer ticks per instruction under `-icount shift=8` (25 MHz x 256 ns).
+pub const TICKS_PER_INSTRUCTION: f64 = 6.4;
+/// CPI range of the Cortex-M4 model of `scripts/mcu-cycles` (0-wait-state memory).
+pub const CPI_RANGE: (f64, f64) = (1.2, 1.6);
+/// The clocks the deadline is checked at, MHz.
+pub const CLOCKS_MHZ: [f64; 2] = [80.0, 168.0];
+/// The firmware's build target.
+pub const TARGET: &str = "thumbv7em-none-eabihf";
+
+/// The firmware image: `$HIL_MCU_ELF` if set, else built with cargo from the source tree this
+/// `hil` was built from (into `$CARGO_TARGET_DIR`, default `target/`).
+pub fn firmware_elf(quiet: bool) -> Result<PathBuf, String> {
+    if let Some(p) = std::env::var_os("HIL_MCU_ELF") {
+        let p = PathBuf::from(p);
+        return if p.is_file() {
+            Ok(p)
+        } else {
+            Err(format!("HIL_MCU_ELF={}: no such file", p.display()))
+        };
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let target_dir = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"));
+    if !quiet {
+        eprintln!("hil: building the flight firmware (cargo build --release -p flight-firmware --target {TARGET})");
+    }
+    let st = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .args(["build", "-q", "--release", "-p", "flight-firmware", "--target", TARGET])
+        .current_dir(&root)
+        .env("CARGO_TARGET_DIR", &target_dir)
+        .status()
+        .map_err(|e| format!("cannot run cargo to build the flight firmware: {e} (or set HIL_MCU_ELF to a built image)"))?;
+    if !st.success() {
+        return Err(format!("building the flight firmware failed ({st}); is the target installed? rustup target add {TARGET}"));
+    }
+    Ok(target_dir.join(TARGET).join("release").join("flight-firmware"))
+}
+
+/// QEMU with the firmware, ended when dropped.
+struct Qemu(Child);
+
+impl Drop for Qemu {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn start_qemu(elf: &Path, port: u16, args: &str) -> Result<Qemu, String> {
+    let child = Command::new("qemu-system-arm")
+        .args(["-M", "mps2-an386", "-display", "none", "-monitor", "none", "-nodefaults"])
+        .args(["-nic", "none", "-icount", "shift=8"])
+        .args(["-semihosting-config", &format!("enable=on,target=native,arg={args}")])
+        .args(["-serial", &format!("tcp:127.0.0.1:{port}")])
+        .arg("-kernel")
+        .arg(elf)
+        .stdin(Stdio::null())
+        .stdout(Stdio::inherit())
+        .stderr(Stdio::null())
+        .spawn()
+        .map_err(|e| {
+            format!("cannot start qemu-system-arm: {e} (install it: apt-get install qemu-system-arm, or scripts/setup)")
+        })?;
+    Ok(Qemu(child))
+}
+
+/// Per-step compute of the firmware, and what it means at the clocks checked.
+#[derive(Debug, Clone, Serialize)]
+pub struct McuTiming {
+    /// The firmware image run.
+    pub elf: String,
+    /// Steps reported.
+    pub steps: u64,
+    /// Instructions of a step (exact, from the timer under `-icount shift=8`): median.
+    pub instructions_median: u64,
+    /// The worst step's instructions.
+    pub instructions_worst: u64,
+    /// Tick of the worst step.
+    pub worst_tick: u16,
+    /// Cycles of the worst step at the low and high CPI of [`CPI_RANGE`].
+    pub cycles_worst: [u64; 2],
+    /// The CPI range assumed.
+    pub cpi_range: [f64; 2],
+    /// The deadline of a step: the control period, s.
+    pub deadline_s: f64,
+    /// Per clock checked.
+    pub clocks: Vec<ClockCheck>,
+    /// Serial lines the bridge refused, by reason.
+    pub bridge_lines_rejected: u32,
+    /// Serial lines the firmware refused (its last report).
+    pub firmware_lines_rejected: u16,
+}
+
+/// The worst step and the misses at one clock.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClockCheck {
+    /// Clock, MHz.
+    pub mhz: f64,
+    /// The worst step's compute time at the high CPI, ms.
+    pub worst_ms: f64,
+    /// That as a share of the deadline.
+    pub worst_share: f64,
+    /// Steps whose compute (at the high CPI) took longer than the deadline.
+    pub deadline_misses: u64,
+}
+
+impl McuTiming {
+    fn from_reports(elf: &Path, b: &BridgeReport, deadline_s: f64) -> Self {
+        let insn: Vec<u64> = b
+            .steps
+            .iter()
+            .map(|s| (s.ticks as f64 / TICKS_PER_INSTRUCTION).round() as u64)
+            .collect();
+        let mut sorted = insn.clone();
+        sorted.sort_unstable();
+        let (worst_k, worst) = insn
+            .iter()
+            .enumerate()
+            .max_by_key(|(_, &x)| x)
+            .map(|(k, &x)| (k, x))
+            .unwrap_or((0, 0));
+        let cyc = |cpi: f64, n: u64| (n as f64 * cpi).round() as u64;
+        let clocks = CLOCKS_MHZ
+            .iter()
+            .map(|&mhz| {
+                let t = |n: u64| cyc(CPI_RANGE.1, n) as f64 / (mhz * 1e6);
+                ClockCheck {
+                    mhz,
+                    worst_ms: t(worst) * 1e3,
+                    worst_share: t(worst) / deadline_s,
+                    deadline_misses: insn.iter().filter(|&&n| t(n) > deadline_s).count() as u64,
+                }
+            })
+            .collect();
+        Self {
+            elf: elf.display().to_string(),
+            steps: insn.len() as u64,
+            instructions_median: sorted.get(sorted.len() / 2).copied().unwrap_or(0),
+            instructions_worst: worst,
+            worst_tick: b.steps.get(worst_k).map(|s| s.tick).unwrap_or(0),
+            cycles_worst: [cyc(CPI_RANGE.0, worst), cyc(CPI_RANGE.1, worst)],
+            cpi_range: [CPI_RANGE.0, CPI_RANGE.1],
+            deadline_s,
+            clocks,
+            bridge_lines_rejected: b.lines.rejected(),
+            firmware_lines_rejected: b.steps.last().map(|s| s.line_errors).unwrap_or(0),
+        }
+    }
+
+    /// The lines printed after the run's table.
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "MCU steps            {} (instructions median {}, worst {} at tick {})\n",
+            self.steps, self.instructions_median, self.instructions_worst, self.worst_tick
+        );
+        s += &format!(
+            "MCU worst cycles     {} - {} (CPI {} - {})\n",
+            self.cycles_worst[0], self.cycles_worst[1], self.cpi_range[0], self.cpi_range[1]
+        );
+        for c in &self.clocks {
+            s += &format!(
+                "MCU at {:>3} MHz       worst {:.2} ms = {:.1} % of {} s, {} deadline misses\n",
+                c.mhz,
+                c.worst_ms,
+                100.0 * c.worst_share,
+                self.deadline_s,
+                c.deadline_misses
+            );
+        }
+        s
+    }
+}
+
+/// What the flight frames on the bus say, as the host node's report would (the firmware's
+/// own counts stay on the MCU).
+#[derive(Default)]
+struct Watch {
+    report: FlightReport,
+}
+
+impl Watch {
+    fn see(&mut self, f: &bus::CanFrame) {
+        let Ok(d) = decode(f) else { return };
+        let r = &mut self.report;
+        match d.message {
+            Message::DipoleCommand(c) => {
+                r.frames_sent += 1;
+                r.max_abs_m_x = r.max_abs_m_x.max(c.m_x_am2.abs());
+            }
+            Message::FlightStatus(s) => {
+                r.frames_sent += 1;
+                r.steps += 1;
+                if s.mode == FlightMode::Safe {
+                    r.safe_steps += 1;
+                }
+            }
+            Message::MpcStatus(m) => {
+                r.frames_sent += 1;
+                r.max_f_norm = r.max_f_norm.max(m.f_norm as f64);
+                r.min_v = r.min_v.min(m.v_am2);
+                r.recoveries += m.recovered as u64;
+            }
+            Message::FlightHeartbeat(_) => r.frames_sent += 1,
+            _ => {}
+        }
+    }
+}
+
+/// The firmware runs the defaults only: refuse a run whose flight settings differ.
+fn check_settings(opts: &RunOptions) -> Result<(), String> {
+    let d = flight::FlightConfig::default();
+    let f = &opts.flight;
+    if f.bdot != d.bdot || f.mpc != d.mpc || f.max_sample_age_s != d.max_sample_age_s {
+        return Err("--flight mcu runs the firmware's built-in settings (the defaults of FlightConfig): this run's [flight] settings differ; drop them, or change flight/firmware".into());
+    }
+    Ok(())
+}
+
+/// Runs the plant against the firmware in QEMU and writes the output folder (truth.csv,
+/// bus.log, mcu_steps.csv, summary.json with an `mcu` section).
+pub fn run_mcu(opts: &RunOptions) -> Result<(Summary, McuTiming), String> {
+    check_settings(opts)?;
+    let elf = firmware_elf(opts.quiet)?;
+    let sim = Simulation::new(&opts.scenario).map_err(|e| e.to_string())?;
+    let mut outputs = Outputs::default();
+    if let Some(dir) = &opts.out_dir {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        outputs.truth = Some(
+            TruthLog::new(
+                create_line_log(dir, "truth.csv")?,
+                opts.scenario.log.interval_s,
+            )
+            .map_err(|e| e.to_string())?,
+        );
+        outputs.bus_log = Some(bus::candump::Writer::new(
+            create_log(dir, "bus.log")?,
+            "vcan0",
+        ));
+    }
+    let timing = match opts.realtime_speed {
+        Some(speed) => Timing::Realtime { speed },
+        None => Timing::Lockstep {
+            command_timeout: opts.command_timeout.max(Duration::from_secs(10)),
+        },
+    };
+    let stop = opts.stop.clone().unwrap_or_default();
+    let mut plant = PlantNode::new(sim, timing, outputs)
+        .quiet(opts.quiet)
+        .with_stop(stop.clone());
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")
+        .map_err(|e| format!("cannot open a local port for QEMU's serial line: {e}"))?;
+    let port = listener.local_addr().map_err(|e| e.to_string())?.port();
+    let mut args = match opts.flight.controller {
+        ControllerChoice::Bdot => "bdot".to_string(),
+        ControllerChoice::Mpc => "mpc".to_string(),
+    };
+    if opts.realtime_speed.is_some() {
+        args += " time";
+    }
+    let qemu = start_qemu(&elf, port, &args)?;
+    let stream = accept_within(&listener, Duration::from_secs(20))?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    let wall = Instant::now();
+    let mut breport = BridgeReport::default();
+    let mut watch = Watch::default();
+    watch.report.min_v = f64::INFINITY;
+    let p = rt.block_on(async {
+        let mut line = tokio::net::TcpStream::from_std(stream).map_err(|e| e.to_string())?;
+        let bus = VirtualBus::new();
+        let mut pb = bus.connect();
+        let mut bb = bus.connect();
+        let mut wb = bus.connect();
+        let pf = plant.run(&mut pb);
+        let bf = bridge(&mut line, &mut bb, BridgeOptions::default(), &mut breport);
+        let watched = &mut watch;
+        let wf = async {
+            while let Ok(f) = wb.recv().await {
+                watched.see(&f);
+            }
+        };
+        let (mut pf, mut bf, mut wf) = (Box::pin(pf), Box::pin(bf), Box::pin(wf));
+        let r = tokio::select! {
+            p = &mut pf => p.map_err(|e| format!("the plant node failed: {e}")),
+            b = &mut bf => {
+                stop.request(0);
+                let p = (&mut pf).await;
+                match (b, p) {
+                    (Err(e), _) => Err(format!("the slcan bridge to QEMU failed: {e}")),
+                    (Ok(()), _) => Err("QEMU closed its serial line (the firmware stopped: see its output above)".into()),
+                }
+            }
+            _ = &mut wf => Err("the bus closed".into()),
+        };
+        drop((pf, bf, wf));
+        // Frames of the last step still in flight to the watcher.
+        while let Ok(Some(f)) = wb.recv_timeout(Duration::ZERO).await {
+            watch.see(&f);
+        }
+        r
+    });
+    drop(qemu);
+    let mut p = p?;
+    p.wall_time_s = wall.elapsed().as_secs_f64();
+    if watch.report.min_v == f64::INFINITY {
+        watch.report.min_v = 0.0;
+    }
+    let summary = Summary::from_reports(opts, &p, &watch.report);
+    let timing = McuTiming::from_reports(&elf, &breport, opts.scenario.sim.control_period_s);
+    if let Some(dir) = &opts.out_dir {
+        let mut csv = create_log(dir, "mcu_steps.csv")?;
+        let mut w = || -> std::io::Result<()> {
+            writeln!(csv, "tick,timer_ticks,instructions,firmware_lines_rejected")?;
+            for s in &breport.steps {
+                let n = (s.ticks as f64 / TICKS_PER_INSTRUCTION).round() as u64;
+                writeln!(csv, "{},{},{},{}", s.tick, s.ticks, n, s.line_errors)?;
+            }
+            csv.flush()
+        };
+        w().map_err(|e| format!("writing mcu_steps.csv: {e}"))?;
+        let mut json = serde_json::to_value(&summary).map_err(|e| e.to_string())?;
+        json["mcu"] = serde_json::to_value(&timing).map_err(|e| e.to_string())?;
+        let path = dir.join("summary.json");
+        let text = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
+        std::fs::write(&path, text + "\n")
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok((summary, timing))
+}
+
+fn accept_within(
+    l: &std::net::TcpListener,
+    limit: Duration,
+) -> Result<std::net::TcpStream, String> {
+    l.set_nonblocking(true).map_err(|e| e.to_string())?;
+    let t0 = Instant::now();
+    loop {
+        match l.accept() {
+            Ok((s, _)) => {
+                s.set_nonblocking(true).map_err(|e| e.to_string())?;
+                let _ = s.set_nodelay(true);
+                return Ok(s);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                if t0.elapsed() > limit {
+                    return Err(format!(
+                        "QEMU did not connect its serial line within {} s",
+                        limit.as_secs()
+                    ));
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(e) => return Err(format!("accepting QEMU's serial line: {e}")),
+        }
+    }
+}
