@@ -269,7 +269,10 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                     return Err("--flight mcu runs on the in-process bus, without --flight-bus-log (the bridge's frames are in bus.log)".into());
                 }
                 let dir = output::claim(&out, force, "hil run")?;
-                let (s, m) = crate::mcu::run_mcu(&opts)?;
+                let (s, m) = crate::mcu::run_mcu(&crate::mcu::McuOptions {
+                    run: opts.clone(),
+                    build_firmware: true,
+                })?;
                 if !quiet {
                     print!("{}{}", s.table(), m.table());
                 }

@@ -43,9 +43,21 @@ pub const CLOCKS_MHZ: [f64; 2] = [80.0, 168.0];
 /// The firmware's build target.
 pub const TARGET: &str = "thumbv7em-none-eabihf";
 
-/// The firmware image: `$HIL_MCU_ELF` if set, else built with cargo from the source tree this
-/// `hil` was built from (into `$CARGO_TARGET_DIR`, default `target/`).
-pub fn firmware_elf(quiet: bool) -> Result<PathBuf, String> {
+/// Where cargo puts the firmware image: `$CARGO_TARGET_DIR` (default `target/` of the source
+/// tree this `hil` was built from), then `thumbv7em-none-eabihf/release/flight-firmware`.
+pub fn default_elf() -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"))
+        .join(TARGET)
+        .join("release")
+        .join("flight-firmware")
+}
+
+/// The firmware image: `$HIL_MCU_ELF` if set, else [`default_elf`], built first with cargo
+/// (from the source tree this `hil` was built from) when `build`.
+pub fn firmware_elf(build: bool, quiet: bool) -> Result<PathBuf, String> {
     if let Some(p) = std::env::var_os("HIL_MCU_ELF") {
         let p = PathBuf::from(p);
         return if p.is_file() {
@@ -54,33 +66,47 @@ pub fn firmware_elf(quiet: bool) -> Result<PathBuf, String> {
             Err(format!("HIL_MCU_ELF={}: no such file", p.display()))
         };
     }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let target_dir = std::env::var_os("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("target"));
-    if !quiet {
-        eprintln!("hil: building the flight firmware (cargo build --release -p flight-firmware --target {TARGET})");
+    let elf = default_elf();
+    if build {
+        if !quiet {
+            eprintln!("hil: building the flight firmware (cargo build --release -p flight-firmware --target {TARGET})");
+        }
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let st = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+            .args(["build", "-q", "--release", "-p", "flight-firmware", "--target", TARGET])
+            .current_dir(&root)
+            .status()
+            .map_err(|e| format!("cannot run cargo to build the flight firmware: {e} (or set HIL_MCU_ELF to a built image)"))?;
+        if !st.success() {
+            return Err(format!("building the flight firmware failed ({st}); is the target installed? rustup target add {TARGET}"));
+        }
     }
-    let st = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .args(["build", "-q", "--release", "-p", "flight-firmware", "--target", TARGET])
-        .current_dir(&root)
-        .env("CARGO_TARGET_DIR", &target_dir)
-        .status()
-        .map_err(|e| format!("cannot run cargo to build the flight firmware: {e} (or set HIL_MCU_ELF to a built image)"))?;
-    if !st.success() {
-        return Err(format!("building the flight firmware failed ({st}); is the target installed? rustup target add {TARGET}"));
+    if elf.is_file() {
+        Ok(elf)
+    } else {
+        Err(format!("no firmware image at {}: build it with cargo build --release -p flight-firmware --target {TARGET} (or set HIL_MCU_ELF)", elf.display()))
     }
-    Ok(target_dir.join(TARGET).join("release").join("flight-firmware"))
 }
 
-/// QEMU with the firmware, ended when dropped.
-struct Qemu(Child);
+/// QEMU running the firmware, ended when dropped.
+pub struct Qemu(Child);
 
 impl Drop for Qemu {
     fn drop(&mut self) {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
+}
+
+/// Starts the firmware `elf` in QEMU with the semihosting arguments `args` (`mpc`/`bdot`,
+/// `time`) and returns it with the TCP stream of its UART0 (non-blocking).
+pub fn start_firmware(elf: &Path, args: &str) -> Result<(Qemu, std::net::TcpStream), String> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")
+        .map_err(|e| format!("cannot open a local port for QEMU's serial line: {e}"))?;
+    let port = listener.local_addr().map_err(|e| e.to_string())?.port();
+    let qemu = start_qemu(elf, port, args)?;
+    let stream = accept_within(&listener, Duration::from_secs(20))?;
+    Ok((qemu, stream))
 }
 
 fn start_qemu(elf: &Path, port: u16, args: &str) -> Result<Qemu, String> {
@@ -253,11 +279,22 @@ fn check_settings(opts: &RunOptions) -> Result<(), String> {
     Ok(())
 }
 
+/// A run against the firmware.
+#[derive(Clone)]
+pub struct McuOptions {
+    /// The run (plant, flight settings, output folder).
+    pub run: RunOptions,
+    /// Build the firmware with cargo first (`hil run`); tests use the image built before.
+    pub build_firmware: bool,
+}
+
 /// Runs the plant against the firmware in QEMU and writes the output folder (truth.csv,
 /// bus.log, mcu_steps.csv, summary.json with an `mcu` section).
-pub fn run_mcu(opts: &RunOptions) -> Result<(Summary, McuTiming), String> {
+pub fn run_mcu(opts: &McuOptions) -> Result<(Summary, McuTiming), String> {
+    let build = opts.build_firmware;
+    let opts = &opts.run;
+    let elf = firmware_elf(build, opts.quiet)?;
     check_settings(opts)?;
-    let elf = firmware_elf(opts.quiet)?;
     let sim = Simulation::new(&opts.scenario).map_err(|e| e.to_string())?;
     let mut outputs = Outputs::default();
     if let Some(dir) = &opts.out_dir {
@@ -285,9 +322,6 @@ pub fn run_mcu(opts: &RunOptions) -> Result<(Summary, McuTiming), String> {
     let mut plant = PlantNode::new(sim, timing, outputs)
         .quiet(opts.quiet)
         .with_stop(stop.clone());
-    let listener = std::net::TcpListener::bind("127.0.0.1:0")
-        .map_err(|e| format!("cannot open a local port for QEMU's serial line: {e}"))?;
-    let port = listener.local_addr().map_err(|e| e.to_string())?.port();
     let mut args = match opts.flight.controller {
         ControllerChoice::Bdot => "bdot".to_string(),
         ControllerChoice::Mpc => "mpc".to_string(),
@@ -295,8 +329,7 @@ pub fn run_mcu(opts: &RunOptions) -> Result<(Summary, McuTiming), String> {
     if opts.realtime_speed.is_some() {
         args += " time";
     }
-    let qemu = start_qemu(&elf, port, &args)?;
-    let stream = accept_within(&listener, Duration::from_secs(20))?;
+    let (qemu, stream) = start_firmware(&elf, &args)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

@@ -1,0 +1,191 @@
+//! The flight firmware (flight/firmware, thumbv7em-none-eabihf) in QEMU's mps2-an386 as the
+//! flight node of the loop (`hil run --flight mcu`), against the host flight node.
+//!
+//! Needs qemu-system-arm (scripts/setup installs it) and the firmware image, built before the
+//! tests by scripts/test-all (`cargo build --release -p flight-firmware --target
+//! thumbv7em-none-eabihf`; or HIL_MCU_ELF=path). Without them each test fails and says what
+//! is missing; MCU_TESTS=0 skips them, loudly.
+
+use hil::mcu::{firmware_elf, run_mcu, start_firmware, McuOptions};
+use hil::{run_in_process, RunOptions};
+use protocol::slcan::{self, Command, LineReader};
+use protocol::{decode, encode, CanFrame, Gyro, Mag, Message, Sync};
+use std::io::{Read, Write};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// The image, or `None` when MCU_TESTS=0 (said on stderr).
+fn elf(test: &str) -> Option<PathBuf> {
+    if std::env::var("MCU_TESTS").as_deref() == Ok("0") {
+        eprintln!("SKIPPED {test}: MCU_TESTS=0");
+        return None;
+    }
+    let qemu = std::process::Command::new("qemu-system-arm")
+        .arg("--version")
+        .output();
+    assert!(
+        qemu.is_ok_and(|o| o.status.success()),
+        "{test}: qemu-system-arm is missing: run scripts/setup (or apt-get install qemu-system-arm), or skip with MCU_TESTS=0"
+    );
+    Some(firmware_elf(false, true).unwrap_or_else(|e| panic!("{test}: {e}")))
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mcu_loop-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Runs `seconds` of the paper's case with `controller` on the host node and on the firmware;
+/// returns both folders and the firmware's timing.
+fn both(
+    controller: flight::ControllerChoice,
+    seconds: f64,
+    name: &str,
+) -> (PathBuf, PathBuf, hil::mcu::McuTiming) {
+    let mut o = RunOptions::paper(controller);
+    o.scenario.sim.duration_s = seconds;
+    let host = out_dir(&format!("{name}-host"));
+    o.out_dir = Some(host.clone());
+    run_in_process(&o).expect("host run");
+    let mcu = out_dir(&format!("{name}-mcu"));
+    o.out_dir = Some(mcu.clone());
+    let (s, t) = run_mcu(&McuOptions {
+        run: o,
+        build_firmware: false,
+    })
+    .expect("MCU run");
+    assert_eq!(s.status, "complete");
+    (host, mcu, t)
+}
+
+fn same_bus_log(host: &PathBuf, mcu: &PathBuf) {
+    let a = std::fs::read(host.join("bus.log")).unwrap();
+    let b = std::fs::read(mcu.join("bus.log")).unwrap();
+    assert!(a.len() > 1000, "a real log");
+    if a != b {
+        let (la, lb): (Vec<_>, Vec<_>) = (a.split(|&c| c == b'\n').collect(), b.split(|&c| c == b'\n').collect());
+        let k = la.iter().zip(&lb).position(|(x, y)| x != y).unwrap_or(la.len().min(lb.len()));
+        panic!(
+            "bus.log differs at line {}: host {:?}, MCU {:?}",
+            k + 1,
+            la.get(k).map(|l| String::from_utf8_lossy(l)),
+            lb.get(k).map(|l| String::from_utf8_lossy(l))
+        );
+    }
+}
+
+#[test]
+fn bdot_on_the_mcu_sends_the_host_nodes_frames_byte_for_byte() {
+    let Some(_) = elf("bdot_on_the_mcu") else { return };
+    let (host, mcu, t) = both(flight::ControllerChoice::Bdot, 10.0, "bdot");
+    same_bus_log(&host, &mcu);
+    assert_eq!(t.steps, 100, "one report per step");
+    // B-dot is a few thousand instructions: far inside the 0.1 s period at either clock.
+    assert!(t.instructions_worst > 500 && t.instructions_worst < 100_000, "{t:?}");
+    assert!(t.clocks.iter().all(|c| c.deadline_misses == 0), "{t:?}");
+    assert_eq!((t.bridge_lines_rejected, t.firmware_lines_rejected), (0, 0));
+    let csv = std::fs::read_to_string(mcu.join("mcu_steps.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 101);
+    let _ = std::fs::remove_dir_all(host);
+    let _ = std::fs::remove_dir_all(mcu);
+}
+
+#[test]
+fn mpc_on_the_mcu_sends_the_host_nodes_frames_byte_for_byte_and_is_timed() {
+    let Some(_) = elf("mpc_on_the_mcu") else { return };
+    let (host, mcu, t) = both(flight::ControllerChoice::Mpc, 4.0, "mpc");
+    same_bus_log(&host, &mcu);
+    assert_eq!(t.steps, 40);
+    // The timing is consistent: the same worst step at both clocks, in proportion, and a
+    // miss exactly when the worst step's compute at the high CPI exceeds the period.
+    let (c80, c168) = (&t.clocks[0], &t.clocks[1]);
+    assert!((c80.worst_ms / c168.worst_ms - 168.0 / 80.0).abs() < 1e-9, "{t:?}");
+    let worst_s = |mhz: f64| t.cycles_worst[1] as f64 / (mhz * 1e6);
+    assert!((worst_s(80.0) * 1e3 - c80.worst_ms).abs() < 1e-9);
+    for c in &t.clocks {
+        assert_eq!(c.deadline_misses == 0, worst_s(c.mhz) <= t.deadline_s, "{t:?}");
+    }
+    // The MPC costs orders of magnitude more than B-dot (scripts/mcu-cycles: millions).
+    assert!(t.instructions_median > 100_000, "{t:?}");
+    assert!(t.cycles_worst[0] < t.cycles_worst[1]);
+    let _ = std::fs::remove_dir_all(host);
+    let _ = std::fs::remove_dir_all(mcu);
+}
+
+/// Reads lines from the firmware until a step report; returns the frames, the report and the
+/// error replies (BEL) seen.
+fn read_step(s: &mut std::net::TcpStream) -> (Vec<CanFrame>, slcan::StepReport, u32) {
+    let mut r = LineReader::new();
+    let (mut frames, mut bels) = (vec![], 0);
+    let t0 = Instant::now();
+    let mut b = [0u8; 256];
+    loop {
+        assert!(t0.elapsed() < Duration::from_secs(15), "no step report from the firmware");
+        let n = match s.read(&mut b) {
+            Ok(0) => panic!("QEMU closed the line"),
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(Duration::from_millis(5));
+                continue;
+            }
+            Err(e) => panic!("{e}"),
+        };
+        for &c in &b[..n] {
+            match r.push(c) {
+                Some(Ok(Command::Frame(f))) => frames.push(f),
+                Some(Ok(Command::StepReport(rep))) => return (frames, rep, bels),
+                Some(Ok(Command::ErrorReply)) => bels += 1,
+                Some(other) => panic!("unexpected line from the firmware: {other:?}"),
+                None => {}
+            }
+        }
+    }
+}
+
+#[test]
+fn the_firmware_counts_and_skips_bad_serial_input_and_answers_the_next_step() {
+    let Some(elf) = elf("firmware_bad_input") else {
+        return;
+    };
+    let (_qemu, mut s) = start_firmware(&elf, "bdot").expect("QEMU");
+    let line = |f: &CanFrame| slcan::emit_frame(f).as_bytes().to_vec();
+    let mut input = b"C\rS8\rO\r".to_vec();
+    input.extend_from_slice(b"hello world\r"); // garbage
+    input.extend_from_slice(&[b'7'; 200]); // an overlong line
+    input.extend_from_slice(b"\r");
+    input.extend_from_slice(b"t0208AB\r"); // a frame cut mid-line
+    input.extend_from_slice(b"t02\xff8\r"); // not ASCII
+    let sync = Sync {
+        tick: 0,
+        time_s: 0.0,
+        gyro_follows: true,
+        mag_follows: true,
+        last: false,
+    };
+    let gyro = Gyro {
+        rate_rad_s: [0.1, 0.05, -0.05],
+        saturated: [false; 3],
+        fresh: true,
+    };
+    let mag = Mag {
+        field_t: [2e-5, -1e-5, 3e-5],
+        saturated: [false; 3],
+        fresh: true,
+    };
+    for m in [Message::Sync(sync), Message::Gyro(gyro), Message::Mag(mag)] {
+        input.extend_from_slice(&line(&encode::<CanFrame>(&m, 0).unwrap()));
+    }
+    s.write_all(&input).unwrap();
+    let (frames, report, bels) = read_step(&mut s);
+    assert_eq!(bels, 4, "one BEL per bad line");
+    assert_eq!(report.tick, 0);
+    assert_eq!(report.line_errors, 4, "the firmware counted the bad lines");
+    let msgs: Vec<Message> = frames.iter().map(|f| decode(f).unwrap().message).collect();
+    assert!(
+        matches!(msgs.first(), Some(Message::DipoleCommand(d)) if d.tick == 0 && d.enable),
+        "{msgs:?}"
+    );
+    assert!(matches!(msgs.get(1), Some(Message::FlightStatus(st)) if st.tick == 0));
+    assert!(msgs.iter().any(|m| matches!(m, Message::FlightHeartbeat(_))));
+}
