@@ -132,8 +132,9 @@ pub fn timer_start() {
     }
 }
 
-/// Timer 1's short count (40 us of the 25 MHz clock).
-const WAKE_TICKS: u32 = 1000;
+/// Timer 1's count: any will do (the write re-arms it); long, so that its expiries (each
+/// one stops QEMU's guest execution loop) are rare: 0.67 s of the 25 MHz clock.
+const WAKE_TICKS: u32 = 0x00FF_FFFF;
 
 /// Timer 0 as a count up (it counts down), 25 MHz, wrapping.
 #[inline(always)]
@@ -155,7 +156,7 @@ pub fn uart_init() {
 ///
 /// QEMU's model of this UART holds one received byte and does not tell QEMU's main loop
 /// when the guest has taken it, so the next byte would wait for the main loop's next wake-up
-/// (about 1 ms, and much longer under `-icount`). Restarting timer 1 with a short count
+/// (about 1 ms, and much longer under `-icount`). Restarting timer 1
 /// re-arms a guest-clock timer, which wakes the main loop: the next byte comes at once. On
 /// real hardware the write is harmless (timer 1 has no interrupt enabled).
 #[inline(always)]
