@@ -200,7 +200,12 @@ mod tests {
                 (a, b, peer)
             };
             let (r, _, (a, b, _peer)) = tokio::join!(
-                bridge(&mut ours, &mut bridge_node, BridgeOptions::default(), &mut report),
+                bridge(
+                    &mut ours,
+                    &mut bridge_node,
+                    BridgeOptions::default(),
+                    &mut report
+                ),
                 line_end,
                 peer_end
             );

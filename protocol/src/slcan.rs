@@ -187,7 +187,8 @@ fn hex_digit(c: u8) -> Result<u32, ParseError> {
 }
 
 fn hex(s: &[u8]) -> Result<u32, ParseError> {
-    s.iter().try_fold(0u32, |a, &c| Ok((a << 4) | hex_digit(c)?))
+    s.iter()
+        .try_fold(0u32, |a, &c| Ok((a << 4) | hex_digit(c)?))
 }
 
 /// Parses one line (without its terminator).
@@ -555,7 +556,10 @@ mod tests {
             assert_eq!(b.last(), Some(&b'\r'));
             assert_eq!(parse(&b[..b.len() - 1]), Ok(c));
         }
-        assert_eq!(Bitrate::from_code(8).map(Bitrate::bits_per_s), Some(1_000_000));
+        assert_eq!(
+            Bitrate::from_code(8).map(Bitrate::bits_per_s),
+            Some(1_000_000)
+        );
         assert_eq!(Bitrate::from_code(9), None);
     }
 

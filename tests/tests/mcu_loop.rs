@@ -11,7 +11,7 @@ use hil::{run_in_process, RunOptions};
 use protocol::slcan::{self, Command, LineReader};
 use protocol::{decode, encode, CanFrame, Gyro, Mag, Message, Sync};
 use std::io::{Read, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// The image, or `None` when MCU_TESTS=0 (said on stderr).
@@ -59,13 +59,20 @@ fn both(
     (host, mcu, t)
 }
 
-fn same_bus_log(host: &PathBuf, mcu: &PathBuf) {
+fn same_bus_log(host: &Path, mcu: &Path) {
     let a = std::fs::read(host.join("bus.log")).unwrap();
     let b = std::fs::read(mcu.join("bus.log")).unwrap();
     assert!(a.len() > 1000, "a real log");
     if a != b {
-        let (la, lb): (Vec<_>, Vec<_>) = (a.split(|&c| c == b'\n').collect(), b.split(|&c| c == b'\n').collect());
-        let k = la.iter().zip(&lb).position(|(x, y)| x != y).unwrap_or(la.len().min(lb.len()));
+        let (la, lb): (Vec<_>, Vec<_>) = (
+            a.split(|&c| c == b'\n').collect(),
+            b.split(|&c| c == b'\n').collect(),
+        );
+        let k = la
+            .iter()
+            .zip(&lb)
+            .position(|(x, y)| x != y)
+            .unwrap_or(la.len().min(lb.len()));
         panic!(
             "bus.log differs at line {}: host {:?}, MCU {:?}",
             k + 1,
@@ -77,12 +84,17 @@ fn same_bus_log(host: &PathBuf, mcu: &PathBuf) {
 
 #[test]
 fn bdot_on_the_mcu_sends_the_host_nodes_frames_byte_for_byte() {
-    let Some(_) = elf("bdot_on_the_mcu") else { return };
+    let Some(_) = elf("bdot_on_the_mcu") else {
+        return;
+    };
     let (host, mcu, t) = both(flight::ControllerChoice::Bdot, 10.0, "bdot");
     same_bus_log(&host, &mcu);
     assert_eq!(t.steps, 100, "one report per step");
     // B-dot is a few thousand instructions: far inside the 0.1 s period at either clock.
-    assert!(t.instructions_worst > 500 && t.instructions_worst < 100_000, "{t:?}");
+    assert!(
+        t.instructions_worst > 500 && t.instructions_worst < 100_000,
+        "{t:?}"
+    );
     assert!(t.clocks.iter().all(|c| c.deadline_misses == 0), "{t:?}");
     assert_eq!((t.bridge_lines_rejected, t.firmware_lines_rejected), (0, 0));
     let csv = std::fs::read_to_string(mcu.join("mcu_steps.csv")).unwrap();
@@ -93,18 +105,27 @@ fn bdot_on_the_mcu_sends_the_host_nodes_frames_byte_for_byte() {
 
 #[test]
 fn mpc_on_the_mcu_sends_the_host_nodes_frames_byte_for_byte_and_is_timed() {
-    let Some(_) = elf("mpc_on_the_mcu") else { return };
+    let Some(_) = elf("mpc_on_the_mcu") else {
+        return;
+    };
     let (host, mcu, t) = both(flight::ControllerChoice::Mpc, 4.0, "mpc");
     same_bus_log(&host, &mcu);
     assert_eq!(t.steps, 40);
     // The timing is consistent: the same worst step at both clocks, in proportion, and a
     // miss exactly when the worst step's compute at the high CPI exceeds the period.
     let (c80, c168) = (&t.clocks[0], &t.clocks[1]);
-    assert!((c80.worst_ms / c168.worst_ms - 168.0 / 80.0).abs() < 1e-9, "{t:?}");
+    assert!(
+        (c80.worst_ms / c168.worst_ms - 168.0 / 80.0).abs() < 1e-9,
+        "{t:?}"
+    );
     let worst_s = |mhz: f64| t.cycles_worst[1] as f64 / (mhz * 1e6);
     assert!((worst_s(80.0) * 1e3 - c80.worst_ms).abs() < 1e-9);
     for c in &t.clocks {
-        assert_eq!(c.deadline_misses == 0, worst_s(c.mhz) <= t.deadline_s, "{t:?}");
+        assert_eq!(
+            c.deadline_misses == 0,
+            worst_s(c.mhz) <= t.deadline_s,
+            "{t:?}"
+        );
     }
     // The MPC costs orders of magnitude more than B-dot (scripts/mcu-cycles: millions).
     assert!(t.instructions_median > 100_000, "{t:?}");
@@ -121,7 +142,10 @@ fn read_step(s: &mut std::net::TcpStream) -> (Vec<CanFrame>, slcan::StepReport, 
     let t0 = Instant::now();
     let mut b = [0u8; 256];
     loop {
-        assert!(t0.elapsed() < Duration::from_secs(15), "no step report from the firmware");
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "no step report from the firmware"
+        );
         let n = match s.read(&mut b) {
             Ok(0) => panic!("QEMU closed the line"),
             Ok(n) => n,
@@ -187,5 +211,7 @@ fn the_firmware_counts_and_skips_bad_serial_input_and_answers_the_next_step() {
         "{msgs:?}"
     );
     assert!(matches!(msgs.get(1), Some(Message::FlightStatus(st)) if st.tick == 0));
-    assert!(msgs.iter().any(|m| matches!(m, Message::FlightHeartbeat(_))));
+    assert!(msgs
+        .iter()
+        .any(|m| matches!(m, Message::FlightHeartbeat(_))));
 }

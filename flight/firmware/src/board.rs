@@ -112,7 +112,11 @@ pub fn options() -> (bool, bool) {
     let mut block = [buf.as_mut_ptr() as usize, buf.len()];
     // SYS_GET_CMDLINE: fills `buf`, sets block[1] to the length; 0 on success.
     let ok = semihost(0x15, block.as_mut_ptr() as usize) == 0;
-    let line = if ok { &buf[..block[1].min(buf.len())] } else { &[][..] };
+    let line = if ok {
+        &buf[..block[1].min(buf.len())]
+    } else {
+        &[][..]
+    };
     let has = |w: &[u8]| line.split(|&c| c == b' ').any(|x| x == w);
     (!has(b"bdot"), has(b"time"))
 }

@@ -315,8 +315,9 @@ impl Node {
             }
         }
         let mut faults = 0u8;
-        let age_ok =
-            |s: Option<f64>| s.is_some_and(|ts| (-1e-9..=MAX_SAMPLE_AGE_S + 1e-9).contains(&(t - ts)));
+        let age_ok = |s: Option<f64>| {
+            s.is_some_and(|ts| (-1e-9..=MAX_SAMPLE_AGE_S + 1e-9).contains(&(t - ts)))
+        };
         if self.law == Law::Mpc && !age_ok(self.last_gyro.map(|x| x.0)) {
             faults |= fault::GYRO_STALE;
         }
