@@ -215,3 +215,126 @@ fn the_firmware_counts_and_skips_bad_serial_input_and_answers_the_next_step() {
         .iter()
         .any(|m| matches!(m, Message::FlightHeartbeat(_))));
 }
+
+/// The firmware's per-step logic (`flight_firmware::Node`) run on the host over a bus, with
+/// the host node's waits (0.2 s for a step's frames, 10 s for the next step) on virtual time.
+async fn run_firmware_logic<B: bus::CanBus>(node: &mut flight_firmware::Node, bus: &mut B) {
+    struct Zero;
+    impl flight_firmware::Clock for Zero {
+        fn ticks(&self) -> u32 {
+            0
+        }
+    }
+    loop {
+        let wait = if node.open_tick().is_some() {
+            0.2
+        } else {
+            10.0
+        };
+        let mut answers = vec![];
+        let mut finished = false;
+        match bus.recv_timeout(Duration::from_secs_f64(wait)).await {
+            Ok(Some(f)) => {
+                node.on_frame(&f, &Zero, |a| answers.push(*a));
+                finished = matches!(decode(&f), Ok(d) if matches!(d.message,
+                    Message::PlantHeartbeat(h) if h.0.state == protocol::NodeState::Finished));
+            }
+            Ok(None) => match node.finish_open(&Zero) {
+                Some(a) => answers.push(a),
+                None => return,
+            },
+            Err(e) if e.is_transient() => continue,
+            Err(_) => return,
+        }
+        for a in &answers {
+            for f in a.frames() {
+                let _ = bus.send(f).await;
+            }
+        }
+        if finished || answers.iter().any(|a| a.last) {
+            return;
+        }
+    }
+}
+
+#[test]
+fn the_firmware_logic_equals_the_host_node_under_bus_faults() {
+    // No QEMU: the no_std logic itself, on the host, against the host node with frames lost
+    // and corrupted on both transmit paths (stale samples, safe mode, rejected frames).
+    use bus::faults::FaultyBus;
+    use bus::virtual_bus::VirtualBus;
+    use plant::node::{Outputs, PlantNode, Timing};
+    for (controller, law) in [
+        (flight::ControllerChoice::Bdot, flight_firmware::Law::Bdot),
+        (flight::ControllerChoice::Mpc, flight_firmware::Law::Mpc),
+    ] {
+        let mut o = RunOptions::paper(controller);
+        o.scenario.sim.duration_s = 20.0;
+        // Sensor frames lost (stale samples, safe mode); any frame corrupted (rejected).
+        o.scenario.faults.bus.drop_ids = vec![(0x030, 0.4), (0x031, 0.4)];
+        o.scenario.faults.bus.corrupt = 0.02;
+        let host = out_dir(&format!("faults-{law:?}-host"));
+        o.out_dir = Some(host.clone());
+        run_in_process(&o).expect("host run");
+        let host_log = std::fs::read(host.join("bus.log")).unwrap();
+        let _ = std::fs::remove_dir_all(&host);
+
+        let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::<u8>::new()));
+        struct Shared(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+        impl Write for Shared {
+            fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(b);
+                Ok(b.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let outputs = Outputs {
+            bus_log: Some(bus::candump::Writer::new(
+                Box::new(Shared(log.clone())),
+                "vcan0",
+            )),
+            ..Outputs::default()
+        };
+        let sim = plant::simulation::Simulation::new(&o.scenario).unwrap();
+        let mut plant = PlantNode::new(
+            sim,
+            Timing::Lockstep {
+                command_timeout: o.command_timeout,
+            },
+            outputs,
+        )
+        .quiet(true);
+        let mut node = flight_firmware::Node::new(law, false, 1.0);
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let bus = VirtualBus::with_virtual_time();
+            let mut pb = FaultyBus::new(bus.connect(), o.scenario.faults.bus_spec(0).unwrap());
+            let mut fb = FaultyBus::new(bus.connect(), o.scenario.faults.bus_spec(1).unwrap());
+            let (p, _) = tokio::join!(plant.run(&mut pb), run_firmware_logic(&mut node, &mut fb));
+            p.expect("plant run");
+        });
+        drop(plant); // flushes the log
+        let fw_log = log.lock().unwrap().clone();
+        assert!(
+            host_log == fw_log,
+            "{law:?}: the firmware logic's bus.log differs from the host node's (lengths {} and {})",
+            host_log.len(),
+            fw_log.len()
+        );
+        assert!(
+            node.counts().safe_steps > 0,
+            "the faults reached safe mode: {:?}",
+            node.counts()
+        );
+        assert!(
+            node.checker_counts().rejected() > 0,
+            "corrupted frames were rejected"
+        );
+        assert!(fw_log.len() > 1000);
+    }
+}
