@@ -28,9 +28,10 @@ mod image {
     use flight_firmware::{Answer, Clock, Law, Node};
     use protocol::slcan::{self, Command, LineReader, StepReport};
 
-    /// The step deadline: 2 s of the 25 MHz timer (generous: under QEMU the guest's clock runs
-    /// by instructions, not by the wall, while it waits for the bridge's bytes).
-    pub const STEP_DEADLINE_TICKS: u32 = 50_000_000;
+    /// The step deadline: 20 s of the 25 MHz timer. Under QEMU the guest's clock runs by
+    /// instructions while it polls for the bridge's bytes, not by the wall, so the margin is
+    /// wide: a slow host must not fire it while one step's bytes trickle in. On a board, set it to the host node's 0.2 s (`flight.step_deadline_ms`).
+    pub const STEP_DEADLINE_TICKS: u32 = 500_000_000;
 
     struct Timer;
     impl Clock for Timer {
