@@ -127,6 +127,9 @@ fn start_qemu(elf: &Path, port: u16, args: &str) -> Result<Qemu, String> {
     Ok(Qemu(child))
 }
 
+/// The firmware keeps its own counts; the summary's flight fields come from its frames.
+const FLIGHT_FIELDS: &str = "from the firmware's frames on the bus: steps, safe_steps, max_abs_m_x, max_f_norm, min_v, recoveries; not reported by the firmware (0 here): flight_checker, safe_entries, recovery_triggers, max_residual_evals, max_f_norm_no_switch";
+
 /// Per-step compute of the firmware, and what it means at the clocks checked.
 #[derive(Debug, Clone, Serialize)]
 pub struct McuTiming {
@@ -152,6 +155,8 @@ pub struct McuTiming {
     pub bridge_lines_rejected: u32,
     /// Serial lines the firmware refused (its last report).
     pub firmware_lines_rejected: u16,
+    /// What the summary's flight fields hold in an MCU run.
+    pub flight_fields: &'static str,
 }
 
 /// The worst step and the misses at one clock.
@@ -207,6 +212,7 @@ impl McuTiming {
             clocks,
             bridge_lines_rejected: b.lines.rejected(),
             firmware_lines_rejected: b.steps.last().map(|s| s.line_errors).unwrap_or(0),
+            flight_fields: FLIGHT_FIELDS,
         }
     }
 
