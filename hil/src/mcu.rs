@@ -282,6 +282,11 @@ fn check_settings(opts: &RunOptions) -> Result<(), String> {
     if f.bdot != d.bdot || f.mpc != d.mpc || f.max_sample_age_s != d.max_sample_age_s {
         return Err("--flight mcu runs the firmware's built-in settings (the defaults of FlightConfig): this run's [flight] settings differ; drop them, or change flight/firmware".into());
     }
+    // The bus runs on the wall clock here, so seeded bus faults would not repeat: refused
+    // rather than silently left out.
+    if opts.scenario.faults.bus.is_active() {
+        return Err("--flight mcu does not inject bus faults ([faults.bus] / --drop ...): run without them (sensor and actuator faults work)".into());
+    }
     Ok(())
 }
 
@@ -299,8 +304,8 @@ pub struct McuOptions {
 pub fn run_mcu(opts: &McuOptions) -> Result<(Summary, McuTiming), String> {
     let build = opts.build_firmware;
     let opts = &opts.run;
-    let elf = firmware_elf(build, opts.quiet)?;
     check_settings(opts)?;
+    let elf = firmware_elf(build, opts.quiet)?;
     let sim = Simulation::new(&opts.scenario).map_err(|e| e.to_string())?;
     let mut outputs = Outputs::default();
     if let Some(dir) = &opts.out_dir {

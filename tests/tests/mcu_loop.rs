@@ -338,3 +338,26 @@ fn the_firmware_logic_equals_the_host_node_under_bus_faults() {
         assert!(fw_log.len() > 1000);
     }
 }
+
+#[test]
+fn an_mcu_run_refuses_what_the_firmware_cannot_do() {
+    // Checked before QEMU or the image is needed.
+    let mut o = RunOptions::paper(flight::ControllerChoice::Mpc);
+    o.scenario.faults.bus.drop = 0.1;
+    let e = run_mcu(&McuOptions {
+        run: o,
+        build_firmware: false,
+    })
+    .err()
+    .expect("refused");
+    assert!(e.contains("bus faults"), "{e}");
+    let mut o = RunOptions::paper(flight::ControllerChoice::Mpc);
+    o.flight.mpc.tf_s = 20.0;
+    let e = run_mcu(&McuOptions {
+        run: o,
+        build_firmware: false,
+    })
+    .err()
+    .expect("refused");
+    assert!(e.contains("built-in settings"), "{e}");
+}
