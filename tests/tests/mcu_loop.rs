@@ -348,8 +348,7 @@ fn an_mcu_run_refuses_what_the_firmware_cannot_do() {
         run: o,
         build_firmware: false,
     })
-    .err()
-    .expect("refused");
+    .expect_err("refused");
     assert!(e.contains("bus faults"), "{e}");
     let mut o = RunOptions::paper(flight::ControllerChoice::Mpc);
     o.flight.mpc.tf_s = 20.0;
@@ -357,7 +356,6 @@ fn an_mcu_run_refuses_what_the_firmware_cannot_do() {
         run: o,
         build_firmware: false,
     })
-    .err()
-    .expect("refused");
+    .expect_err("refused");
     assert!(e.contains("built-in settings"), "{e}");
 }
