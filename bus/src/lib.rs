@@ -8,6 +8,7 @@
 //! * [`faults`]: seeded fault injection on a node's transmit path ([`faults::FaultyBus`]).
 //! * [`csp`]: the native messages carried as CSP packets over CFP (libcsp's CAN transport),
 //!   a wrapper around any bus ([`csp::CspBus`]).
+//! * [`slcan`]: a bridge from a serial line speaking slcan (LAWICEL ASCII) to any bus.
 //! * [`send_message`]: a node's send path (encode, record, send, transient errors survived).
 //!
 //! Dependencies: `embedded-can` (the frame trait), `protocol` (the frame type, and the
@@ -18,6 +19,7 @@ pub mod candump;
 pub mod csp;
 pub mod faults;
 mod send;
+pub mod slcan;
 #[cfg(target_os = "linux")]
 pub mod socketcan_bus;
 pub mod virtual_bus;

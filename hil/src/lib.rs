@@ -12,6 +12,7 @@ pub mod csp_decode;
 pub mod ensemble;
 pub mod mcap_export;
 pub mod monitor;
+pub mod mcu;
 mod processes;
 pub mod replay;
 pub mod run;

@@ -10,6 +10,7 @@
 //! * [`scale`]: the scaled-integer encodings and the reasons for them.
 //! * [`csp`]: CSP packets over CAN (libcsp's CFP v1 and v2 on 29-bit ids), bit-exact with
 //!   libcsp: headers, fragmentation, reassembly, the CRC-32 option.
+//! * [`slcan`]: the serial-line CAN (LAWICEL ASCII) lines of USB-CAN adapters and `slcand`.
 //! * [`CanFrame`]: a small concrete frame type (the bus's, the tests' and the fuzz targets').
 //!
 //! `PROTOCOL.md` beside this crate has the frame table and the timing; `qli_adcs.dbc` describes
@@ -23,6 +24,7 @@ pub mod e2e;
 mod frame;
 pub mod messages;
 pub mod scale;
+pub mod slcan;
 
 use embedded_can::{Frame, Id, StandardId};
 pub use frame::CanFrame;
