@@ -412,6 +412,8 @@ impl Node {
                 faults,
                 compute_time_s: compute_s,
                 compute_time_saturated: false,
+                // No measure/actuate schedule in the firmware (it runs the default settings).
+                measuring: false,
             }),
             counter,
         );
