@@ -41,10 +41,14 @@ pub fn decode(
 ) -> Result<DecodeCounts, String> {
     let mut sniffer = CspSniffer::new(version, addrs)?;
     let mut writer = Writer::new(out, "csp");
+    let mut clock = std::time::Duration::ZERO;
     for record in Reader::new(input) {
         let r = record.map_err(|e| e.to_string())?;
-        // The reassembly's clock: wrapping milliseconds of the log's time stamps.
-        let now_ms = r.time.as_millis() as u32;
+        // The reassembly's clock: the log's time stamps, never going back. candump's stamps
+        // are not monotonic (frames of two senders arrive up to ~1 ms out of order), and a
+        // stamp before a packet's BEGIN would make its buffer look 49 days old and expire it.
+        clock = clock.max(r.time);
+        let now_ms = clock.as_millis() as u32;
         for frame in sniffer.take(now_ms, &r.frame).into_iter().flatten() {
             writer
                 .write(r.time, &frame)
@@ -65,4 +69,65 @@ pub fn decode(
 
 fn refused(c: &protocol::csp::Counters) -> u64 {
     u64::from(c.frame) + u64::from(c.rx_error)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bus::candump::format_record;
+    use bus::csp::{CspConfig, PORTS};
+    use bus::CanFrame;
+    use protocol::csp::{CspId, Packet, Transmit, Transmitter};
+    use std::time::Duration;
+
+    /// The CFP frames of one native frame sent by the flight node to the plant.
+    fn wire(tx: &mut Transmitter, native: &CanFrame) -> Vec<CanFrame> {
+        let cfg = CspConfig::flight(tx.version());
+        let map = PORTS
+            .iter()
+            .find(|m| Some(m.id) == native.standard_id())
+            .unwrap();
+        let id = CspId {
+            prio: map.prio,
+            src: cfg.local,
+            dst: cfg.peer,
+            dport: map.port,
+            sport: map.port,
+            flags: 0,
+        };
+        let packet = Packet::new(id, embedded_can::Frame::data(native)).unwrap();
+        match tx.send(&packet, None).unwrap() {
+            Transmit::Frames(f) => f.map(|c| c.to_frame::<CanFrame>().unwrap()).collect(),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_time_stamp_going_back_mid_packet_does_not_lose_it() {
+        for version in [Version::V1, Version::V2] {
+            let mut d = [0u8; 8];
+            d[0] = protocol::e2e::crc(protocol::id::DIPOLE_COMMAND, &d);
+            let native = CanFrame::standard(protocol::id::DIPOLE_COMMAND, &d).unwrap();
+            let mut tx = Transmitter::new(version, CspConfig::flight(version).local);
+            let frames = wire(&mut tx, &native);
+            assert!(frames.len() >= 2, "{version:?}: a two-frame packet");
+            // A second packet's BEGIN stamped 1 ms before the first one's BEGIN, in between.
+            let other = wire(&mut tx, &native);
+            let t = Duration::from_secs(1_797_347_393);
+            let mut log = String::new();
+            log += &format_record(t, "vcan0", &frames[0]);
+            log += "\n";
+            log += &format_record(t - Duration::from_millis(1), "vcan0", &other[0]);
+            log += "\n";
+            for f in &frames[1..] {
+                log += &format_record(t + Duration::from_millis(1), "vcan0", f);
+                log += "\n";
+            }
+            let mut out = Vec::new();
+            let c = decode(log.as_bytes(), &mut out, version, CspAddrs::default()).unwrap();
+            assert_eq!(c.packets, 1, "{version:?}: {c}");
+            let text = String::from_utf8(out).unwrap();
+            assert!(text.contains("010#"), "{version:?}: {text}");
+        }
+    }
 }
