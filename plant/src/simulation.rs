@@ -140,23 +140,25 @@ impl Simulation {
         }
         let t0 = self.time_s();
         self.actuator.check_timeout(t0);
+        let torques = self.torques();
         let track = &mut self.track;
         let act = &self.actuator;
-        let (res, gg, mu, j) = (self.residual, self.gravity_gradient, self.mu, self.inertia);
-        let has_res = res != Vector3::zeros();
         self.state = rk4_step(&self.state, h, &self.inertia, |tau, st| {
             let (b_eci, r_eci) = track.at(t0 + tau);
-            let b = eci_to_body(&st.q, &b_eci);
-            let mut torque = Vector3::new(0.0, -b.z, b.y) * act.dipole_at(tau);
-            if has_res {
-                torque += residual_dipole(&res, &b);
-            }
-            if gg {
-                torque += gravity_gradient(mu, &eci_to_body(&st.q, &r_eci), &j);
-            }
-            torque
+            torques.at(st, &b_eci, &r_eci, act.dipole_at(tau))
         });
         self.actuator.finish_step(h);
+    }
+
+    /// The torque model of both step paths (continuous and PWM drive).
+    fn torques(&self) -> Torques {
+        Torques {
+            residual: self.residual,
+            has_residual: self.residual != Vector3::zeros(),
+            gravity_gradient: self.gravity_gradient,
+            mu: self.mu,
+            inertia: self.inertia,
+        }
     }
 
     /// A step with a PWM drive: one RK4 sub-step between each pair of PWM edges, so the
@@ -168,8 +170,7 @@ impl Simulation {
         let mut edges = std::mem::take(&mut self.pwm_edges);
         let mut segments = std::mem::take(&mut self.pwm_segments);
         self.actuator.segments(t0, h, &mut edges, &mut segments);
-        let (res, gg, mu, j) = (self.residual, self.gravity_gradient, self.mu, self.inertia);
-        let has_res = res != Vector3::zeros();
+        let torques = self.torques();
         for &(s0, len) in &segments {
             let ts = t0 + s0;
             self.actuator.begin_segment(ts + 0.5 * len);
@@ -177,15 +178,7 @@ impl Simulation {
             let act = &self.actuator;
             self.state = rk4_step(&self.state, len, &self.inertia, |tau, st| {
                 let (b_eci, r_eci) = track.at(ts + tau);
-                let b = eci_to_body(&st.q, &b_eci);
-                let mut torque = Vector3::new(0.0, -b.z, b.y) * act.dipole_at(tau);
-                if has_res {
-                    torque += residual_dipole(&res, &b);
-                }
-                if gg {
-                    torque += gravity_gradient(mu, &eci_to_body(&st.q, &r_eci), &j);
-                }
-                torque
+                torques.at(st, &b_eci, &r_eci, act.dipole_at(tau))
             });
             self.actuator.finish_step(len);
         }
@@ -276,5 +269,35 @@ impl Simulation {
     /// Whether the run has reached `sim.duration_s`.
     pub fn finished(&self) -> bool {
         self.time_s() + 1e-9 * self.step_s >= self.scenario.sim.duration_s
+    }
+}
+
+/// The body torque at one RK4 stage: the torquer's m x B (dipole on body x), the residual
+/// dipole's and the gravity gradient's, each when enabled.
+struct Torques {
+    residual: Vector3<f64>,
+    has_residual: bool,
+    gravity_gradient: bool,
+    mu: f64,
+    inertia: Vector3<f64>,
+}
+
+impl Torques {
+    fn at(
+        &self,
+        st: &AttitudeState,
+        b_eci: &Vector3<f64>,
+        r_eci: &Vector3<f64>,
+        dipole_x: f64,
+    ) -> Vector3<f64> {
+        let b = eci_to_body(&st.q, b_eci);
+        let mut torque = Vector3::new(0.0, -b.z, b.y) * dipole_x;
+        if self.has_residual {
+            torque += residual_dipole(&self.residual, &b);
+        }
+        if self.gravity_gradient {
+            torque += gravity_gradient(self.mu, &eci_to_body(&st.q, r_eci), &self.inertia);
+        }
+        torque
     }
 }
