@@ -24,9 +24,8 @@ use bus::virtual_bus::VirtualBus;
 use bus::CanBus;
 use flight::{ControllerChoice, FlightReport};
 use plant::node::{Outputs, PlantNode, Timing};
-use plant::output::{create_line_log, create_log};
+use plant::output::create_log;
 use plant::simulation::Simulation;
-use plant::truth_log::TruthLog;
 use protocol::{decode, FlightMode, Message};
 use serde::Serialize;
 use std::io::Write;
@@ -307,22 +306,10 @@ pub fn run_mcu(opts: &McuOptions) -> Result<(Summary, McuTiming), String> {
     check_settings(opts)?;
     let elf = firmware_elf(build, opts.quiet)?;
     let sim = Simulation::new(&opts.scenario).map_err(|e| e.to_string())?;
-    let mut outputs = Outputs::default();
-    if let Some(dir) = &opts.out_dir {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-        outputs.truth = Some(
-            TruthLog::new(
-                create_line_log(dir, "truth.csv")?,
-                opts.scenario.log.interval_s,
-            )
-            .map_err(|e| e.to_string())?,
-        );
-        outputs.bus_log = Some(bus::candump::Writer::new(
-            create_log(dir, "bus.log")?,
-            "vcan0",
-        ));
-    }
+    let outputs = match &opts.out_dir {
+        Some(dir) => crate::run::plant_outputs(dir, opts)?,
+        None => Outputs::default(),
+    };
     let timing = match opts.realtime_speed {
         Some(speed) => Timing::Realtime { speed },
         None => Timing::Lockstep {

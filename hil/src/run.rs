@@ -12,7 +12,7 @@ use plant::scenario::Scenario;
 use plant::simulation::Simulation;
 use plant::truth_log::TruthLog;
 use serde::Serialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// How to run the loop.
@@ -403,6 +403,21 @@ fn progress_bar(opts: &RunOptions) -> Option<(Progress, indicatif::ProgressBar)>
     Some((callback, bar))
 }
 
+/// The plant's logs of a run in `dir` (created if missing): truth.csv and bus.log.
+pub(crate) fn plant_outputs(dir: &Path, opts: &RunOptions) -> Result<Outputs, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    Ok(Outputs {
+        truth: Some(
+            TruthLog::new(
+                create_line_log(dir, "truth.csv")?,
+                opts.scenario.log.interval_s,
+            )
+            .map_err(|e| e.to_string())?,
+        ),
+        bus_log: Some(candump::Writer::new(create(dir, "bus.log")?, "vcan0")),
+    })
+}
+
 /// Runs plant and flight in this process on the virtual bus and writes the output folder.
 ///
 /// An interrupted or diverged run is not an error: its summary says so (`Summary::status`).
@@ -430,16 +445,7 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
         .quiet(quiet_nodes)
         .report_compute_time(opts.realtime_speed.is_some());
     if let Some(dir) = &opts.out_dir {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-        outputs.truth = Some(
-            TruthLog::new(
-                create_line_log(dir, "truth.csv")?,
-                opts.scenario.log.interval_s,
-            )
-            .map_err(|e| e.to_string())?,
-        );
-        outputs.bus_log = Some(candump::Writer::new(create(dir, "bus.log")?, "vcan0"));
+        outputs = plant_outputs(dir, opts)?;
         flight = flight
             .with_step_log(create(dir, "flight_status.csv")?)
             .map_err(|e| e.to_string())?;
