@@ -150,12 +150,12 @@ pub struct MpcToml {
     pub recovery_newton_iters: Option<usize>,
     /// See `recovery_sweeps`.
     pub recovery_gmres_restarts: Option<usize>,
-    /// Jacobian-vector products of the continuation and the recovery: `"difference"`
-    /// (forward differences with step h, the paper's C/GMRES; the default with f64) or
-    /// `"analytic"` (exact tangent-linear sweeps; the default with f32, which needs them).
+    /// Jacobian-vector products of the continuation and the recovery: `"analytic"` (exact
+    /// tangent-linear sweeps; the default, and what f32 needs) or `"difference"` (forward
+    /// differences with step h, the paper's C/GMRES; f64 only).
     pub jacobian: Option<String>,
-    /// Floating-point precision of the MPC: `"f64"` (default) or `"f32"` (the Cortex-M4F's
-    /// hardware FPU; needs `jacobian = "analytic"`, chosen when `jacobian` is not given).
+    /// Floating-point precision of the MPC: `"f32"` (default: the Cortex-M4F's hardware FPU)
+    /// or `"f64"` (software floating point on an M4F, ~40 x the instructions).
     pub precision: Option<String>,
 }
 
@@ -163,10 +163,10 @@ pub struct MpcToml {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum MpcPrecision {
-    /// f64: `flight_core::mpc::Mpc` (the default).
-    #[default]
+    /// f64: `flight_core::mpc::Mpc`.
     F64,
-    /// f32: `flight_core::mpc::single::Mpc`, with analytic Jacobians.
+    /// f32: `flight_core::mpc::single::Mpc`, with analytic Jacobians (the default).
+    #[default]
     F32,
 }
 
@@ -225,7 +225,7 @@ impl Default for FlightConfig {
             controller: ControllerChoice::Mpc,
             bdot: BdotSettings::default(),
             mpc: MpcSettings::default(),
-            mpc_precision: MpcPrecision::F64,
+            mpc_precision: MpcPrecision::F32,
             // Two and a half control periods: one lost frame is bridged with the held sample.
             max_sample_age_s: 0.25,
             // Generous for a loaded 2-core machine; only waited out when frames are lost.
@@ -560,10 +560,8 @@ impl FlightConfig {
                 };
             }
             s.jacobian = match (m.jacobian.as_deref(), c.mpc_precision) {
-                (None, MpcPrecision::F64) | (Some("difference"), MpcPrecision::F64) => {
-                    Jacobian::Difference
-                }
-                (None, MpcPrecision::F32) | (Some("analytic"), _) => Jacobian::Analytic,
+                (None, _) | (Some("analytic"), _) => Jacobian::Analytic,
+                (Some("difference"), MpcPrecision::F64) => Jacobian::Difference,
                 (Some("difference"), MpcPrecision::F32) => {
                     return Err(ConfigError::Value {
                         key: "flight.mpc.jacobian",
@@ -684,19 +682,26 @@ mod tests {
             (c.mpc.apply, c.mpc.recovery, c.mpc.max_residual_evals),
             (ApplyInput::Previous, RecoveryMode::Off, 64)
         );
-        // Precision and Jacobian: f32 picks analytic Jacobians unless told; f64 keeps
-        // differences unless told.
-        let c = FlightConfig::from_toml_str("[mpc]\nprecision = \"f32\"").unwrap();
+        // Precision and Jacobian: f32 with analytic Jacobians by default; f64 may take
+        // differences (the paper's C/GMRES), f32 may not.
+        let c = FlightConfig::from_toml_str("").unwrap();
         assert_eq!(
             (c.mpc_precision, c.mpc.jacobian),
             (MpcPrecision::F32, Jacobian::Analytic)
         );
-        let c = FlightConfig::from_toml_str("[mpc]\njacobian = \"analytic\"").unwrap();
+        let c = FlightConfig::from_toml_str("[mpc]\nprecision = \"f64\"").unwrap();
         assert_eq!(
             (c.mpc_precision, c.mpc.jacobian),
             (MpcPrecision::F64, Jacobian::Analytic)
         );
-        assert_eq!(FlightConfig::default().mpc_precision, MpcPrecision::F64);
+        let c =
+            FlightConfig::from_toml_str("[mpc]\nprecision = \"f64\"\njacobian = \"difference\"")
+                .unwrap();
+        assert_eq!(
+            (c.mpc_precision, c.mpc.jacobian),
+            (MpcPrecision::F64, Jacobian::Difference)
+        );
+        assert_eq!(FlightConfig::default().mpc_precision, MpcPrecision::F32);
         // The f32 controller it builds runs: a finite, bounded command from the second sample.
         let c = FlightConfig::from_toml_str("[mpc]\nprecision = \"f32\"").unwrap();
         let mut ctrl = c.build_controller();

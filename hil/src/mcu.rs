@@ -278,7 +278,12 @@ impl Watch {
 fn check_settings(opts: &RunOptions) -> Result<(), String> {
     let d = flight::FlightConfig::default();
     let f = &opts.flight;
-    if f.bdot != d.bdot || f.mpc != d.mpc || f.max_sample_age_s != d.max_sample_age_s {
+    if f.bdot != d.bdot
+        || f.mpc != d.mpc
+        || f.mpc_precision != d.mpc_precision
+        || f.max_sample_age_s != d.max_sample_age_s
+        || f.schedule != d.schedule
+    {
         return Err("--flight mcu runs the firmware's built-in settings (the defaults of FlightConfig): this run's [flight] settings differ; drop them, or change flight/firmware".into());
     }
     // The bus runs on the wall clock here, so seeded bus faults would not repeat: refused

@@ -10,11 +10,12 @@ fn jobs() -> usize {
         .unwrap_or(1)
 }
 
-/// Paper Fig. 2: MPC detumbles all three axes within 250 min. Required, as the README says:
-/// all 8 perturbed members (sigma 1e-3 rad/s per axis), v > 0 throughout, no recovery, and
-/// ||F|| < 1.5 away from weight switches from the first update on.
+/// Paper Fig. 2: MPC detumbles all three axes within 250 min. Required of the default MPC
+/// (f32, Tf 22 s, updated U[0], budget 13), as the README and issue 13's goal say: all 8
+/// perturbed members (sigma 1e-3 rad/s per axis), median within 60 min, v > 0 throughout, no
+/// recovery or trigger, and ||F|| < 1.5 away from weight switches from the first update on.
 #[test]
-fn mpc_ensemble_detumbles_within_250_min() {
+fn mpc_ensemble_detumbles_8_of_8_with_median_within_60_min() {
     let base = RunOptions::paper(ControllerChoice::Mpc);
     let p = Perturbation {
         omega_sigma_rad_s: 1e-3,
@@ -24,7 +25,10 @@ fn mpc_ensemble_detumbles_within_250_min() {
     let r = run_members(&base, &p, &idx, jobs(), |_| {}).unwrap();
     let s = stats(&r);
     eprintln!("MPC ensemble: {s:?}");
+    assert_eq!(base.flight.mpc_precision, flight::config::MpcPrecision::F32);
     assert_eq!(s.detumbled, 8, "{s:?}");
+    let median = s.median_s.expect("a median");
+    assert!(median <= 3600.0, "median {median} s: above 60 min");
     assert!(
         r.iter()
             .all(|m| m.recoveries == 0 && m.recovery_triggers.values().all(|n| *n == 0)),
@@ -59,38 +63,6 @@ fn bdot_ensemble_never_detumbles_x() {
     assert_eq!((s.detumbled, s.x_detumbled), (0, 0), "{s:?}");
     assert!(
         r.iter().all(|m| m.final_rates_deg_s[0].abs() > 4.0),
-        "{r:?}"
-    );
-}
-
-/// `scenarios/mpc_fast.toml` (f32 MPC, Tf 22 s, updated U[0], budget 13), as the README and
-/// docs/MPC_TUNING.md say: the 8 members of the default ensemble all detumble, median within
-/// 60 min (issue 13's goal), no recovery or trigger, v > 0, ||F|| < 1.5 away from switches.
-#[test]
-fn fast_mpc_settings_detumble_8_of_8_with_median_within_60_min() {
-    let mut base = RunOptions::paper(ControllerChoice::Mpc);
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/mpc_fast.toml");
-    base.flight = flight::FlightConfig::from_path(&path).unwrap();
-    assert_eq!(base.flight.mpc_precision, flight::config::MpcPrecision::F32);
-    let p = Perturbation {
-        omega_sigma_rad_s: 1e-3,
-        vary_seed: false,
-    };
-    let idx: Vec<usize> = (0..8).collect();
-    let r = run_members(&base, &p, &idx, jobs(), |_| {}).unwrap();
-    let s = stats(&r);
-    eprintln!("fast MPC ensemble: {s:?}");
-    assert_eq!(s.detumbled, 8, "{s:?}");
-    let median = s.median_s.expect("a median");
-    assert!(median <= 3600.0, "median {median} s: above 60 min");
-    assert!(
-        r.iter()
-            .all(|m| m.recoveries == 0 && m.recovery_triggers.values().all(|n| *n == 0)),
-        "no member may recover or trigger: {r:?}"
-    );
-    assert!(r.iter().all(|m| m.min_v_am2 > 0.0), "v must stay > 0");
-    assert!(
-        r.iter().all(|m| m.last_f_norm_over_1_5_s.is_none()),
         "{r:?}"
     );
 }

@@ -138,9 +138,9 @@ fn timed<T>(now: &impl Fn() -> u32, f: impl FnOnce() -> T) -> (T, u64) {
     (r, a.wrapping_sub(b) as u64)
 }
 
-/// The f32 MPC the bench runs beside the f64 default: the default settings with analytic
-/// Jacobians (`flight.mpc.precision = "f32"`), fed the same samples; its commands do not
-/// drive the plant (the f64 MPC's do), so the closed loop is the one measured before.
+/// The f32 MPC (the flight default, `flight.mpc.precision = "f32"`, analytic Jacobians) the
+/// bench runs beside the f64 one, fed the same samples; its commands do not drive the plant
+/// (the f64 MPC's do), so both see one closed loop.
 fn mpc_f32() -> DefaultMpcF32 {
     DefaultMpcF32::new(MpcSettings {
         jacobian: Jacobian::Analytic,
@@ -585,7 +585,7 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
     let (a, b, dev) = fit(&per_eval);
     let budget = flight_core::mpc::MpcSettings::default().max_residual_evals as f64;
     let (runs, minutes) = whole_run_args();
-    let whole = whole_runs(runs, minutes);
+    let whole = whole_runs(runs, minutes, || Box::new(DefaultMpc::default()));
     let worst_e = whole.iter().map(|w| w.1).max().unwrap_or(0) as f64;
     let est = |e: f64| a + b * e + dev;
     println!(
@@ -620,6 +620,27 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
         est32(budget) * cpi32.lo / 168e3,
         est32(budget) * cpi32.hi / 168e3
     );
+    // The flight default (f32): its own whole runs, as the f64 ones above.
+    let whole32 = whole_runs(runs, minutes, || Box::new(mpc_f32()));
+    let worst_e32 = whole32.iter().map(|w| w.1).max().unwrap_or(0) as f64;
+    println!("f32 whole runs (host, {minutes} min each, F evaluations per update):");
+    for (seed, worst, rec) in &whole32 {
+        println!(
+            "  seed {seed}: worst update {worst} evaluations = {:.3} M instructions; {rec} updates in a recovery",
+            est32(*worst as f64) / 1e6
+        );
+    }
+    println!(
+        "  worst over the {runs} runs: {worst_e32:.0} evaluations = {:.3} M instructions = {:.2} % of the 0.1 s period at 80 MHz (CPI 1), {:.2}-{:.2} % at CPI {:.2}-{:.2}",
+        est32(worst_e32) / 1e6,
+        est32(worst_e32) / 80e6 / 0.1 * 100.0,
+        est32(worst_e32) * cpi32.lo / 80e6 / 0.1 * 100.0,
+        est32(worst_e32) * cpi32.hi / 80e6 / 0.1 * 100.0,
+        cpi32.lo,
+        cpi32.hi
+    );
+    println!("BENCH mcu.insn.f32_whole_run_worst {:.0}", est32(worst_e32));
+    println!("BENCH mcu.evals.f32_whole_run_worst {worst_e32:.0}");
     println!("BENCH mcu.insn.per_eval {b:.0}");
     println!("BENCH mcu.insn.f32_per_eval {b32:.0}");
     println!("BENCH mcu.insn.f32_budget_bound {:.0}", est32(budget));
@@ -747,17 +768,20 @@ fn whole_run_args() -> (usize, f64) {
     )
 }
 
-/// Whole closed loops on the host (the bench's plant and controller), initial rates of seed
-/// `s > 0` perturbed by a fixed pattern of up to +-1e-3 rad/s: per run (seed, the most F
-/// evaluations of one update, updates in a recovery).
+/// Whole closed loops on the host (the bench's plant, the controller `make` builds), initial
+/// rates of seed `s > 0` perturbed by a fixed pattern of up to +-1e-3 rad/s: per run (seed, the
+/// most F evaluations of one update, updates in a recovery).
 #[cfg(not(target_os = "none"))]
-fn whole_runs(runs: usize, minutes: f64) -> Vec<(usize, u16, u64)> {
-    use flight_core::Controller;
+fn whole_runs(
+    runs: usize,
+    minutes: f64,
+    make: fn() -> Box<dyn Controller + Send>,
+) -> Vec<(usize, u16, u64)> {
     let steps = (minutes * 600.0) as usize;
     let job = |seed: usize| {
         let mut plant = plant::Plant::paper();
         plant.perturb(seed);
-        let mut mpc = DefaultMpc::default();
+        let mut mpc = make();
         let (mut worst, mut rec) = (0u16, 0u64);
         for k in 0..steps {
             let o = mpc.update(&plant.measure(k as f64 * plant::DT));

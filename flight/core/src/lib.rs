@@ -40,11 +40,12 @@
 //!   the controller state untouched.
 //!
 //! * Defaults not in the paper (see [`mpc::MpcSettings`]): control period
-//!   0.1 s, `Tf = 30 s`, `N = 20`, `R2 = 0.1` (the paper's 1e-5 lets `v` cross 0),
-//!   `alpha = 0.5 1/s`, `zeta = 10 1/s` (`zeta dt = 1`), `h = 1e-6`, `k_max = 10`
-//!   ([`mpc::DefaultMpc`]), weight hysteresis 0.01 deg/s, field predicted over the horizon,
-//!   the previous `U[0]` applied, a budget of 10 `F` evaluations per update; chosen on seeded
-//!   ensembles (`docs/MPC_TUNING.md`, `scripts/mpc-sweep`).
+//!   0.1 s, `Tf = 22 s`, `N = 20`, `R2 = 0.1` (the paper's 1e-5 lets `v` cross 0),
+//!   `alpha = 0.5 1/s`, `zeta = 10 1/s` (`zeta dt = 1`), `h = 1e-6`, `k_max = 10`,
+//!   in f32 with analytic Jacobians ([`mpc::DefaultMpcF32`]), weight hysteresis 0.01 deg/s,
+//!   field predicted over the horizon, the updated `U[0]` applied, a budget of 13 `F`
+//!   evaluations per update; chosen on seeded ensembles (`docs/MPC_TUNING.md`,
+//!   `scripts/mpc-sweep`).
 //!
 //! No heap, no panics on bad input, and all per-update work is bounded by
 //! `MpcSettings::max_residual_evals` evaluations of the optimality residual.

@@ -14,9 +14,17 @@ const B: [f64; 3] = [2.0e-5, -1.5e-5, 3.0e-5];
 /// Horizon fully grown: exp(-0.5 * 100) ~ 0.
 const T_FULL: f64 = 100.0;
 
+/// The settings the solver tests below were written against (the f64 default until issue 13's
+/// change: forward differences, Tf 30 s, the previous U[0], budget 10), with field model `fm`.
+/// Their single closed-loop runs are chaotic; the new default is judged on ensembles
+/// (tests/tests/ensemble.rs) and by `default_never_triggers_a_recovery`.
 fn settings(fm: FieldModel) -> MpcSettings {
     MpcSettings {
         field_model: fm,
+        tf_s: 30.0,
+        apply: ApplyInput::Previous,
+        max_residual_evals: 10,
+        jacobian: flight_core::mpc::Jacobian::Difference,
         ..MpcSettings::default()
     }
 }
@@ -481,8 +489,8 @@ fn residual_evaluations_per_update_never_exceed_the_budget() {
         );
         assert_eq!(n, 150_000);
     }
-    // The flight default (DefaultMpc, N = 20) over a whole run.
-    let mut c = flight_core::mpc::DefaultMpc::default();
+    // The flight default (f32, N = 20) over a whole run.
+    let mut c = flight_core::mpc::DefaultMpcF32::default();
     let budget = c.settings().max_residual_evals;
     let mut worst = 0;
     run_closed_loop(&mut c, 250.0, |o| {
@@ -490,7 +498,7 @@ fn residual_evaluations_per_update_never_exceed_the_budget() {
         worst = worst.max(usize::from(o.residual_evals));
     });
     println!(
-        "DefaultMpc: worst {worst} of {budget}, {} recoveries",
+        "DefaultMpcF32: worst {worst} of {budget}, {} recoveries",
         c.recovery_count()
     );
 }
@@ -554,11 +562,12 @@ fn previous_input_is_the_one_before_the_update() {
     }
 }
 
-/// The flight default never triggers a recovery over a whole 250-min run of the test plant
-/// (counted with the recovery off, so the run is the paper's algorithm) and detumbles.
+/// The flight default (f32, `DefaultMpcF32`) never triggers a recovery over a whole 250-min
+/// run of the test plant (counted with the recovery off, so the run is the paper's algorithm)
+/// and detumbles.
 #[test]
 fn default_never_triggers_a_recovery() {
-    let mut c = flight_core::mpc::DefaultMpc::new(MpcSettings {
+    let mut c = flight_core::mpc::DefaultMpcF32::new(MpcSettings {
         recovery: RecoveryMode::Off,
         ..MpcSettings::default()
     });

@@ -17,7 +17,7 @@
 #![deny(missing_docs)]
 
 use flight_core::bdot::{Bdot, BdotSettings};
-use flight_core::mpc::{DefaultMpc, MpcSettings};
+use flight_core::mpc::{DefaultMpcF32, MpcSettings};
 use flight_core::{Controller, Measurement, Output};
 use protocol::checker::Checker;
 use protocol::{
@@ -33,7 +33,8 @@ pub const MAX_SAMPLE_AGE_S: f64 = 0.25;
 pub enum Law {
     /// B-dot with default settings.
     Bdot,
-    /// C/GMRES MPC ([`DefaultMpc`]) with default settings.
+    /// C/GMRES MPC ([`DefaultMpcF32`]: the flight default, f32 on the FPU) with default
+    /// settings.
     Mpc,
 }
 
@@ -42,7 +43,7 @@ pub enum Law {
 #[allow(clippy::large_enum_variant)]
 enum Active {
     Bdot(Bdot),
-    Mpc(DefaultMpc),
+    Mpc(DefaultMpcF32),
 }
 
 impl Active {
@@ -191,7 +192,7 @@ impl Node {
             law,
             controller: match law {
                 Law::Bdot => Active::Bdot(Bdot::new(BdotSettings::default())),
-                Law::Mpc => Active::Mpc(DefaultMpc::new(MpcSettings::default())),
+                Law::Mpc => Active::Mpc(DefaultMpcF32::new(MpcSettings::default())),
             },
             checker: Checker::default().with_own_ids(&[
                 protocol::id::DIPOLE_COMMAND,

@@ -81,8 +81,8 @@
 //! precision too).
 //!
 //! # Precision
-//! [`Mpc`] computes in f64 (the default). [`single::Mpc`] ([`PaperMpcF32`], [`DefaultMpcF32`])
-//! is the same code in f32 for an MCU whose FPU is single precision; it needs
+//! [`Mpc`] computes in f64. [`single::Mpc`] ([`PaperMpcF32`], [`DefaultMpcF32`]: the flight
+//! default) is the same code in f32 for an MCU whose FPU is single precision; it needs
 //! [`Jacobian::Analytic`] (forward differences with `h = 1e-6` are rounding noise in f32).
 
 mod double;
@@ -91,7 +91,7 @@ pub mod single;
 pub use double::{Mpc, UVec};
 
 /// The former default size (`N = 10` horizon steps, `k_max = 10` GMRES iterations), used by
-/// the tests; the flight default is [`DefaultMpc`].
+/// the tests; the flight default is [`DefaultMpcF32`].
 ///
 /// `k_max = 5` (the usual C/GMRES choice) was tried first: for the
 /// 3N = 30 unknowns here it stalls at `||F|| ~ 9` on a frozen problem started
@@ -100,8 +100,8 @@ pub use double::{Mpc, UVec};
 /// per update instead of ~8.
 pub type PaperMpc = Mpc<10, 10>;
 
-/// The size `MpcSettings::default()` asks for (`n`, `k_max`): what the flight software builds
-/// without a `[flight.mpc]` table and what `scripts/mcu-cycles` measures.
+/// The size `MpcSettings::default()` asks for (`n`, `k_max`), in f64 (`flight.mpc.precision =
+/// "f64"`); `scripts/mcu-cycles` measures it beside [`DefaultMpcF32`].
 pub type DefaultMpc = Mpc<DEFAULT_N, DEFAULT_K>;
 /// Horizon steps of [`DefaultMpc`].
 pub const DEFAULT_N: usize = 20;
@@ -110,7 +110,9 @@ pub const DEFAULT_K: usize = 10;
 
 /// [`PaperMpc`]'s size in f32 ([`single::Mpc`]).
 pub type PaperMpcF32 = single::Mpc<10, 10>;
-/// [`DefaultMpc`]'s size in f32 ([`single::Mpc`]); use it with [`Jacobian::Analytic`].
+/// The flight default: [`DefaultMpc`]'s size in f32 ([`single::Mpc`]), what the flight
+/// software and the firmware build without a `[flight.mpc]` table; use it with
+/// [`Jacobian::Analytic`] (the default of [`MpcSettings`]).
 pub type DefaultMpcF32 = single::Mpc<DEFAULT_N, DEFAULT_K>;
 
 use crate::MeasurementLimits;
@@ -302,10 +304,14 @@ impl Default for MpcSettings {
             n: DEFAULT_N,
             k_max: DEFAULT_K,
             // Chosen by the seeded-ensemble sweep of docs/MPC_TUNING.md (scripts/mpc-sweep):
-            // Tf = 30 s, N = 20, R2 = 0.1, predicted field, previous U[0] applied, budget 10
-            // detumbled 8/8 (median 83 min) with no v <= 0 and ||F|| < 0.83 in every member; the old
-            // Tf = 25 s, N = 10, R2 = 1e-5, held field needed ~85 recoveries per run.
-            tf_s: 30.0,
+            // Tf = 22 s, N = 20, R2 = 0.1, predicted field, updated U[0] applied, the full
+            // K = 10 (budget 13), computed in f32 with analytic Jacobians (the flight default
+            // precision, `flight.mpc.precision`) detumbled 8/8 (median 56.5 min) and 24/24
+            // (60.5 min) with no v <= 0 and ||F|| < 0.27 in every member. The previous default
+            // (f64, Tf = 30 s, previous U[0], budget 10: scenarios/mpc_f64.toml) took 88.6 and
+            // 94.5 min; the paper-like Tf = 25 s, N = 10, R2 = 1e-5, held field needed ~85
+            // recoveries per run.
+            tf_s: 22.0,
             // Horizon reaches 99 % of Tf after ~9 s: fast, but slow enough
             // for the continuation to track the growing problem.
             alpha: 0.5,
@@ -338,16 +344,20 @@ impl Default for MpcSettings {
             // fits the per-update budget; a recovery then spreads over ~8 updates.
             recovery_gmres_restarts: 1,
             max_gap_s: 1.0,
-            apply: ApplyInput::Previous,
+            // As C/GMRES does; with Tf = 22 s the earlier U[0] (one period of delay) is slower
+            // (docs/MPC_TUNING.md).
+            apply: ApplyInput::Updated,
             recovery: RecoveryMode::Resolve,
-            // 10: the continuation with 7 GMRES iterations (or one Newton iteration of a
-            // recovery), whatever the state. At N = 20 one F evaluation is ~0.38 M Cortex-M4F
-            // instructions (f64, predicted field): 13 (K = 10) is ~4.96 M, over 50 % of the
-            // period at 80 MHz; 10 keeps the update under 4 M and detumbled the sweep's
-            // ensemble 8/8 (docs/MPC_TUNING.md).
-            max_residual_evals: 10,
+            // 13: the continuation with all K = 10 GMRES iterations (or one Newton iteration of
+            // a recovery), whatever the state. In f32 one F evaluation at N = 20 is ~7.8 k
+            // Cortex-M4F instructions, so an update stays near 0.1 M (~2 % of the period at
+            // 80 MHz, `scripts/mcu-cycles`); in f64 (software floating point on an M4F) 13 are
+            // ~4.96 M, over 50 % of the period at 80 MHz: an f64 build there wants 10.
+            max_residual_evals: 13,
             limits: MeasurementLimits::default(),
-            jacobian: Jacobian::Difference,
+            // Exact, and what f32 needs (forward differences with h = 1e-6 are rounding noise
+            // in f32); "difference" is the paper's C/GMRES (f64 only).
+            jacobian: Jacobian::Analytic,
         }
     }
 }
