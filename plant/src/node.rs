@@ -493,14 +493,28 @@ impl PlantNode {
         Ok(())
     }
 
-    /// Handles one received frame; returns the dipole command's (tick, m_x) if it is one.
-    fn receive(&mut self, frame: &CanFrame) -> Result<Option<(u16, f64)>, PlantError> {
+    /// Handles one received frame in step `k` (tick `tick`); returns the dipole command's
+    /// (tick, m_x) if it is one.
+    fn receive(
+        &mut self,
+        frame: &CanFrame,
+        tick: u16,
+        k: u64,
+    ) -> Result<Option<(u16, f64)>, PlantError> {
         self.report.frames_received += 1;
         let stamp = self.stamp();
         if let Some(w) = self.outputs.bus_log.as_mut() {
             w.write(stamp, frame)?;
         }
-        let checked = self.checker.check(frame);
+        // A command echoing neither this step's tick nor the previous one's is not applied
+        // (`command_tick`) and must not become the counter reference either: a foreign node
+        // with the public CRC would otherwise get the board's next command rejected.
+        let checked = self.checker.check_then(frame, |d| match d.message {
+            Message::DipoleCommand(c) => {
+                c.tick == tick || (k > 0 && c.tick == tick.wrapping_sub(1))
+            }
+            _ => true,
+        });
         match checked.accepted() {
             Some(d) => match d.message {
                 Message::DipoleCommand(c) => {
@@ -811,7 +825,7 @@ impl PlantNode {
                     let deadline = Instant::now() + command_timeout;
                     let mut answered = false;
                     while let Some(f) = self.recv_until(bus, deadline).await? {
-                        if let Some((t, m)) = self.receive(&f)? {
+                        if let Some((t, m)) = self.receive(&f, tick, k)? {
                             // Only this step's own command: a late one is not applied.
                             if self.command_tick(t, tick, k) == CommandTick::Current {
                                 self.command(m);
@@ -827,7 +841,7 @@ impl PlantNode {
                     next_tick_at += Duration::from_secs_f64(dt / speed.max(1e-6));
                     let mut answered = false;
                     while let Some(f) = self.recv_until(bus, next_tick_at).await? {
-                        if let Some((t, m)) = self.receive(&f)? {
+                        if let Some((t, m)) = self.receive(&f, tick, k)? {
                             // The newest command of this step, or the previous step's answer
                             // arriving late while this step's has not come yet. Anything else
                             // (counted in `command_tick`) is not applied.
@@ -875,8 +889,9 @@ impl PlantNode {
         self.heartbeat(bus, NodeState::Finished, done).await?;
         // Collect what the flight software still says after the last step (its status frames).
         let drain_until = Instant::now() + Duration::from_millis(20);
+        // (No step is open: the tick `done` has no command to follow.)
         while let Some(f) = self.recv_until(bus, drain_until).await? {
-            self.receive(&f)?;
+            self.receive(&f, done, 0)?;
         }
         if let Some(t) = self.outputs.truth.as_mut() {
             t.flush()?;

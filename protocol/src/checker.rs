@@ -157,8 +157,22 @@ impl Checker {
 
     /// Classifies `frame`, updates the sequence state and the counts.
     pub fn check<F: Frame>(&mut self, frame: &F) -> Checked {
+        self.check_then(frame, |_| true)
+    }
+
+    /// [`Checker::check`], but a decoded frame's counter becomes its id's reference (in
+    /// sequence, or re-synchronising after a `WrongSequence`) only if `keep` (the receiver's
+    /// own check of the decoded content, e.g. the plant's tick echo) says so. The CRC is
+    /// public, so a node sending random payloads with a computed CRC gets frames decoded; one
+    /// that fails the receiver's check must not move the sequence, or the genuine sender's next
+    /// frame would be rejected. Verdicts and counts are those of `check` either way.
+    pub fn check_then<F: Frame>(
+        &mut self,
+        frame: &F,
+        keep: impl FnOnce(&Decoded) -> bool,
+    ) -> Checked {
         match decode(frame) {
-            Ok(d) => self.sequence(d),
+            Ok(d) => self.sequence(d, keep),
             Err(e) => {
                 let verdict = match e {
                     DecodeError::UnknownId(_) | DecodeError::ExtendedId(_) => Verdict::UnknownId,
@@ -176,7 +190,7 @@ impl Checker {
         }
     }
 
-    fn sequence(&mut self, d: Decoded) -> Checked {
+    fn sequence(&mut self, d: Decoded, keep: impl FnOnce(&Decoded) -> bool) -> Checked {
         let slot = id::ALL
             .iter()
             .position(|&i| i == d.message.id())
@@ -199,7 +213,7 @@ impl Checker {
                 _ => Verdict::WrongSequence,
             },
         };
-        if verdict != Verdict::Repeated {
+        if verdict != Verdict::Repeated && keep(&d) {
             self.last[slot] = Some(d.counter);
         }
         self.count(verdict);

@@ -291,6 +291,32 @@ fn checker_classifies_sequence() {
     assert_eq!(c.check(&gyro_frame(5)).verdict, Verdict::Ok);
 }
 
+/// A frame the receiver's own check refuses (`check_then` with `keep` false) does not move the
+/// sequence: neither an in-window counter nor a `WrongSequence` re-synchronisation, so the
+/// genuine sender's next frame is still in sequence. Verdicts and counts stay `check`'s.
+#[test]
+fn a_frame_the_receiver_refuses_does_not_move_the_sequence() {
+    let mut c = Checker::new(4);
+    assert_eq!(c.check(&gyro_frame(3)).verdict, Verdict::Ok);
+    // Forged: in the window (counter 5) and far off (counter 12), both refused by the receiver.
+    let forged = c.check_then(&gyro_frame(5), |_| false);
+    assert_eq!(forged.verdict, Verdict::OkSomeLost { lost: 1 });
+    assert_eq!(
+        c.check_then(&gyro_frame(12), |_| false).verdict,
+        Verdict::WrongSequence
+    );
+    // The genuine next frame follows 3, not 5 or 12.
+    assert_eq!(c.check(&gyro_frame(4)).verdict, Verdict::Ok);
+    let n = c.counts();
+    assert_eq!((n.ok, n.lost, n.wrong_sequence), (3, 1, 1));
+    // With `keep` true it behaves as `check`: 9 re-synchronises, 10 follows it.
+    assert_eq!(
+        c.check_then(&gyro_frame(9), |_| true).verdict,
+        Verdict::WrongSequence
+    );
+    assert_eq!(c.check(&gyro_frame(10)).verdict, Verdict::Ok);
+}
+
 #[test]
 fn checker_counts_every_rejection_kind() {
     let mut c = Checker::default();

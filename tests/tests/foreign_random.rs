@@ -12,10 +12,13 @@
 //! No flight node runs, so with nothing applied the plant tumbles freely and its truth log is
 //! the clean run's bit for bit, whatever the timing; a single applied forged dipole changes it.
 //! (Without the tick rule, the real-time plant applied every command that passed the checker.)
+//! With a flight node on the bus too, the forged frames must not cost it a single command: a
+//! refused one does not move the checker's counter reference (`Checker::check_then`).
 mod common;
 use bus::virtual_bus::VirtualBus;
 use bus::{CanBus, CanFrame};
 use embedded_can::Frame;
+use flight::{ControllerChoice, FlightConfig, FlightNode};
 use plant::node::{PlantReport, Timing};
 use plant::Scenario;
 use protocol::{DipoleCommand, Message};
@@ -157,4 +160,77 @@ fn random_commands_are_not_applied_in_lockstep() {
 #[test]
 fn random_commands_are_not_applied_in_real_time() {
     check(Timing::Realtime { speed: 50.0 });
+}
+
+/// B-dot flight node and the flood together, lockstep: the node's command of every step is
+/// applied on time (none of its frames rejected as out of sequence after a forged one), and
+/// the truth log is the clean run's with the same node, bit for bit.
+#[test]
+fn a_flood_of_forged_commands_costs_the_flight_node_no_command() {
+    let run_with_node = |inject: bool| {
+        let mut sc = Scenario::default();
+        sc.sim.duration_s = DURATION_S;
+        let (mut plant, truth) = common::plant_with_truth_timed(
+            &sc,
+            0.1,
+            Timing::Lockstep {
+                command_timeout: Duration::from_secs(2),
+            },
+        );
+        let mut flight = FlightNode::new(FlightConfig {
+            controller: ControllerChoice::Bdot,
+            ..FlightConfig::default()
+        })
+        .quiet(true);
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let report = rt.block_on(async {
+            let bus = VirtualBus::new();
+            let (mut pb, mut fb, mut xb) = (bus.connect(), bus.connect(), bus.connect());
+            let injector = async {
+                let mut r = Rng(0x0123_4567_89AB_CDEF);
+                while inject {
+                    let Ok(Ok(frame)) =
+                        tokio::time::timeout(Duration::from_millis(500), xb.recv()).await
+                    else {
+                        break;
+                    };
+                    match frame.standard_id() {
+                        // Right after the flight node's command of a step (the virtual bus
+                        // does not echo this port's own frames): the forged frames sit
+                        // between it and the next one, where a moved counter reference would
+                        // get the next genuine command rejected.
+                        Some(protocol::id::DIPOLE_COMMAND) => {
+                            for _ in 0..20 {
+                                xb.send(&forged(&mut r)).await.unwrap();
+                            }
+                        }
+                        Some(protocol::id::PLANT_HEARTBEAT)
+                            if frame.data()[2] == protocol::NodeState::Finished as u8 =>
+                        {
+                            break
+                        }
+                        _ => {}
+                    }
+                }
+            };
+            let (p, f, ()) = tokio::join!(plant.run(&mut pb), flight.run(&mut fb), injector);
+            f.unwrap();
+            p.unwrap()
+        });
+        drop(plant);
+        (truth.bytes(), report)
+    };
+    let (clean_truth, clean) = run_with_node(false);
+    let (dirty_truth, dirty) = run_with_node(true);
+    assert_eq!(clean.commands_on_time, 300, "{clean:?}");
+    // Forged commands that passed CRC and counter and were turned away by their tick alone.
+    assert!(
+        dirty.commands_foreign_tick > 500,
+        "the flood must pass the checker: {dirty:?}"
+    );
+    assert_eq!(dirty.commands_on_time, 300, "{dirty:?}");
+    assert!(dirty_truth == clean_truth, "the flood changed the run");
 }

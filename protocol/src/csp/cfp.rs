@@ -334,7 +334,6 @@ pub fn frame_count(version: Version, len: usize) -> usize {
 
 #[cfg(test)]
 mod tests {
-    use super::super::CspId;
     use super::*;
 
     #[test]
@@ -362,14 +361,7 @@ mod tests {
 
     #[test]
     fn readme_examples() {
-        let id = CspId {
-            prio: 2,
-            src: 1,
-            dst: 2,
-            dport: 20,
-            sport: 10,
-            flags: 0,
-        };
+        let id = crate::csp::header::README_ID;
         let p = Packet::new(id, &[0x03, 0x0A, 0x11]).unwrap();
         let mut t = Transmitter::new(Version::V1, 1);
         t.set_counter(3);

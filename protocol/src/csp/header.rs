@@ -162,6 +162,18 @@ impl CspId {
     }
 }
 
+/// The identifier of the libcsp README's examples (1 -> 2, prio 2, sport 10, dport 20), shared
+/// by the unit tests of the CSP modules.
+#[cfg(test)]
+pub(crate) const README_ID: CspId = CspId {
+    prio: 2,
+    src: 1,
+    dst: 2,
+    dport: 20,
+    sport: 10,
+    flags: 0,
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,14 +181,7 @@ mod tests {
     #[test]
     fn v1_matches_the_readme_example() {
         // 1 -> 2, prio 2, sport 10, dport 20: BEGIN data starts 82 25 0A 00.
-        let id = CspId {
-            prio: 2,
-            src: 1,
-            dst: 2,
-            dport: 20,
-            sport: 10,
-            flags: 0,
-        };
+        let id = crate::csp::header::README_ID;
         let mut b = [0u8; 4];
         id.emit_v1(&mut b).unwrap();
         assert_eq!(b, [0x82, 0x25, 0x0A, 0x00]);

@@ -411,14 +411,7 @@ mod tests {
     use std::vec::Vec;
 
     fn packet(len: usize) -> Packet {
-        let id = CspId {
-            prio: 2,
-            src: 1,
-            dst: 2,
-            dport: 20,
-            sport: 10,
-            flags: 0,
-        };
+        let id = crate::csp::header::README_ID;
         let payload: [u8; MTU] = core::array::from_fn(|i| (i * 7 + 3) as u8);
         Packet::new(id, &payload[..len]).unwrap()
     }

@@ -1,4 +1,4 @@
-//! The f64 instantiation of the MPC (the default; [`Mpc`](super::Mpc) and friends are
+//! The f64 instantiation of the MPC ([`Mpc`](super::Mpc) and friends are
 //! re-exported from here). The files under `mpc/real/` and `linalg/{vector,gmres}.rs` are
 //! written once in the scalar `R`; this module mounts them with `R = f64` and
 //! [`super::single`] with `R = f32`, so both precisions run the same source (two
@@ -36,34 +36,5 @@ fn wide(x: R) -> f64 {
     x
 }
 
-use super::{
-    ApplyInput, FieldModel, Jacobian, MpcSettings, RecoveryMode, RecoveryReason, SWEEP_EVALS,
-    SWITCH_GRACE,
-};
-use vector::{axpy, axpy_dot, axpy_norm2, cross, dot, norm};
-
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "../linalg/gmres.rs"]
-mod gmres;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "../linalg/vector.rs"]
-mod vector;
-use gmres::{gmres, gmres_from};
-
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/continuation.rs"]
-mod continuation;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/controller.rs"]
-mod controller;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/problem.rs"]
-mod problem;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/recovery.rs"]
-mod recovery;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/tangent.rs"]
-mod tangent;
-
-pub use controller::{Mpc, UVec};
+// The scalar-generic files, mounted with this module's `R` (`super::mount_real`).
+super::mount_real!();

@@ -85,6 +85,47 @@
 //! default) is the same code in f32 for an MCU whose FPU is single precision; it needs
 //! [`Jacobian::Analytic`] (forward differences with `h = 1e-6` are rounding noise in f32).
 
+/// Mounts the scalar-generic MPC files (`mpc/real/*`, `linalg/{gmres,vector}.rs`) in the
+/// calling module, which defines `R`, `BREAKDOWN`, `V_MIN`, `sqrt`, `exp`, `real` and `wide`
+/// for its precision (`double.rs`: f64, `single.rs`: f32). One list for both, so they cannot
+/// drift apart.
+macro_rules! mount_real {
+    () => {
+        use super::{
+            ApplyInput, FieldModel, Jacobian, MpcSettings, RecoveryMode, RecoveryReason,
+            SWEEP_EVALS, SWITCH_GRACE,
+        };
+        use vector::{axpy, axpy_dot, axpy_norm2, cross, dot, norm};
+
+        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
+        #[path = "../linalg/gmres.rs"]
+        mod gmres;
+        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
+        #[path = "../linalg/vector.rs"]
+        mod vector;
+        use gmres::{gmres, gmres_from};
+
+        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
+        #[path = "real/continuation.rs"]
+        mod continuation;
+        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
+        #[path = "real/controller.rs"]
+        mod controller;
+        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
+        #[path = "real/problem.rs"]
+        mod problem;
+        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
+        #[path = "real/recovery.rs"]
+        mod recovery;
+        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
+        #[path = "real/tangent.rs"]
+        mod tangent;
+
+        pub use controller::{Mpc, UVec};
+    };
+}
+use mount_real;
+
 mod double;
 pub mod single;
 

@@ -1,7 +1,8 @@
-//! The f32 instantiation of the MPC, for the Cortex-M4F's single-precision FPU (f64 is
-//! software floating point there): the same source as the f64 default (see `mpc/double.rs`)
-//! mounted with `R = f32`. Settings, measurements and outputs stay f64 (converted once per
-//! update); times are kept in f64 and only the time since start and the period enter `R`.
+//! The f32 instantiation of the MPC (the flight default), for the Cortex-M4F's
+//! single-precision FPU (f64 is software floating point there): the same source as the f64
+//! one (see `mpc/double.rs`) mounted with `R = f32`. Settings, measurements and outputs stay
+//! f64 (converted once per update); times are kept in f64 and only the time since start and
+//! the period enter `R`.
 //! Forward differences of `F` are noise in f32 (`h = 1e-6` is below the resolution of `U`),
 //! so use it with [`Jacobian::Analytic`] (the flight config
 //! rejects f32 with difference Jacobians).
@@ -40,34 +41,5 @@ fn wide(x: R) -> f64 {
     f64::from(x)
 }
 
-use super::{
-    ApplyInput, FieldModel, Jacobian, MpcSettings, RecoveryMode, RecoveryReason, SWEEP_EVALS,
-    SWITCH_GRACE,
-};
-use vector::{axpy, axpy_dot, axpy_norm2, cross, dot, norm};
-
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "../linalg/gmres.rs"]
-mod gmres;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "../linalg/vector.rs"]
-mod vector;
-use gmres::{gmres, gmres_from};
-
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/continuation.rs"]
-mod continuation;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/controller.rs"]
-mod controller;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/problem.rs"]
-mod problem;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/recovery.rs"]
-mod recovery;
-#[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-#[path = "real/tangent.rs"]
-mod tangent;
-
-pub use controller::{Mpc, UVec};
+// The scalar-generic files, mounted with this module's `R` (`super::mount_real`).
+super::mount_real!();
