@@ -121,14 +121,14 @@ pub struct MpcToml {
     pub switch_threshold_deg_s: Option<f64>,
     /// Hysteresis band above the threshold, deg/s.
     pub hysteresis_deg_s: Option<f64>,
-    /// `"hold"` (the paper) or `"predict"` (B' = -w x B over the horizon).
+    /// `"hold"` (the paper) or `"predict"` (the default: B' = -w x B over the horizon).
     pub field_model: Option<String>,
     /// Dipole limit, A m^2.
     pub m_max_am2: Option<f64>,
     /// Inertia the controller's model uses, kg m^2.
     pub inertia_kg_m2: Option<[f64; 3]>,
-    /// Which U[0] is applied over [t_k, t_k + dt): `"updated"` (after the update at t_k, as
-    /// C/GMRES does) or `"previous"` (the one from before it, a one-period delay).
+    /// Which U[0] is applied over [t_k, t_k + dt): `"updated"` (the default: after the update
+    /// at t_k, as C/GMRES does) or `"previous"` (the one from before it, a one-period delay).
     pub apply: Option<String>,
     /// `"resolve"` (re-solve F = 0 when v <= 0, ||F|| too large, ...; spread over updates
     /// within the budget, m_x = 0 meanwhile) or `"off"` (the paper's algorithm as
@@ -136,9 +136,10 @@ pub struct MpcToml {
     pub recovery: Option<String>,
     /// Hard per-update budget in evaluations of F (the optimality residual), the worst case
     /// of one update whatever the state: 4 ..= 64. The continuation step uses
-    /// min(k_max, budget - 3) GMRES iterations + 3 evaluations. About 15.5 k Cortex-M4F instructions per horizon step per evaluation
-    /// (f64), so N x budget <= 250 keeps an update within 4 M instructions (50 % of 0.1 s at
-    /// 80 MHz).
+    /// min(k_max, budget - 3) GMRES iterations + 3 evaluations. One evaluation at N = 20 is
+    /// ~8.5 k Cortex-M4F instructions in f32 (analytic Jacobians), ~0.34 M in software f64
+    /// with differences and ~0.50 M with analytic Jacobians (`scripts/mcu-cycles`), so an f64
+    /// build on an M4F wants N x budget <= ~200 to stay within 50 % of 0.1 s at 80 MHz.
     pub max_residual_evals: Option<usize>,
     /// Recovery effort (a recovery re-solves F = 0 from the current state): projection
     /// sweeps (1..=10), Newton iterations (1..=50) and GMRES restarts per Newton iteration

@@ -191,7 +191,8 @@ fn a_flood_of_forged_commands_costs_the_flight_node_no_command() {
             let (mut pb, mut fb, mut xb) = (bus.connect(), bus.connect(), bus.connect());
             let injector = async {
                 let mut r = Rng(0x0123_4567_89AB_CDEF);
-                while inject {
+                // Without the flood the injector listens only until the run ends.
+                loop {
                     let Ok(Ok(frame)) =
                         tokio::time::timeout(Duration::from_millis(500), xb.recv()).await
                     else {
@@ -202,7 +203,7 @@ fn a_flood_of_forged_commands_costs_the_flight_node_no_command() {
                         // does not echo this port's own frames): the forged frames sit
                         // between it and the next one, where a moved counter reference would
                         // get the next genuine command rejected.
-                        Some(protocol::id::DIPOLE_COMMAND) => {
+                        Some(protocol::id::DIPOLE_COMMAND) if inject => {
                             for _ in 0..20 {
                                 xb.send(&forged(&mut r)).await.unwrap();
                             }

@@ -18,7 +18,7 @@
 //! alpha 0.5, zeta 10, h 1e-6, R1 1e-2, R2 1e-5, m_max 10, held field, weight condition 1
 //! throughout, `U[0]` after the update applied, recovery off, no budget below `K + 3`.
 
-use flight_core::mpc::{ApplyInput, FieldModel, Mpc, MpcSettings, RecoveryMode, UVec};
+use flight_core::mpc::{ApplyInput, FieldModel, Jacobian, Mpc, MpcSettings, RecoveryMode, UVec};
 use flight_core::{Controller, Measurement};
 use std::hint::black_box;
 use std::io::Write;
@@ -47,6 +47,8 @@ fn baseline_settings() -> MpcSettings {
         recovery: RecoveryMode::Off,
         // No cap below K + 3 (the peer always runs k_max iterations).
         max_residual_evals: 1000,
+        // The peer's forward differences with step h (not the default's analytic products).
+        jacobian: Jacobian::Difference,
         ..d
     }
 }
