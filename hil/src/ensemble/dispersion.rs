@@ -80,17 +80,25 @@ pub(crate) fn fnv64(s: &str) -> u64 {
     h.finish()
 }
 
-fn splitmix(mut z: u64) -> u64 {
+/// SplitMix64's output function (Steele, Lea, Flood 2014): the ensembles' one mixer, for the
+/// initial-rate perturbation and the dispersions.
+pub(crate) fn splitmix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
 }
 
+/// The top 53 bits of `z` as a number in (0, 1).
+pub(crate) fn unit_of(z: u64) -> f64 {
+    ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+}
+
 /// The `j`-th uniform number in (0, 1) of stream `stream` for member `index`.
 fn unit(seed: u64, stream: u64, index: usize, j: u64) -> f64 {
-    let z = splitmix(splitmix(seed ^ splitmix(stream)) ^ (index as u64).wrapping_mul(8) ^ j);
-    ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    unit_of(splitmix(
+        splitmix(seed ^ splitmix(stream)) ^ (index as u64).wrapping_mul(8) ^ j,
+    ))
 }
 
 /// A standard normal number (Box-Muller) of stream `stream` for member `index`.

@@ -285,15 +285,11 @@ pub fn result_from_summary(index: usize, o: &RunOptions, sum: &Summary) -> Membe
     }
 }
 
-/// SplitMix64 then Box-Muller: a tiny, fixed generator so members repeat on any machine.
+/// SplitMix64 then Box-Muller: a tiny, fixed, stateless generator, so any member's numbers
+/// follow from (seed, index) alone and repeat on any machine (`hil run --member`).
 fn gaussian(seed: u64, k: u64) -> f64 {
-    let mix = |mut z: u64| {
-        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    };
-    let u = |z: u64| ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+    let mix = dispersion::splitmix;
+    let u = dispersion::unit_of;
     let a = mix(seed.wrapping_mul(0x1000_0000_01B3) ^ (2 * k));
     let b = mix(a ^ (2 * k + 1));
     (-2.0 * u(a).ln()).sqrt() * (2.0 * std::f64::consts::PI * u(b)).cos()
