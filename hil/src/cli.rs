@@ -185,6 +185,16 @@ enum Cmd {
         /// The CAN interface (vcan0, can0).
         #[arg(long, default_value = "vcan0")]
         bus: String,
+        /// The run's transport: native, or csp1 / csp2 (CFP frames are decoded back to the
+        /// native frames they carry).
+        #[arg(long, default_value = "native")]
+        transport: bus::csp::Transport,
+        /// The plant's CSP address (with csp1 / csp2).
+        #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
+        csp_plant_addr: u16,
+        /// The flight computer's CSP address (with csp1 / csp2).
+        #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
+        csp_flight_addr: u16,
     },
     /// A seeded ensemble: N runs with perturbed initial rates (and the dispersions of the
     /// scenario's [ensemble] table), in parallel; one JSON line each, with the member's inputs.
@@ -717,7 +727,22 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             println!("{}: {}", out.display(), r.describe());
             Ok(0)
         }
-        Cmd::Monitor { bus } => {
+        Cmd::Monitor {
+            bus,
+            transport,
+            csp_plant_addr,
+            csp_flight_addr,
+        } => {
+            let csp = match transport {
+                bus::csp::Transport::Native => None,
+                bus::csp::Transport::Csp(v) => Some(bus::csp::CspSniffer::new(
+                    v,
+                    bus::csp::CspAddrs {
+                        plant: csp_plant_addr,
+                        flight: csp_flight_addr,
+                    },
+                )?),
+            };
             check_terminal()?;
             let rt = tokio::runtime::Builder::new_current_thread()
                 .enable_all()
@@ -725,7 +750,8 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                 .map_err(|e| e.to_string())?;
             let s = rt.block_on(async {
                 let mut b = bus::AnyBus::open_socketcan(&bus, &[]).map_err(|e| e.to_string())?;
-                crate::monitor::watch(&mut b, &bus, None, std::time::Duration::from_secs(1)).await
+                crate::monitor::watch(&mut b, &bus, None, std::time::Duration::from_secs(1), csp)
+                    .await
             })?;
             let c = s.checker.counts();
             println!(

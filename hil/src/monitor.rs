@@ -286,21 +286,36 @@ impl Drop for Screen {
 /// redraw, kept on screen for `linger`) or a bus error. A stop key requests `stop` as SIGINT
 /// would, and the monitor goes on until the run's end; without `stop` it ends the monitor.
 /// Returns the last stats.
+///
+/// With `csp` (a run with `--transport csp1|csp2`) the wire carries CFP frames: each goes
+/// through the sniffer, and the monitor counts and shows the native frames of the packets
+/// they complete (the bus load then counts native frames, not the CFP ones).
 pub async fn watch<B: CanBus>(
     bus: &mut B,
     source: &str,
     stop: Option<StopFlag>,
     linger: Duration,
+    mut csp: Option<bus::csp::CspSniffer>,
 ) -> Result<Stats, String> {
     let mut screen = Screen(
         ratatui::try_init().map_err(|e| format!("monitor: cannot set up the terminal: {e}"))?,
     );
     let mut stats = Stats::default();
     let mut last_draw = Instant::now() - REDRAW;
+    let started = Instant::now();
     loop {
         let wait = REDRAW.saturating_sub(last_draw.elapsed());
         match tokio::time::timeout(wait, bus.recv()).await {
-            Ok(Ok(f)) => stats.on_frame(&f),
+            Ok(Ok(f)) => match csp.as_mut() {
+                None => stats.on_frame(&f),
+                Some(sniffer) => {
+                    // The reassembly timeout runs on a wrapping millisecond clock.
+                    let now_ms = started.elapsed().as_millis() as u32;
+                    for native in sniffer.take(now_ms, &f).iter().flatten() {
+                        stats.on_frame(native);
+                    }
+                }
+            },
             Ok(Err(e)) => return Err(format!("monitor: the bus failed: {e}")),
             Err(_) => {}
         }

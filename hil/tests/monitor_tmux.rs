@@ -132,3 +132,68 @@ fn the_dashboard_shows_the_run_and_q_stops_it() {
     drop(t);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Under `--transport csp2` the wire carries 29-bit CFP frames; the monitor decodes them back
+/// to the native frames, so the dashboard shows the protocol's ids and numbers, not CFP's.
+#[test]
+fn under_csp_the_dashboard_shows_the_native_frames() {
+    if std::env::var("MONITOR_TESTS").as_deref() == Ok("0") {
+        eprintln!("SKIPPED: the monitor's terminal test under CSP (MONITOR_TESTS=0)");
+        return;
+    }
+    assert!(
+        Command::new("tmux")
+            .arg("-V")
+            .output()
+            .is_ok_and(|o| o.status.success()),
+        "tmux is not installed: run scripts/setup (or skip this test with MONITOR_TESTS=0)"
+    );
+    let dir = tmp("csp");
+    let (out, exit) = (dir.join("out"), dir.join("exit"));
+    let shell = format!(
+        "{} run --monitor --transport csp2 --realtime --speed 20 --minutes 1 --out {} --no-plots; echo $? > {}",
+        Path::new(env!("CARGO_BIN_EXE_hil")).display(),
+        out.display(),
+        exit.display()
+    );
+    let t = Tmux {
+        socket: format!("hil-monitor-csp-test-{}", std::process::id()),
+    };
+    let r = t.cmd(&[
+        "new-session",
+        "-d",
+        "-s",
+        "mon",
+        "-x",
+        "110",
+        "-y",
+        "34",
+        &shell,
+    ]);
+    assert!(
+        r.status.success(),
+        "tmux: {}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    wait_for(
+        "the dashboard with a second of decoded frames",
+        Duration::from_secs(20),
+        || t.screen().contains("0x020 Sync                10 /s"),
+    );
+    let s = t.screen();
+    for want in [
+        "0x010 DipoleCommand",
+        "0x030 Gyro",
+        "mode          Mpc",
+        "crc error 0",
+    ] {
+        assert!(s.contains(want), "{want:?} not on the screen:\n{s}");
+    }
+    t.cmd(&["send-keys", "-t", "mon", "q"]);
+    wait_for("the run's end after q", Duration::from_secs(20), || {
+        std::fs::read_to_string(&exit).is_ok_and(|e| e.ends_with('\n'))
+    });
+    assert_eq!(std::fs::read_to_string(&exit).unwrap().trim(), "130");
+    drop(t);
+    let _ = std::fs::remove_dir_all(&dir);
+}
