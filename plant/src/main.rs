@@ -68,6 +68,9 @@ fn run(a: Args) -> Result<RunEnd, String> {
         Some(p) => Scenario::from_path(p).map_err(|e| format!("{}: {e}", p.display()))?,
         None => Scenario::default(),
     };
+    if sc.ensemble.take().is_some() {
+        eprintln!("plant: note: the scenario's [ensemble] table is for `hil ensemble`; this run uses the nominal values");
+    }
     if let Some(m) = a.minutes {
         if !(m.is_finite() && m > 0.0) {
             return Err(format!("--minutes must be > 0, got {m}"));

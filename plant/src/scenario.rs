@@ -44,6 +44,11 @@ pub struct Scenario {
     /// Flight-software settings: carried, not interpreted, by the plant.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub flight: Option<toml::Table>,
+    /// The dispersions of `hil ensemble` (`[ensemble]`): carried, not interpreted, by the
+    /// plant, which runs the nominal values (`hil` takes the table out before it builds a
+    /// member).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ensemble: Option<toml::Table>,
 }
 
 /// `[spacecraft]`.

@@ -49,6 +49,17 @@ fn partial_scenario_takes_defaults_and_flight_table_is_carried() {
     assert_eq!(Scenario::from_toml_str(&s.to_toml_string()).unwrap(), s);
 }
 
+/// A scenario with `hil ensemble`'s `[ensemble]` table loads in the plant too (carried, not
+/// interpreted): the same file serves `hil ensemble` and a plant run of the nominal case.
+#[test]
+fn an_ensemble_table_is_carried() {
+    let text = "[sim]\nseed = 3\n[ensemble.dispersions]\n\"orbit.mean_anomaly_deg\" = { uniform = [0, 360] }\n";
+    let s = Scenario::from_toml_str(text).unwrap();
+    assert_eq!(s.sim.seed, 3);
+    assert!(s.ensemble.as_ref().unwrap().contains_key("dispersions"));
+    assert_eq!(Scenario::from_toml_str(&s.to_toml_string()).unwrap(), s);
+}
+
 fn rejects(toml_text: &str, want: &str) {
     match Scenario::from_toml_str(toml_text) {
         Ok(_) => panic!("accepted: {toml_text}"),
