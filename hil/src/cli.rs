@@ -186,6 +186,31 @@ enum Cmd {
         #[arg(long, default_value = "vcan0")]
         bus: String,
     },
+    /// The flight firmware in QEMU (mps2-an386) with its UART0 on a serial device, no bridge:
+    /// e.g. `--serial pty` for `slcand` to make a SocketCAN interface of (docs/OBC_GUIDE.md
+    /// section 10). Prints the pty's path; runs until SIGINT/SIGTERM.
+    McuServe {
+        /// Control law of the firmware.
+        #[arg(long, value_enum, default_value = "mpc")]
+        controller: ControllerChoice,
+        /// The plant runs in real time: the start-up options of `hil run --flight mcu
+        /// --realtime` (the compute time in FlightStatus).
+        #[arg(long)]
+        realtime: bool,
+        /// QEMU's -serial device for UART0: pty, tcp:HOST:PORT,server=on,wait=off,
+        /// unix:PATH,server=on,wait=off, /dev/ttyUSB0, ...
+        #[arg(long, default_value = "pty")]
+        serial: String,
+        /// Also write the pty's path into this file (once QEMU has made it).
+        #[arg(long)]
+        pty_file: Option<PathBuf>,
+        /// Do not build the firmware first (use the image built before, or $HIL_MCU_ELF).
+        #[arg(long)]
+        no_build: bool,
+        /// Print only errors.
+        #[arg(short, long)]
+        quiet: bool,
+    },
     /// A seeded ensemble: N runs with perturbed initial rates (and the dispersions of the
     /// scenario's [ensemble] table), in parallel; one JSON line each, with the member's inputs.
     /// A progress bar on stderr (when a terminal); the statistics on stdout with --out (on
@@ -736,6 +761,26 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                 s.commands_late
             );
             Ok(0)
+        }
+        Cmd::McuServe {
+            controller,
+            realtime,
+            serial,
+            pty_file,
+            no_build,
+            quiet,
+        } => {
+            let stop = StopFlag::on_signals()
+                .map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
+            let o = crate::mcu::ServeOptions {
+                controller,
+                realtime,
+                serial,
+                pty_file,
+                build_firmware: !no_build,
+                quiet,
+            };
+            crate::mcu::serve(&o, &stop).map(|()| 0)
         }
         Cmd::Replay(args) => crate::replay::run_replay(args).map(|()| 0),
         Cmd::CspDecode {

@@ -97,33 +97,139 @@ impl Drop for Qemu {
     }
 }
 
-/// Starts the firmware `elf` in QEMU with the semihosting arguments `args` (`mpc`/`bdot`,
-/// `time`) and returns it with the TCP stream of its UART0 (non-blocking).
+/// The firmware's semihosting start-up line (see `flight/firmware/src/main.rs`): the control
+/// law, and `time` (the compute time in FlightStatus) when the plant runs in real time.
+pub fn firmware_args(controller: ControllerChoice, realtime: bool) -> String {
+    let mut args = match controller {
+        ControllerChoice::Bdot => "bdot".to_string(),
+        ControllerChoice::Mpc => "mpc".to_string(),
+    };
+    if realtime {
+        args += " time";
+    }
+    args
+}
+
+/// Starts the firmware `elf` in QEMU with the semihosting arguments `args` (see
+/// [`firmware_args`]) and returns it with the TCP stream of its UART0 (non-blocking).
 pub fn start_firmware(elf: &Path, args: &str) -> Result<(Qemu, std::net::TcpStream), String> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0")
         .map_err(|e| format!("cannot open a local port for QEMU's serial line: {e}"))?;
     let port = listener.local_addr().map_err(|e| e.to_string())?.port();
-    let qemu = start_qemu(elf, port, args)?;
+    let serial = format!("tcp:127.0.0.1:{port}");
+    let qemu = Qemu(start_qemu(elf, &serial, args, (Stdio::inherit(), Stdio::null()))?);
     let stream = accept_within(&listener, Duration::from_secs(20))?;
     Ok((qemu, stream))
 }
 
-fn start_qemu(elf: &Path, port: u16, args: &str) -> Result<Qemu, String> {
-    let child = Command::new("qemu-system-arm")
+/// QEMU's line for the firmware, its UART0 on `serial` (a QEMU `-serial` device: `tcp:...`,
+/// `pty`, `unix:...`, `/dev/ttyUSB0`).
+fn start_qemu(
+    elf: &Path,
+    serial: &str,
+    args: &str,
+    (stdout, stderr): (Stdio, Stdio),
+) -> Result<Child, String> {
+    Command::new("qemu-system-arm")
         .args(["-M", "mps2-an386", "-display", "none", "-monitor", "none", "-nodefaults"])
         .args(["-nic", "none", "-icount", "shift=8"])
         .args(["-semihosting-config", &format!("enable=on,target=native,arg={args}")])
-        .args(["-serial", &format!("tcp:127.0.0.1:{port}")])
+        .args(["-serial", serial])
         .arg("-kernel")
         .arg(elf)
         .stdin(Stdio::null())
-        .stdout(Stdio::inherit())
-        .stderr(Stdio::null())
+        .stdout(stdout)
+        .stderr(stderr)
         .spawn()
         .map_err(|e| {
             format!("cannot start qemu-system-arm: {e} (install it: apt-get install qemu-system-arm, or scripts/setup)")
-        })?;
-    Ok(Qemu(child))
+        })
+}
+
+/// `hil mcu-serve`: the firmware in QEMU with its UART0 on a serial device of the caller's,
+/// no bridge: e.g. a pty that `slcand` makes a SocketCAN interface of.
+#[derive(Clone, Debug)]
+pub struct ServeOptions {
+    /// The control law.
+    pub controller: ControllerChoice,
+    /// The plant runs in real time (the start-up options of `hil run --flight mcu --realtime`).
+    pub realtime: bool,
+    /// QEMU's `-serial` device for UART0 (`pty`, `tcp:HOST:PORT,server=on,wait=off`, ...).
+    pub serial: String,
+    /// Where to write the pty's path (with `serial` = `pty`) once QEMU has made it.
+    pub pty_file: Option<PathBuf>,
+    /// Build the firmware with cargo first.
+    pub build_firmware: bool,
+    /// Print only errors.
+    pub quiet: bool,
+}
+
+/// QEMU's message naming the device it made (`-serial pty`).
+const PTY_MESSAGE: &str = "char device redirected to ";
+
+/// Runs the firmware in QEMU until `stop` is requested (then `Ok`) or QEMU ends (an error:
+/// the firmware never ends by itself). With a pty, prints its path on stdout (and writes it
+/// to [`ServeOptions::pty_file`]).
+pub fn serve(o: &ServeOptions, stop: &plant::end::StopFlag) -> Result<(), String> {
+    let elf = firmware_elf(o.build_firmware, o.quiet)?;
+    let args = firmware_args(o.controller, o.realtime);
+    let mut child = start_qemu(&elf, &o.serial, &args, (Stdio::piped(), Stdio::piped()))?;
+    // QEMU's output (its message naming the pty comes on stdout): the pty's path is sent
+    // here, the rest passed on to stderr.
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let out: [Option<Box<dyn std::io::Read + Send>>; 2] = [
+        child.stdout.take().map(|r| Box::new(r) as _),
+        child.stderr.take().map(|r| Box::new(r) as _),
+    ];
+    for r in out.into_iter().flatten() {
+        let tx = tx.clone();
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::BufReader::new(r).lines().map_while(Result::ok) {
+                match line.strip_prefix(PTY_MESSAGE) {
+                    Some(rest) => {
+                        let dev = rest.split(' ').next().unwrap_or(rest).to_string();
+                        let _ = tx.send(dev);
+                    }
+                    None => eprintln!("{line}"),
+                }
+            }
+        });
+    }
+    let mut qemu = Qemu(child);
+    if !o.quiet {
+        eprintln!(
+            "hil: flight firmware {} ({args}) in QEMU, UART0 on -serial {}; SIGINT/SIGTERM ends it",
+            elf.display(),
+            o.serial
+        );
+    }
+    loop {
+        if let Ok(dev) = rx.try_recv() {
+            println!("{dev}");
+            let _ = std::io::stdout().flush();
+            if let Some(f) = &o.pty_file {
+                // Written whole, then renamed: a reader never sees half a path.
+                let tmp = f.with_extension("tmp");
+                std::fs::write(&tmp, format!("{dev}\n"))
+                    .and_then(|()| std::fs::rename(&tmp, f))
+                    .map_err(|e| format!("cannot write {}: {e}", f.display()))?;
+            }
+        }
+        if stop.requested().is_some() {
+            return Ok(());
+        }
+        match qemu.0.try_wait() {
+            Ok(Some(st)) => {
+                return Err(format!(
+                    "QEMU ended ({st}): the firmware stopped (see its output above)"
+                ))
+            }
+            Ok(None) => {}
+            Err(e) => return Err(format!("cannot wait for QEMU: {e}")),
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 /// The firmware keeps its own counts; the summary's flight fields come from its frames.
@@ -320,13 +426,7 @@ pub fn run_mcu(opts: &McuOptions) -> Result<(Summary, McuTiming), String> {
     let mut plant = PlantNode::new(sim, timing, outputs)
         .quiet(opts.quiet)
         .with_stop(stop.clone());
-    let mut args = match opts.flight.controller {
-        ControllerChoice::Bdot => "bdot".to_string(),
-        ControllerChoice::Mpc => "mpc".to_string(),
-    };
-    if opts.realtime_speed.is_some() {
-        args += " time";
-    }
+    let args = firmware_args(opts.flight.controller, opts.realtime_speed.is_some());
     let (qemu, stream) = start_firmware(&elf, &args)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
