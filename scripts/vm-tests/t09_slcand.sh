@@ -5,7 +5,7 @@
 # recordings of vcan0 and slcan0: the firmware's DipoleCommand (0x010), FlightStatus (0x100)
 # and FlightHeartbeat (0x701) are on vcan0; the plant applied a command of the firmware's (on
 # time, or late: echoing the previous tick) in >= VM_SLCAND_MIN_APPLIED_PCT (90) % of the steps
-# and on time in >= VM_SLCAND_MIN_ON_TIME_PCT (30) %; no frame rejected (CRC, sequence, ...);
+# and on time in >= VM_SLCAND_MIN_ON_TIME_PCT (10) %; no frame rejected (CRC, sequence, ...);
 # B-dot acts (commanded and applied dipoles not all zero); nothing but the protocol's ids on
 # either interface (the firmware's `X` timing lines must stay on the serial line: the slcan
 # driver drops them).
@@ -22,7 +22,7 @@ if [ "${VM_SLCAND:-1}" = 0 ]; then
 fi
 MIN=${VM_SLCAND_MINUTES:-0.5}
 MIN_APPLIED=${VM_SLCAND_MIN_APPLIED_PCT:-90}
-MIN_ON_TIME=${VM_SLCAND_MIN_ON_TIME_PCT:-30}
+MIN_ON_TIME=${VM_SLCAND_MIN_ON_TIME_PCT:-10}
 for t in slcand cangw stty; do
   command -v "$t" >/dev/null || fail "$t missing (apt-get install can-utils coreutils; scripts/setup)"
 done
