@@ -6,7 +6,7 @@
 //! thumbv7em-none-eabihf`; or HIL_MCU_ELF=path). Without them each test fails and says what
 //! is missing; MCU_TESTS=0 skips them, loudly.
 
-use hil::mcu::{firmware_elf, run_mcu, start_firmware, McuOptions};
+use hil::mcu::{firmware_args, firmware_elf, run_mcu, serve, start_firmware, McuOptions, ServeOptions};
 use hil::{run_in_process, RunOptions};
 use protocol::slcan::{self, Command, LineReader};
 use protocol::{decode, encode, CanFrame, Gyro, Mag, Message, Sync};
@@ -214,6 +214,128 @@ fn the_firmware_counts_and_skips_bad_serial_input_and_answers_the_next_step() {
     assert!(msgs
         .iter()
         .any(|m| matches!(m, Message::FlightHeartbeat(_))));
+}
+
+/// One step's slcan lines (Sync, Gyro, Mag of tick 0) for the firmware.
+fn step_zero_lines() -> Vec<u8> {
+    let sync = Sync {
+        tick: 0,
+        time_s: 0.0,
+        gyro_follows: true,
+        mag_follows: true,
+        last: false,
+    };
+    let gyro = Gyro {
+        rate_rad_s: [0.1, 0.05, -0.05],
+        saturated: [false; 3],
+        fresh: true,
+    };
+    let mag = Mag {
+        field_t: [2e-5, -1e-5, 3e-5],
+        saturated: [false; 3],
+        fresh: true,
+    };
+    let mut v = vec![];
+    for m in [Message::Sync(sync), Message::Gyro(gyro), Message::Mag(mag)] {
+        let f = encode::<CanFrame>(&m, 0).unwrap();
+        v.extend_from_slice(slcan::emit_frame(&f).as_bytes());
+    }
+    v
+}
+
+#[test]
+fn mcu_serve_puts_the_firmware_on_a_pty_with_hil_runs_start_up_options() {
+    // `hil mcu-serve --serial pty` (what t09_slcand gives slcand): the firmware answers
+    // slcan on the pty it names, a step with its frames and an X report (which the kernel's
+    // slcan driver drops), and a stop ends QEMU (the pty closes).
+    let Some(_) = elf("mcu_serve_pty") else {
+        return;
+    };
+    // The start-up options are those of `hil run --flight mcu` (one function makes both).
+    assert_eq!(firmware_args(flight::ControllerChoice::Bdot, false), "bdot");
+    assert_eq!(firmware_args(flight::ControllerChoice::Mpc, true), "mpc time");
+    let dir = out_dir("serve");
+    std::fs::create_dir_all(&dir).unwrap();
+    let pty_file = dir.join("pty");
+    let stop = plant::end::StopFlag::new();
+    let o = ServeOptions {
+        controller: flight::ControllerChoice::Bdot,
+        realtime: false,
+        serial: "pty".into(),
+        pty_file: Some(pty_file.clone()),
+        build_firmware: false,
+        quiet: true,
+    };
+    let st = stop.clone();
+    let server = std::thread::spawn(move || serve(&o, &st));
+    let t0 = Instant::now();
+    let pty = loop {
+        if let Ok(p) = std::fs::read_to_string(&pty_file) {
+            break p.trim().to_string();
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "no pty file");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(pty.starts_with("/dev/"), "{pty}");
+    // Raw: no echo back to the firmware, \r kept.
+    let raw = std::process::Command::new("stty")
+        .args(["-F", &pty, "raw", "-echo"])
+        .status()
+        .expect("stty");
+    assert!(raw.success());
+    let mut w = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(&pty)
+        .unwrap();
+    let mut r = w.try_clone().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<u8>();
+    let reader = std::thread::spawn(move || {
+        let mut b = [0u8; 256];
+        // Ends when QEMU closes the pty (EOF or EIO).
+        while let Ok(n @ 1..) = r.read(&mut b) {
+            if b[..n].iter().any(|&c| tx.send(c).is_err()) {
+                return;
+            }
+        }
+    });
+    let mut input = b"V\rC\rS8\rO\r".to_vec();
+    input.extend_from_slice(&step_zero_lines());
+    w.write_all(&input).unwrap();
+    let mut lr = LineReader::new();
+    let (mut version, mut frames, mut report) = (false, vec![], None);
+    let mut text = vec![];
+    while report.is_none() {
+        let c = rx
+            .recv_timeout(Duration::from_secs(15))
+            .expect("the firmware answered within 15 s");
+        text.push(c);
+        if text.ends_with(b"V0100\r") {
+            // The version reply: not a line the reader takes.
+            version = true;
+            lr = LineReader::new();
+            continue;
+        }
+        match lr.push(c) {
+            Some(Ok(Command::Frame(f))) => frames.push(decode(&f).unwrap().message),
+            Some(Ok(Command::StepReport(x))) => report = Some(x),
+            None => {}
+            Some(other) => panic!("unexpected line {other:?} in {:?}", String::from_utf8_lossy(&text)),
+        }
+    }
+    assert!(version, "V answered: {:?}", String::from_utf8_lossy(&text));
+    assert!(
+        matches!(frames.first(), Some(Message::DipoleCommand(d)) if d.tick == 0 && d.enable),
+        "{frames:?}"
+    );
+    assert!(matches!(frames.get(1), Some(Message::FlightStatus(s)) if s.tick == 0));
+    assert_eq!(report.map(|x| x.tick), Some(0));
+    stop.request(15);
+    let end = server.join().unwrap();
+    assert_eq!(end, Ok(()), "a stop ends mcu-serve without error");
+    drop(w);
+    reader.join().unwrap();
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 /// The firmware's per-step logic (`flight_firmware::Node`) run on the host over a bus, with
