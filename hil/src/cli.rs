@@ -770,8 +770,8 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             no_build,
             quiet,
         } => {
-            let stop = StopFlag::on_signals()
-                .map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
+            let stop =
+                StopFlag::on_signals().map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
             let o = crate::mcu::ServeOptions {
                 controller,
                 realtime,

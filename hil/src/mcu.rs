@@ -117,7 +117,12 @@ pub fn start_firmware(elf: &Path, args: &str) -> Result<(Qemu, std::net::TcpStre
         .map_err(|e| format!("cannot open a local port for QEMU's serial line: {e}"))?;
     let port = listener.local_addr().map_err(|e| e.to_string())?.port();
     let serial = format!("tcp:127.0.0.1:{port}");
-    let qemu = Qemu(start_qemu(elf, &serial, args, (Stdio::inherit(), Stdio::null()))?);
+    let qemu = Qemu(start_qemu(
+        elf,
+        &serial,
+        args,
+        (Stdio::inherit(), Stdio::null()),
+    )?);
     let stream = accept_within(&listener, Duration::from_secs(20))?;
     Ok((qemu, stream))
 }

@@ -6,7 +6,9 @@
 //! thumbv7em-none-eabihf`; or HIL_MCU_ELF=path). Without them each test fails and says what
 //! is missing; MCU_TESTS=0 skips them, loudly.
 
-use hil::mcu::{firmware_args, firmware_elf, run_mcu, serve, start_firmware, McuOptions, ServeOptions};
+use hil::mcu::{
+    firmware_args, firmware_elf, run_mcu, serve, start_firmware, McuOptions, ServeOptions,
+};
 use hil::{run_in_process, RunOptions};
 use protocol::slcan::{self, Command, LineReader};
 use protocol::{decode, encode, CanFrame, Gyro, Mag, Message, Sync};
@@ -253,7 +255,10 @@ fn mcu_serve_puts_the_firmware_on_a_pty_with_hil_runs_start_up_options() {
     };
     // The start-up options are those of `hil run --flight mcu` (one function makes both).
     assert_eq!(firmware_args(flight::ControllerChoice::Bdot, false), "bdot");
-    assert_eq!(firmware_args(flight::ControllerChoice::Mpc, true), "mpc time");
+    assert_eq!(
+        firmware_args(flight::ControllerChoice::Mpc, true),
+        "mpc time"
+    );
     let dir = out_dir("serve");
     std::fs::create_dir_all(&dir).unwrap();
     let pty_file = dir.join("pty");
@@ -320,7 +325,10 @@ fn mcu_serve_puts_the_firmware_on_a_pty_with_hil_runs_start_up_options() {
             Some(Ok(Command::Frame(f))) => frames.push(decode(&f).unwrap().message),
             Some(Ok(Command::StepReport(x))) => report = Some(x),
             None => {}
-            Some(other) => panic!("unexpected line {other:?} in {:?}", String::from_utf8_lossy(&text)),
+            Some(other) => panic!(
+                "unexpected line {other:?} in {:?}",
+                String::from_utf8_lossy(&text)
+            ),
         }
     }
     assert!(version, "V answered: {:?}", String::from_utf8_lossy(&text));
