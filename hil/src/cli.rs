@@ -201,7 +201,7 @@ enum Cmd {
         /// unix:PATH,server=on,wait=off, /dev/ttyUSB0, ...
         #[arg(long, default_value = "pty")]
         serial: String,
-        /// Also write the pty's path into this file (once QEMU has made it).
+        /// Also write the pty's path into this file (once QEMU has made it); it must not exist.
         #[arg(long)]
         pty_file: Option<PathBuf>,
         /// Do not build the firmware first (use the image built before, or $HIL_MCU_ELF).

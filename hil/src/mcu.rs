@@ -161,7 +161,8 @@ pub struct ServeOptions {
     pub realtime: bool,
     /// QEMU's `-serial` device for UART0 (`pty`, `tcp:HOST:PORT,server=on,wait=off`, ...).
     pub serial: String,
-    /// Where to write the pty's path (with `serial` = `pty`) once QEMU has made it.
+    /// Where to write the pty's path (with `serial` = `pty`) once QEMU has made it; refused
+    /// if the file exists.
     pub pty_file: Option<PathBuf>,
     /// Build the firmware with cargo first.
     pub build_firmware: bool,
@@ -176,6 +177,12 @@ const PTY_MESSAGE: &str = "char device redirected to ";
 /// the firmware never ends by itself). With a pty, prints its path on stdout (and writes it
 /// to [`ServeOptions::pty_file`]).
 pub fn serve(o: &ServeOptions, stop: &plant::end::StopFlag) -> Result<(), String> {
+    if let Some(f) = o.pty_file.as_ref().filter(|f| f.exists()) {
+        return Err(format!(
+            "--pty-file {}: the file exists (from an earlier run?): delete it first",
+            f.display()
+        ));
+    }
     let elf = firmware_elf(o.build_firmware, o.quiet)?;
     let args = firmware_args(o.controller, o.realtime);
     let mut child = start_qemu(&elf, &o.serial, &args, (Stdio::piped(), Stdio::piped()))?;
@@ -215,7 +222,8 @@ pub fn serve(o: &ServeOptions, stop: &plant::end::StopFlag) -> Result<(), String
             let _ = std::io::stdout().flush();
             if let Some(f) = &o.pty_file {
                 // Written whole, then renamed: a reader never sees half a path.
-                let tmp = f.with_extension("tmp");
+                let mut tmp = f.clone().into_os_string();
+                tmp.push(".part");
                 std::fs::write(&tmp, format!("{dev}\n"))
                     .and_then(|()| std::fs::rename(&tmp, f))
                     .map_err(|e| format!("cannot write {}: {e}", f.display()))?;

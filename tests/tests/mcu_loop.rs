@@ -272,6 +272,7 @@ fn mcu_serve_puts_the_firmware_on_a_pty_with_hil_runs_start_up_options() {
         quiet: true,
     };
     let st = stop.clone();
+    let again = o.clone();
     let server = std::thread::spawn(move || serve(&o, &st));
     let t0 = Instant::now();
     let pty = loop {
@@ -343,6 +344,9 @@ fn mcu_serve_puts_the_firmware_on_a_pty_with_hil_runs_start_up_options() {
     assert_eq!(end, Ok(()), "a stop ends mcu-serve without error");
     drop(w);
     reader.join().unwrap();
+    // The pty file of that run is not overwritten by the next one.
+    let e = serve(&again, &plant::end::StopFlag::new()).expect_err("refused");
+    assert!(e.contains("exists"), "{e}");
     let _ = std::fs::remove_dir_all(dir);
 }
 
