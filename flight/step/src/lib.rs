@@ -1,0 +1,675 @@
+//! The per-step core of the flight node, shared by the host node (`flight/src/node.rs`,
+//! async, std) and the firmware (`flight/firmware/src/lib.rs`, `no_std`): one
+//! implementation of what a step is, so the two cannot drift apart.
+//!
+//! [`StepCore::on_frame`] takes each frame read from the bus: it checks it with the E2E
+//! [`Checker`], follows the step sequence ([`SyncTrack`]: stray Syncs dropped, a restarted
+//! plant followed), assembles the open step from its Sync, Gyro and Mag frames, and finishes
+//! every step that is complete (or that a new Sync or the plant's `Finished` heartbeat
+//! closes): held samples and their age check, the controller's update, the mode, the fault
+//! bits, the measure/actuate [`Schedule`], and the DipoleCommand, FlightStatus, MpcStatus and
+//! heartbeat messages, in sending order ([`StepAnswer`]). What the frame was is returned as
+//! an [`Intake`], so the caller can count and log it.
+//!
+//! Left to the caller: the transport, encoding and sending the answer's messages, logs and
+//! statistics, and every wait: the step deadline (an incomplete step is finished by
+//! [`StepCore::finish_open`] when the caller's clock says so) and what to do when the plant
+//! goes silent. No allocation, no async; time comes from the caller's [`Clock`].
+#![cfg_attr(not(feature = "std"), no_std)]
+#![deny(missing_docs)]
+
+use flight_core::{Controller, Measurement, Output};
+use protocol::checker::Checker;
+use protocol::{
+    fault, CanFrame, ControllerKind, DipoleCommand, FlightHeartbeat, FlightMode, FlightStatus,
+    Gyro, Heartbeat, Mag, Message, MpcStatus, NodeState, Sync,
+};
+
+/// The f64 maths of [`turn_with_body`]: the platform's with `std` (the host node's logs
+/// stay bit for bit what they were), else libm's.
+#[cfg(feature = "std")]
+mod math {
+    pub fn sqrt(x: f64) -> f64 {
+        x.sqrt()
+    }
+    pub fn sin_cos(x: f64) -> (f64, f64) {
+        x.sin_cos()
+    }
+}
+#[cfg(not(feature = "std"))]
+mod math {
+    pub fn sqrt(x: f64) -> f64 {
+        libm::sqrt(x)
+    }
+    pub fn sin_cos(x: f64) -> (f64, f64) {
+        (libm::sin(x), libm::cos(x))
+    }
+}
+
+/// The measure/actuate schedule: in each cycle of `cycle_periods` control periods the first
+/// `blank_periods` command 0 (measure phase); the others apply the law's dipole divided by
+/// the duty (actuate phase), clipped to the torquer's limit, so the cycle's mean is the law's
+/// command. The laws see the limit times the duty (the mean the cycle can deliver), so the
+/// MPC predicts with what the schedule can apply on average. Only magnetometer samples taken
+/// after a whole period with 0 commanded are used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct Schedule {
+    /// Control periods per cycle.
+    pub cycle_periods: u32,
+    /// Measure periods at the start of each cycle.
+    pub blank_periods: u32,
+}
+
+impl Schedule {
+    /// Fraction of the cycle the torquer can act, (cycle - blank) / cycle.
+    pub fn duty(&self) -> f64 {
+        (self.cycle_periods - self.blank_periods) as f64 / self.cycle_periods as f64
+    }
+
+    /// Whether step `pos` (0-based within the cycle) is in the measure phase.
+    pub fn measuring(&self, pos: u32) -> bool {
+        pos < self.blank_periods
+    }
+}
+
+/// Which compute time the FlightStatus frames carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ComputeTime {
+    /// 0 (bit-reproducible bus logs).
+    Off,
+    /// The controller's update alone (the host node).
+    Update,
+    /// From the start of finishing the step to its messages (the firmware: fault checks and
+    /// the update).
+    Step,
+}
+
+/// What the core needs to know of the node's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepSettings {
+    /// The control law the controller runs (selects the frames and modes reported, and
+    /// whether the gyro is needed).
+    pub law: ControllerKind,
+    /// Oldest sensor sample still used, s of simulated time (older: safe mode).
+    pub max_sample_age_s: f64,
+    /// Measure/actuate schedule; `None`: the torquer acts every period.
+    pub schedule: Option<Schedule>,
+    /// The torquer's dipole limit, A m^2 (the clip of the actuate phase with a schedule).
+    pub m_max_am2: f64,
+    /// Which compute time the FlightStatus frames carry.
+    pub compute_time: ComputeTime,
+}
+
+/// A clock for compute times: the host's `Instant`, the firmware's timer.
+pub trait Clock {
+    /// A reading of the clock.
+    type Stamp: Copy;
+    /// The clock now.
+    fn now(&self) -> Self::Stamp;
+    /// Seconds from `from` to `to`.
+    fn seconds(&self, from: Self::Stamp, to: Self::Stamp) -> f64;
+}
+
+/// `b` (body axes) after the body turned at `w` (rad/s, body axes) for `dt` s: an inertially
+/// fixed vector turns by -w dt in body axes (Rodrigues' formula).
+pub fn turn_with_body(b: [f64; 3], w: [f64; 3], dt: f64) -> [f64; 3] {
+    let n = math::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    if !(n * dt).is_finite() || n * dt == 0.0 {
+        return b;
+    }
+    let u = [w[0] / n, w[1] / n, w[2] / n];
+    let (s, c) = math::sin_cos(-n * dt);
+    let ub = u[0] * b[0] + u[1] * b[1] + u[2] * b[2];
+    let x = [
+        u[1] * b[2] - u[2] * b[1],
+        u[2] * b[0] - u[0] * b[2],
+        u[0] * b[1] - u[1] * b[0],
+    ];
+    core::array::from_fn(|i| b[i] * c + x[i] * s + u[i] * ub * (1.0 - c))
+}
+
+/// Plausibility of the step sequence. The CRC-8 and the 4-bit counter let one forged or stray
+/// frame in 256 x 16 through; a Sync is also the frame that can end the run, so it must fit the
+/// sequence: tick 1..=16 ahead of the last one and simulated time advancing by the same period.
+/// A Sync that does not fit is dropped, unless the next one continues it (the plant restarted).
+#[derive(Debug, Default)]
+pub struct SyncTrack {
+    last: Option<(u16, f64)>,
+    period: Option<f64>,
+    candidate: Option<(u16, f64)>,
+}
+
+/// What [`SyncTrack::accept`] made of a Sync.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Track {
+    /// It does not fit the sequence: dropped.
+    Dropped,
+    /// The next step of the sequence, or the first Sync of all.
+    Next,
+    /// It continues a Sync dropped before: a new sequence is adopted; the old one had got to
+    /// `from` (tick, time). With time going backwards, the plant restarted.
+    Resync {
+        /// The last (tick, time) of the old sequence.
+        from: (u16, f64),
+    },
+}
+
+impl SyncTrack {
+    fn fits(&self, from: (u16, f64), s: &Sync) -> bool {
+        let d = s.tick.wrapping_sub(from.0);
+        let dt = s.time_s - from.1;
+        (1..=16).contains(&d)
+            && dt > 0.0
+            && self
+                .period
+                .is_none_or(|p| libm::fabs(dt - d as f64 * p) <= 0.5 * p)
+    }
+
+    /// Takes a Sync: whether it continues the sequence (and then it becomes the last one).
+    pub fn accept(&mut self, s: &Sync) -> Track {
+        let track = match self.last {
+            None => Track::Next,
+            Some(last) if self.fits(last, s) => Track::Next,
+            Some(last) if self.candidate.is_some_and(|c| self.fits(c, s)) => {
+                Track::Resync { from: last }
+            }
+            Some(_) => Track::Dropped,
+        };
+        if track == Track::Dropped {
+            self.candidate = Some((s.tick, s.time_s));
+        } else {
+            if let Some(last) = self.last.filter(|l| self.fits(*l, s)) {
+                let d = s.tick.wrapping_sub(last.0) as f64;
+                self.period.get_or_insert((s.time_s - last.1) / d);
+            }
+            self.last = Some((s.tick, s.time_s));
+            self.candidate = None;
+        }
+        track
+    }
+
+    /// The last Sync accepted: (tick, simulated time s).
+    pub fn last(&self) -> Option<(u16, f64)> {
+        self.last
+    }
+
+    /// The control period of the sequence, s, once two Syncs have shown it.
+    pub fn period(&self) -> Option<f64> {
+        self.period
+    }
+}
+
+/// The step being assembled: its Sync and the sensor frames that came for it.
+#[derive(Debug, Clone, Copy)]
+struct OpenStep {
+    sync: Sync,
+    gyro: Option<Gyro>,
+    mag: Option<Mag>,
+}
+
+impl OpenStep {
+    fn complete(&self) -> bool {
+        (!self.sync.gyro_follows || self.gyro.is_some())
+            && (!self.sync.mag_follows || self.mag.is_some())
+    }
+}
+
+/// What [`StepCore::on_frame`] made of a frame (the steps it finished went to its callback).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Intake {
+    /// Refused by the E2E checker (its counts say why).
+    Rejected,
+    /// A Sync that does not fit the step sequence: dropped.
+    SyncDropped(Sync),
+    /// A Sync accepted: it opened a new step.
+    Opened {
+        /// The Sync.
+        sync: Sync,
+        /// The open step it closed was finished first (the first answer given).
+        finished_prev: bool,
+        /// The plant restarted (a new sequence with time going backwards): where its old run
+        /// had got to (tick, time). The controller, the held samples, the schedule and the
+        /// heartbeat schedule were reset after `finished_prev`'s answer.
+        restart_from: Option<(u16, f64)>,
+    },
+    /// A Gyro or Mag frame taken for the open step.
+    Sample,
+    /// A Gyro or Mag frame that belongs to no open step (late, misaligned).
+    Unmatched,
+    /// The plant's `Finished` heartbeat, its tick fitting the steps seen: the end of the run
+    /// (the open step, if any, was finished).
+    PlantFinished,
+    /// Any other frame (status frames of other nodes): nothing to act on.
+    Other,
+}
+
+/// The answer of one step: its messages in sending order and what was decided.
+#[derive(Debug, Clone, Copy)]
+pub struct StepAnswer<S> {
+    /// Tick of the step.
+    pub tick: u16,
+    /// Simulated time of the step's Sync, s.
+    pub t_s: f64,
+    /// The step's Sync said it is the last of the run.
+    pub last: bool,
+    /// The controller's output (zero when it did not run).
+    pub output: Output,
+    /// Mode reported.
+    pub mode: FlightMode,
+    /// Fault bits reported.
+    pub faults: u8,
+    /// A sample was stale (gyro with the MPC, or magnetometer).
+    pub stale: bool,
+    /// The controller refused the sample (screened out, time not advancing).
+    pub refused: bool,
+    /// The node entered (`Some(true)`) or left (`Some(false)`) safe mode at this step.
+    pub safe_change: Option<bool>,
+    /// Dipole commanded, A m^2.
+    pub m_x_am2: f64,
+    /// In the measure phase of the schedule.
+    pub measuring: bool,
+    /// Seconds the controller's update took by the caller's clock (0 when it did not run).
+    pub update_s: f64,
+    /// When the core started finishing the step, by the caller's clock.
+    pub started: S,
+    messages: [Option<(Message, u8)>; 4],
+}
+
+impl<S> StepAnswer<S> {
+    /// The messages with their E2E counters, in sending order (DipoleCommand, FlightStatus,
+    /// MpcStatus with the MPC, the heartbeat when due).
+    pub fn messages(&self) -> impl Iterator<Item = &(Message, u8)> {
+        self.messages.iter().flatten()
+    }
+}
+
+/// The flight node's per-step state and decisions, over a controller `C`.
+pub struct StepCore<C> {
+    settings: StepSettings,
+    controller: C,
+    checker: Checker,
+    syncs: SyncTrack,
+    open: Option<OpenStep>,
+    last_gyro: Option<(f64, Gyro)>,
+    last_mag: Option<(f64, Mag)>,
+    safe: bool,
+    hb_counter: u8,
+    next_heartbeat_s: f64,
+    rejected_since_report: bool,
+    /// Position of the next step in the measure/actuate cycle (with a schedule).
+    cycle_pos: u32,
+    /// Dipole commanded for the previous step: 0 means the coil had a whole period off, so
+    /// this step's magnetometer sample holds no coil field (used with a schedule).
+    prev_m_x: f64,
+    /// B-dot with a schedule: the law's last output, held between its updates.
+    held_output: Output,
+    /// MPC with a schedule: the last clean field sample turned with the gyro rate since
+    /// (sim time, body field T), so the law sees a field that moves with the body between
+    /// clean samples instead of one that jumps once per cycle.
+    field_estimate: Option<(f64, [f64; 3])>,
+}
+
+impl<C: Controller> StepCore<C> {
+    /// A core running `controller` with `settings`.
+    pub fn new(settings: StepSettings, controller: C) -> Self {
+        Self {
+            settings,
+            controller,
+            checker: Checker::default().with_own_ids(&[
+                protocol::id::DIPOLE_COMMAND,
+                protocol::id::FLIGHT_STATUS,
+                protocol::id::MPC_STATUS,
+                protocol::id::FLIGHT_HEARTBEAT,
+            ]),
+            syncs: SyncTrack::default(),
+            open: None,
+            last_gyro: None,
+            last_mag: None,
+            safe: false,
+            hb_counter: 0,
+            next_heartbeat_s: 0.0,
+            rejected_since_report: false,
+            cycle_pos: 0,
+            prev_m_x: 0.0,
+            held_output: Output::ZERO,
+            field_estimate: None,
+        }
+    }
+
+    /// The settings, to change (e.g. which compute time is reported).
+    pub fn settings_mut(&mut self) -> &mut StepSettings {
+        &mut self.settings
+    }
+
+    /// The controller, to replace.
+    pub fn controller_mut(&mut self) -> &mut C {
+        &mut self.controller
+    }
+
+    /// The E2E checker's verdict counts.
+    pub fn checker_counts(&self) -> &protocol::checker::Counts {
+        self.checker.counts()
+    }
+
+    /// The last Sync accepted: (tick, simulated time s).
+    pub fn last_sync(&self) -> Option<(u16, f64)> {
+        self.syncs.last()
+    }
+
+    /// The tick of the open step (waiting for its sensor frames), if any.
+    pub fn open_tick(&self) -> Option<u16> {
+        self.open.as_ref().map(|s| s.sync.tick)
+    }
+
+    /// Takes one frame read from the bus; `answer` gets the answer of every step it finishes,
+    /// in order (none, one, or two: a Sync finishes the open step and may complete its own).
+    pub fn on_frame<K: Clock>(
+        &mut self,
+        frame: &CanFrame,
+        clock: &K,
+        mut answer: impl FnMut(StepAnswer<K::Stamp>),
+    ) -> Intake {
+        let checked = self.checker.check(frame);
+        let Some(d) = checked.accepted() else {
+            self.rejected_since_report = true;
+            return Intake::Rejected;
+        };
+        let counter = d.counter;
+        let intake = match d.message {
+            Message::Sync(s) => {
+                let track = self.syncs.accept(&s);
+                if track == Track::Dropped {
+                    return Intake::SyncDropped(s);
+                }
+                let prev = self.open.take();
+                if let Some(prev) = prev {
+                    answer(self.finish_step(prev, clock));
+                }
+                let restart_from = match track {
+                    Track::Resync { from } if s.time_s < from.1 => {
+                        self.plant_restarted();
+                        Some(from)
+                    }
+                    _ => None,
+                };
+                self.open = Some(OpenStep {
+                    sync: s,
+                    gyro: None,
+                    mag: None,
+                });
+                Intake::Opened {
+                    sync: s,
+                    finished_prev: prev.is_some(),
+                    restart_from,
+                }
+            }
+            Message::Gyro(g) => match self.open.as_mut() {
+                Some(step) if counter == (step.sync.tick & 0x0F) as u8 => {
+                    step.gyro = Some(g);
+                    Intake::Sample
+                }
+                _ => Intake::Unmatched,
+            },
+            Message::Mag(m) => match self.open.as_mut() {
+                Some(step) if counter == (step.sync.tick & 0x0F) as u8 => {
+                    step.mag = Some(m);
+                    Intake::Sample
+                }
+                _ => Intake::Unmatched,
+            },
+            // The end of the run, but only from a heartbeat whose tick fits the steps seen.
+            Message::PlantHeartbeat(hb)
+                if hb.0.state == NodeState::Finished
+                    && self
+                        .syncs
+                        .last
+                        .is_none_or(|(t, _)| hb.0.tick.wrapping_sub(t) <= 2) =>
+            {
+                if let Some(prev) = self.open.take() {
+                    answer(self.finish_step(prev, clock));
+                }
+                return Intake::PlantFinished;
+            }
+            _ => Intake::Other,
+        };
+        if let Some(step) = self.open.take_if(|s| s.complete()) {
+            answer(self.finish_step(step, clock));
+        }
+        intake
+    }
+
+    /// Finishes the open step with what arrived (the caller's step deadline ran out).
+    pub fn finish_open<K: Clock>(&mut self, clock: &K) -> Option<StepAnswer<K::Stamp>> {
+        let step = self.open.take()?;
+        Some(self.finish_step(step, clock))
+    }
+
+    /// The plant started its run again (a new step sequence, time going backwards): what the
+    /// node holds from the old run would be misread as from the future (sample ages < 0, the
+    /// controller's dt < 0, the next heartbeat due far ahead), so it starts afresh. The E2E
+    /// checker needs nothing: it re-synchronises on each id by itself after one frame, and
+    /// resetting it would let one replayed frame per id through.
+    fn plant_restarted(&mut self) {
+        self.controller.reset();
+        self.last_gyro = None;
+        self.last_mag = None;
+        self.next_heartbeat_s = f64::NEG_INFINITY;
+        self.cycle_pos = 0;
+        self.prev_m_x = 0.0;
+        self.held_output = Output::ZERO;
+        self.field_estimate = None;
+    }
+
+    /// Computes the answer of one step.
+    fn finish_step<K: Clock>(&mut self, step: OpenStep, clock: &K) -> StepAnswer<K::Stamp> {
+        let started = clock.now();
+        let law = self.settings.law;
+        let max_age = self.settings.max_sample_age_s;
+        let t = step.sync.time_s;
+        let tick = step.sync.tick;
+        let schedule = self.settings.schedule;
+        let measuring = schedule.is_some_and(|s| s.measuring(self.cycle_pos));
+        if let Some(g) = step.gyro {
+            if g.fresh || self.last_gyro.is_none() {
+                self.last_gyro = Some((t, g));
+            }
+        }
+        // With a schedule, only a sample taken after a whole period with the torquer off.
+        let mag_clean = schedule.is_none() || self.prev_m_x == 0.0;
+        let mut mag_taken = false;
+        if let Some(m) = step.mag.filter(|_| mag_clean) {
+            if m.fresh || self.last_mag.is_none() {
+                self.last_mag = Some((t, m));
+                mag_taken = m.fresh;
+            }
+        }
+        let mut faults = 0u8;
+        // A sample from after this step (a negative age) is no better than a stale one.
+        let age_ok =
+            |s: Option<f64>| s.is_some_and(|ts| (-1e-9..=max_age + 1e-9).contains(&(t - ts)));
+        if law == ControllerKind::Mpc && !age_ok(self.last_gyro.map(|x| x.0)) {
+            faults |= fault::GYRO_STALE;
+        }
+        // A schedule takes one clean sample per cycle: its age may grow by a cycle.
+        let cycle_s = schedule.map_or(0.0, |s| {
+            s.cycle_periods as f64 * self.syncs.period.unwrap_or(0.0)
+        });
+        let mag_age_ok = self
+            .last_mag
+            .is_some_and(|(ts, _)| (-1e-9..=max_age + cycle_s + 1e-9).contains(&(t - ts)));
+        if !mag_age_ok {
+            faults |= fault::MAG_STALE;
+        }
+        let sat = self
+            .last_gyro
+            .is_some_and(|g| g.1.saturated.iter().any(|&s| s))
+            || self
+                .last_mag
+                .is_some_and(|m| m.1.saturated.iter().any(|&s| s));
+        if sat {
+            // Clipped values are still used (the sign is right), but reported.
+            faults |= fault::SENSOR_INVALID;
+        }
+        if self.rejected_since_report {
+            faults |= fault::FRAMES_REJECTED;
+            self.rejected_since_report = false;
+        }
+        let stale = faults & (fault::GYRO_STALE | fault::MAG_STALE) != 0;
+        let mut output = Output::ZERO;
+        let mut update_s = 0.0;
+        let mut valid = !stale;
+        let mut refused = false;
+        if valid {
+            let omega = self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]);
+            let mut b_body_t = self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]);
+            if schedule.is_some() && law == ControllerKind::Mpc {
+                let est = match self.field_estimate {
+                    Some((te, b)) if !mag_taken => turn_with_body(b, omega, t - te),
+                    _ => b_body_t,
+                };
+                self.field_estimate = Some((t, est));
+                b_body_t = est;
+            }
+            let meas = Measurement {
+                t_s: t,
+                omega_rad_s: omega,
+                b_body_t,
+            };
+            let bdot = law == ControllerKind::Bdot;
+            let bdot_held = if schedule.is_some() {
+                bdot && !mag_taken
+            } else {
+                bdot && step.mag.is_some_and(|m| !m.fresh)
+            };
+            if !bdot_held {
+                let from = clock.now();
+                output = self.controller.update(&meas);
+                update_s = clock.seconds(from, clock.now());
+                if bdot {
+                    self.held_output = output;
+                }
+            } else if schedule.is_some() {
+                // The law runs once per clean sample; its command holds until the next.
+                output = self.held_output;
+            }
+            if !output.m_x_am2.is_finite() {
+                output = Output::REJECTED;
+            }
+            if output.rejected {
+                // No command from the law: say so rather than send a 0 as if it were one.
+                valid = false;
+                faults |= fault::SENSOR_INVALID;
+                refused = true;
+            }
+        }
+        let safe_change = (valid == self.safe).then_some(!valid);
+        self.safe = !valid;
+        if output.recovered {
+            faults |= fault::SOLVER_RECOVERED;
+        }
+        let mode = if !valid {
+            FlightMode::Safe
+        } else {
+            match (law, output.phase) {
+                (ControllerKind::Mpc, 1) => FlightMode::MpcCondition1,
+                (ControllerKind::Mpc, 2) => FlightMode::MpcCondition2,
+                _ => FlightMode::Detumble,
+            }
+        };
+        let m_x = match schedule {
+            _ if !valid => 0.0,
+            None => output.m_x_am2,
+            Some(_) if measuring => 0.0,
+            // The law's limit is the torquer's times the duty: dividing restores the torquer's.
+            Some(s) => {
+                let limit = self.settings.m_max_am2;
+                // f64::clamp's steps, without its panic on a bad limit (and its float
+                // formatting, ~20 KB of firmware).
+                let m = output.m_x_am2 / s.duty();
+                if m < -limit {
+                    -limit
+                } else if m > limit {
+                    limit
+                } else {
+                    m
+                }
+            }
+        };
+        self.prev_m_x = m_x;
+        if let Some(s) = schedule {
+            self.cycle_pos = (self.cycle_pos + 1) % s.cycle_periods;
+        }
+        let counter = (tick & 0x0F) as u8;
+        let reported_compute = match self.settings.compute_time {
+            ComputeTime::Off => 0.0,
+            ComputeTime::Update => update_s,
+            ComputeTime::Step => clock.seconds(started, clock.now()),
+        };
+        let mut messages = [None; 4];
+        messages[0] = Some((
+            Message::DipoleCommand(DipoleCommand {
+                tick,
+                m_x_am2: m_x,
+                enable: valid,
+                saturated: false,
+            }),
+            counter,
+        ));
+        messages[1] = Some((
+            Message::FlightStatus(FlightStatus {
+                tick,
+                mode,
+                controller: law,
+                faults,
+                compute_time_s: reported_compute,
+                compute_time_saturated: false,
+                measuring,
+            }),
+            counter,
+        ));
+        if law == ControllerKind::Mpc {
+            messages[2] = Some((
+                Message::MpcStatus(MpcStatus {
+                    f_norm: output.f_norm as f32,
+                    v_am2: output.v,
+                    switched: output.switched,
+                    recovered: output.recovered,
+                    v_saturated: false,
+                }),
+                counter,
+            ));
+        }
+        if t + 1e-9 >= self.next_heartbeat_s {
+            self.next_heartbeat_s = t + 1.0;
+            let hb = Heartbeat {
+                state: if self.safe {
+                    NodeState::Safe
+                } else {
+                    NodeState::Running
+                },
+                faults,
+                rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16,
+                tick,
+            };
+            messages[3] = Some((Message::FlightHeartbeat(FlightHeartbeat(hb)), self.hb_counter));
+            self.hb_counter = (self.hb_counter + 1) & 0x0F;
+        }
+        StepAnswer {
+            tick,
+            t_s: t,
+            last: step.sync.last,
+            output,
+            mode,
+            faults,
+            stale,
+            refused,
+            safe_change,
+            m_x_am2: m_x,
+            measuring,
+            update_s,
+            started,
+            messages,
+        }
+    }
+}
