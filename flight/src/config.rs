@@ -53,31 +53,9 @@ pub struct ScheduleToml {
     pub blank_periods: Option<u32>,
 }
 
-/// The measure/actuate schedule: in each cycle of `cycle_periods` control periods the first
-/// `blank_periods` command 0 (measure phase); the others apply the law's dipole divided by
-/// the duty (actuate phase), clipped to the torquer's limit, so the cycle's mean is the law's
-/// command. The laws see the limit times the duty (the mean the cycle can deliver), so the
-/// MPC predicts with what the schedule can apply on average. Only magnetometer samples taken
-/// after a whole period with 0 commanded are used.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub struct Schedule {
-    /// Control periods per cycle.
-    pub cycle_periods: u32,
-    /// Measure periods at the start of each cycle.
-    pub blank_periods: u32,
-}
-
-impl Schedule {
-    /// Fraction of the cycle the torquer can act, (cycle - blank) / cycle.
-    pub fn duty(&self) -> f64 {
-        (self.cycle_periods - self.blank_periods) as f64 / self.cycle_periods as f64
-    }
-
-    /// Whether step `pos` (0-based within the cycle) is in the measure phase.
-    pub fn measuring(&self, pos: u32) -> bool {
-        pos < self.blank_periods
-    }
-}
+/// The measure/actuate schedule (`[flight.schedule]`), defined beside the per-step core
+/// that applies it.
+pub use flight_step::Schedule;
 
 /// `[flight.bdot]`.
 #[derive(Debug, Clone, Default, Deserialize)]

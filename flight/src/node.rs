@@ -10,15 +10,23 @@
 //! the controller, the held samples and the heartbeat schedule are reset, with a log line.
 //! Every wait is bounded: the node ends with an error after `wait_start_s` without a first
 //! Sync, or `peer_timeout_s` without a next one (the plant stopped, or its frames are lost).
+//!
+//! The per-step part (sync acceptance, step assembly, held samples and their ages, E2E
+//! checks, mode, faults, the frames of an answer) is `flight-step`'s [`StepCore`], the same
+//! code the firmware (`flight/firmware/src/lib.rs`) runs; this file adds the async
+//! transport, the wall-clock waits, the logs and the report.
 
 use crate::config::{ControllerChoice, FlightConfig};
 use bus::{candump, BusError, CanBus, CanFrame, Sent};
 use flight_core::mpc::RecoveryReason;
 use flight_core::{Controller, Measurement, Output};
-use protocol::checker::Checker;
-use protocol::{
-    fault, ControllerKind, DipoleCommand, FlightHeartbeat, FlightMode, FlightStatus, Gyro,
-    Heartbeat, Mag, Message, MpcStatus, NodeState, Sync,
+use flight_step::{ComputeTime, Intake, StepAnswer, StepCore, StepSettings};
+use protocol::{fault, ControllerKind, FlightMode, Message};
+// What the tests below name from here.
+#[cfg(test)]
+use {
+    flight_step::{turn_with_body, SyncTrack, Track},
+    protocol::{DipoleCommand, FlightStatus, Gyro, Mag, Sync},
 };
 use std::io::Write;
 use std::time::{Duration, Instant};
@@ -153,68 +161,42 @@ fn wait_s(x: f64, max: f64) -> Duration {
     Duration::from_secs_f64(if x > 0.0 { x.min(max) } else { 0.0 })
 }
 
-struct OpenStep {
-    sync: Sync,
-    gyro: Option<Gyro>,
-    mag: Option<Mag>,
-    opened: Instant,
-}
+/// The host's controller as the core's: `cfg.build_controller()`'s, or one given with
+/// [`FlightNode::with_controller`].
+struct DynController(Box<dyn Controller + Send>);
 
-impl OpenStep {
-    fn complete(&self) -> bool {
-        (!self.sync.gyro_follows || self.gyro.is_some())
-            && (!self.sync.mag_follows || self.mag.is_some())
+impl Controller for DynController {
+    fn update(&mut self, m: &Measurement) -> Output {
+        self.0.update(m)
+    }
+    fn reset(&mut self) {
+        self.0.reset()
     }
 }
 
-/// The flight software node.
+/// The wall clock, for the controller's compute time.
+struct WallClock;
+
+impl flight_step::Clock for WallClock {
+    type Stamp = Instant;
+    fn now(&self) -> Instant {
+        Instant::now()
+    }
+    fn seconds(&self, from: Instant, to: Instant) -> f64 {
+        to.duration_since(from).as_secs_f64()
+    }
+}
+
+/// The flight software node: the shared per-step core ([`StepCore`]) on an async bus, with
+/// the logs, the waits and the report.
 pub struct FlightNode {
     cfg: FlightConfig,
-    controller: Box<dyn Controller + Send>,
-    checker: Checker,
+    core: StepCore<DynController>,
     step_log: Option<Box<dyn Write + Send>>,
     bus_log: Option<BusLog>,
-    /// Put the measured compute time in the status frames (off: 0, for bit-reproducible bus logs).
-    report_compute_time: bool,
-    last_gyro: Option<(f64, Gyro)>,
-    last_mag: Option<(f64, Mag)>,
-    safe: bool,
-    hb_counter: u8,
-    next_heartbeat_s: f64,
     last_switch_tick: Option<u64>,
     report: FlightReport,
-    rejected_since_report: bool,
     quiet: bool,
-    syncs: SyncTrack,
-    /// Position of the next step in the measure/actuate cycle (with `[flight.schedule]`).
-    cycle_pos: u32,
-    /// Dipole commanded for the previous step: 0 means the coil had a whole period off, so
-    /// this step's magnetometer sample holds no coil field (used with a schedule).
-    prev_m_x: f64,
-    /// B-dot with a schedule: the law's last output, held between its updates.
-    held_output: Output,
-    /// MPC with a schedule: the last clean field sample turned with the gyro rate since
-    /// (sim time, body field T), so the law sees a field that moves with the body between
-    /// clean samples instead of one that jumps once per cycle.
-    field_estimate: Option<(f64, [f64; 3])>,
-}
-
-/// `b` (body axes) after the body turned at `w` (rad/s, body axes) for `dt` s: an inertially
-/// fixed vector turns by -w dt in body axes (Rodrigues' formula).
-fn turn_with_body(b: [f64; 3], w: [f64; 3], dt: f64) -> [f64; 3] {
-    let n = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
-    if !(n * dt).is_finite() || n * dt == 0.0 {
-        return b;
-    }
-    let u = [w[0] / n, w[1] / n, w[2] / n];
-    let (s, c) = (-n * dt).sin_cos();
-    let ub = u[0] * b[0] + u[1] * b[1] + u[2] * b[2];
-    let x = [
-        u[1] * b[2] - u[2] * b[1],
-        u[2] * b[0] - u[0] * b[2],
-        u[0] * b[1] - u[1] * b[0],
-    ];
-    core::array::from_fn(|i| b[i] * c + x[i] * s + u[i] * ub * (1.0 - c))
 }
 
 /// The flight node's own bus log: every frame it reads (before any check) and sends.
@@ -224,106 +206,41 @@ struct BusLog {
     sim_time: bool,
 }
 
-/// Plausibility of the step sequence. The CRC-8 and the 4-bit counter let one forged or stray
-/// frame in 256 x 16 through; a Sync is also the frame that can end the run, so it must fit the
-/// sequence: tick 1..=16 ahead of the last one and simulated time advancing by the same period.
-/// A Sync that does not fit is dropped, unless the next one continues it (the plant restarted).
-#[derive(Default)]
-struct SyncTrack {
-    last: Option<(u16, f64)>,
-    period: Option<f64>,
-    candidate: Option<(u16, f64)>,
-}
-
-/// What [`SyncTrack::accept`] made of a Sync.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Track {
-    /// It does not fit the sequence: dropped.
-    Dropped,
-    /// The next step of the sequence, or the first Sync of all.
-    Next,
-    /// It continues a Sync dropped before: a new sequence is adopted; the old one had got to
-    /// `from` (tick, time). With time going backwards, the plant restarted.
-    Resync {
-        /// The last (tick, time) of the old sequence.
-        from: (u16, f64),
-    },
-}
-
-impl SyncTrack {
-    fn fits(&self, from: (u16, f64), s: &Sync) -> bool {
-        let d = s.tick.wrapping_sub(from.0);
-        let dt = s.time_s - from.1;
-        (1..=16).contains(&d)
-            && dt > 0.0
-            && self
-                .period
-                .is_none_or(|p| (dt - d as f64 * p).abs() <= 0.5 * p)
-    }
-
-    fn accept(&mut self, s: &Sync) -> Track {
-        let track = match self.last {
-            None => Track::Next,
-            Some(last) if self.fits(last, s) => Track::Next,
-            Some(last) if self.candidate.is_some_and(|c| self.fits(c, s)) => {
-                Track::Resync { from: last }
-            }
-            Some(_) => Track::Dropped,
-        };
-        if track == Track::Dropped {
-            self.candidate = Some((s.tick, s.time_s));
-        } else {
-            if let Some(last) = self.last.filter(|l| self.fits(*l, s)) {
-                let d = s.tick.wrapping_sub(last.0) as f64;
-                self.period.get_or_insert((s.time_s - last.1) / d);
-            }
-            self.last = Some((s.tick, s.time_s));
-            self.candidate = None;
-        }
-        track
-    }
-}
-
 impl FlightNode {
     /// A node running `cfg`'s controller.
     pub fn new(cfg: FlightConfig) -> Self {
-        let controller = cfg.build_controller();
+        let controller = DynController(cfg.build_controller());
+        let settings = StepSettings {
+            law: match cfg.controller {
+                ControllerChoice::Bdot => ControllerKind::Bdot,
+                ControllerChoice::Mpc => ControllerKind::Mpc,
+            },
+            max_sample_age_s: cfg.max_sample_age_s,
+            schedule: cfg.schedule,
+            m_max_am2: match cfg.controller {
+                ControllerChoice::Bdot => cfg.bdot.m_max,
+                ControllerChoice::Mpc => cfg.mpc.m_max,
+            },
+            compute_time: ComputeTime::Update,
+        };
         Self {
             cfg,
-            controller,
-            checker: Checker::default().with_own_ids(&[
-                protocol::id::DIPOLE_COMMAND,
-                protocol::id::FLIGHT_STATUS,
-                protocol::id::MPC_STATUS,
-                protocol::id::FLIGHT_HEARTBEAT,
-            ]),
+            core: StepCore::new(settings, controller),
             step_log: None,
             bus_log: None,
-            report_compute_time: true,
-            last_gyro: None,
-            last_mag: None,
-            safe: false,
-            hb_counter: 0,
-            next_heartbeat_s: 0.0,
             last_switch_tick: None,
             report: FlightReport {
                 min_v: f64::INFINITY,
                 ..Default::default()
             },
-            rejected_since_report: false,
             quiet: false,
-            syncs: SyncTrack::default(),
-            cycle_pos: 0,
-            prev_m_x: 0.0,
-            held_output: Output::ZERO,
-            field_estimate: None,
         }
     }
 
     /// Runs `controller` instead of the one `cfg` describes (`cfg.controller` still selects
     /// the frames and modes reported: MPC or B-dot).
     pub fn with_controller(mut self, controller: Box<dyn Controller + Send>) -> Self {
-        self.controller = controller;
+        *self.core.controller_mut() = DynController(controller);
         self
     }
 
@@ -352,7 +269,7 @@ impl FlightNode {
     }
 
     fn log_frame(&mut self, frame: &CanFrame) -> std::io::Result<()> {
-        let sim_s = self.syncs.last.map(|(_, t)| t).unwrap_or(0.0);
+        let sim_s = self.core.last_sync().map(|(_, t)| t).unwrap_or(0.0);
         let Some(l) = self.bus_log.as_mut() else {
             return Ok(());
         };
@@ -368,7 +285,11 @@ impl FlightNode {
 
     /// Whether status frames carry the measured compute time (default) or 0 (reproducible logs).
     pub fn report_compute_time(mut self, on: bool) -> Self {
-        self.report_compute_time = on;
+        self.core.settings_mut().compute_time = if on {
+            ComputeTime::Update
+        } else {
+            ComputeTime::Off
+        };
         self
     }
 
@@ -381,7 +302,7 @@ impl FlightNode {
     /// The report so far.
     pub fn report(&self) -> FlightReport {
         let mut r = self.report.clone();
-        r.checker = *self.checker.counts();
+        r.checker = *self.core.checker_counts();
         if r.min_v == f64::INFINITY {
             r.min_v = 0.0;
         }
@@ -423,54 +344,52 @@ impl FlightNode {
     }
 
     async fn run_steps<B: CanBus>(&mut self, bus: &mut B) -> Result<FlightReport, FlightError> {
-        let mut open: Option<OpenStep> = None;
+        // When the open step opened (its Sync accepted).
+        let mut opened = Instant::now();
         // When the last step opened (a Sync accepted), or the run started.
         let mut last_step = Instant::now();
         loop {
-            let received = match &open {
-                Some(step) => {
-                    let deadline = wait_s(
-                        self.cfg.step_deadline_s,
-                        crate::config::limits::STEP_DEADLINE_MS / 1e3,
-                    )
-                    .saturating_sub(step.opened.elapsed());
-                    match bus.recv_timeout(deadline).await {
-                        Ok(Some(f)) => Ok(f),
-                        Err(e) => Err(e),
-                        Ok(None) => {
-                            // Deadline: answer with what arrived.
-                            let step = open.take().expect("open step");
-                            if self.finish_step(bus, step).await? {
-                                return Ok(self.report());
-                            }
-                            continue;
+            let received = if self.core.open_tick().is_some() {
+                let deadline = wait_s(
+                    self.cfg.step_deadline_s,
+                    crate::config::limits::STEP_DEADLINE_MS / 1e3,
+                )
+                .saturating_sub(opened.elapsed());
+                match bus.recv_timeout(deadline).await {
+                    Ok(Some(f)) => Ok(f),
+                    Err(e) => Err(e),
+                    Ok(None) => {
+                        // Deadline: answer with what arrived.
+                        let step = self.core.finish_open(&WallClock).expect("open step");
+                        if self.answer(bus, step).await? {
+                            return Ok(self.report());
                         }
+                        continue;
                     }
                 }
-                None => {
-                    use crate::config::limits::{PEER_TIMEOUT_S, WAIT_START_S};
-                    let (limit, max) = match self.syncs.last {
-                        None => (self.cfg.wait_start_s, WAIT_START_S),
-                        Some(_) => (self.cfg.peer_timeout_s, PEER_TIMEOUT_S),
-                    };
-                    let left = wait_s(limit, max).saturating_sub(last_step.elapsed());
-                    // Ran out (on the wall clock, or the bus's virtual time fired it).
-                    let silent = match self.syncs.last {
-                        None => FlightError::NoPlant { waited_s: limit },
-                        Some((tick, t_s)) => FlightError::PeerLost {
-                            waited_s: limit,
-                            tick,
-                            t_s,
-                        },
-                    };
-                    if left.is_zero() {
-                        return Err(silent);
-                    }
-                    match bus.recv_timeout(left).await {
-                        Ok(Some(f)) => Ok(f),
-                        Ok(None) => return Err(silent),
-                        Err(e) => Err(e),
-                    }
+            } else {
+                use crate::config::limits::{PEER_TIMEOUT_S, WAIT_START_S};
+                let (limit, max) = match self.core.last_sync() {
+                    None => (self.cfg.wait_start_s, WAIT_START_S),
+                    Some(_) => (self.cfg.peer_timeout_s, PEER_TIMEOUT_S),
+                };
+                let left = wait_s(limit, max).saturating_sub(last_step.elapsed());
+                // Ran out (on the wall clock, or the bus's virtual time fired it).
+                let silent = match self.core.last_sync() {
+                    None => FlightError::NoPlant { waited_s: limit },
+                    Some((tick, t_s)) => FlightError::PeerLost {
+                        waited_s: limit,
+                        tick,
+                        t_s,
+                    },
+                };
+                if left.is_zero() {
+                    return Err(silent);
+                }
+                match bus.recv_timeout(left).await {
+                    Ok(Some(f)) => Ok(f),
+                    Ok(None) => return Err(silent),
+                    Err(e) => Err(e),
                 }
             };
             let frame = match received {
@@ -485,221 +404,89 @@ impl FlightNode {
             };
             self.report.frames_received += 1;
             self.log_frame(&frame)?;
-            let checked = self.checker.check(&frame);
-            let Some(d) = checked.accepted() else {
-                self.rejected_since_report = true;
-                continue;
-            };
-            let counter = d.counter;
-            match d.message {
-                Message::Sync(s) => {
-                    let track = self.syncs.accept(&s);
-                    if track == Track::Dropped {
-                        self.report.unmatched += 1;
-                        self.report.implausible_syncs += 1;
-                        if self.report.implausible_syncs <= 3 {
-                            self.log(&format!("dropped a Sync that does not fit the step sequence (tick {}, t = {} s)", s.tick, s.time_s));
-                        }
-                        continue;
+            // At most two: a Sync finishes the open step and may complete its own.
+            let mut answers = Vec::with_capacity(2);
+            let intake = self
+                .core
+                .on_frame(&frame, &WallClock, |a| answers.push(a));
+            let mut answers = answers.into_iter();
+            match intake {
+                Intake::SyncDropped(s) => {
+                    self.report.unmatched += 1;
+                    self.report.implausible_syncs += 1;
+                    if self.report.implausible_syncs <= 3 {
+                        self.log(&format!("dropped a Sync that does not fit the step sequence (tick {}, t = {} s)", s.tick, s.time_s));
                     }
+                }
+                Intake::Opened {
+                    sync,
+                    finished_prev,
+                    restart_from,
+                } => {
                     last_step = Instant::now();
-                    if let Some(prev) = open.take() {
-                        if self.finish_step(bus, prev).await? {
+                    if finished_prev {
+                        let prev = answers.next().expect("the closed step's answer");
+                        if self.answer(bus, prev).await? {
                             return Ok(self.report());
                         }
                     }
-                    if let Track::Resync { from } = track {
-                        if s.time_s < from.1 {
-                            self.plant_restarted(from, &s);
-                        }
+                    if let Some(from) = restart_from {
+                        self.report.plant_restarts += 1;
+                        self.log(&format!(
+                            "plant restarted at tick {}, t = {} s (its run had got to tick {}, t = {} s): controller, held samples and heartbeat schedule reset",
+                            sync.tick, sync.time_s, from.0, from.1
+                        ));
                     }
-                    let step = OpenStep {
-                        sync: s,
-                        gyro: None,
-                        mag: None,
-                        opened: Instant::now(),
-                    };
-                    open = Some(step);
+                    opened = Instant::now();
                 }
-                Message::Gyro(g) => match open.as_mut() {
-                    Some(step) if counter == (step.sync.tick & 0x0F) as u8 => step.gyro = Some(g),
-                    _ => self.report.unmatched += 1,
-                },
-                Message::Mag(m) => match open.as_mut() {
-                    Some(step) if counter == (step.sync.tick & 0x0F) as u8 => step.mag = Some(m),
-                    _ => self.report.unmatched += 1,
-                },
-                // The end of the run, but only from a heartbeat whose tick fits the steps seen.
-                Message::PlantHeartbeat(hb)
-                    if hb.0.state == NodeState::Finished
-                        && self
-                            .syncs
-                            .last
-                            .is_none_or(|(t, _)| hb.0.tick.wrapping_sub(t) <= 2) =>
-                {
+                Intake::Unmatched => self.report.unmatched += 1,
+                Intake::PlantFinished => {
                     self.log("the plant finished the run");
-                    if let Some(prev) = open.take() {
-                        self.finish_step(bus, prev).await?;
+                    for a in answers {
+                        self.answer(bus, a).await?;
                     }
                     return Ok(self.report());
                 }
-                // Status frames of other nodes: nothing to act on.
-                _ => {}
+                // Rejected frames (the checker counts them), samples taken, status frames of
+                // other nodes: nothing more to do.
+                Intake::Rejected | Intake::Sample | Intake::Other => {}
             }
-            if open.as_ref().is_some_and(|s| s.complete()) {
-                let step = open.take().expect("open step");
-                if self.finish_step(bus, step).await? {
+            for a in answers {
+                if self.answer(bus, a).await? {
                     return Ok(self.report());
                 }
             }
         }
     }
 
-    /// The plant started its run again (a new step sequence, time going backwards): what the
-    /// node holds from the old run would be misread as from the future (sample ages < 0, the
-    /// controller's dt < 0, the next heartbeat due far ahead), so it starts afresh. The E2E
-    /// checker needs nothing: it re-synchronises on each id by itself after one frame, and
-    /// resetting it would let one replayed frame per id through.
-    fn plant_restarted(&mut self, from: (u16, f64), s: &Sync) {
-        self.report.plant_restarts += 1;
-        self.controller.reset();
-        self.last_gyro = None;
-        self.last_mag = None;
-        self.next_heartbeat_s = f64::NEG_INFINITY;
-        self.cycle_pos = 0;
-        self.prev_m_x = 0.0;
-        self.held_output = Output::ZERO;
-        self.field_estimate = None;
-        self.log(&format!(
-            "plant restarted at tick {}, t = {} s (its run had got to tick {}, t = {} s): controller, held samples and heartbeat schedule reset",
-            s.tick, s.time_s, from.0, from.1
-        ));
-    }
-
-    /// Computes and sends the answer of one step. Returns whether the run ends here.
-    async fn finish_step<B: CanBus>(
+    /// Logs, counts and sends the answer of one step. Returns whether the run ends here.
+    async fn answer<B: CanBus>(
         &mut self,
         bus: &mut B,
-        step: OpenStep,
+        a: StepAnswer<Instant>,
     ) -> Result<bool, FlightError> {
-        let t = step.sync.time_s;
-        let tick = step.sync.tick;
-        let schedule = self.cfg.schedule;
-        let measuring = schedule.is_some_and(|s| s.measuring(self.cycle_pos));
-        if let Some(g) = step.gyro {
-            if g.fresh || self.last_gyro.is_none() {
-                self.last_gyro = Some((t, g));
-            }
+        let (t, output) = (a.t_s, a.output);
+        if a.refused {
+            self.report.rejected_samples += 1;
         }
-        // With a schedule, only a sample taken after a whole period with the torquer off.
-        let mag_clean = schedule.is_none() || self.prev_m_x == 0.0;
-        let mut mag_taken = false;
-        if let Some(m) = step.mag.filter(|_| mag_clean) {
-            if m.fresh || self.last_mag.is_none() {
-                self.last_mag = Some((t, m));
-                mag_taken = m.fresh;
-            }
-        }
-        let mut faults = 0u8;
-        // A sample from after this step (a negative age) is no better than a stale one.
-        let age_ok = |s: Option<f64>| {
-            s.is_some_and(|ts| (-1e-9..=self.cfg.max_sample_age_s + 1e-9).contains(&(t - ts)))
-        };
-        let needs_gyro = self.cfg.controller == ControllerChoice::Mpc;
-        if needs_gyro && !age_ok(self.last_gyro.map(|x| x.0)) {
-            faults |= fault::GYRO_STALE;
-        }
-        // A schedule takes one clean sample per cycle: its age may grow by a cycle.
-        let cycle_s = schedule.map_or(0.0, |s| {
-            s.cycle_periods as f64 * self.syncs.period.unwrap_or(0.0)
-        });
-        let mag_age_ok = self.last_mag.is_some_and(|(ts, _)| {
-            (-1e-9..=self.cfg.max_sample_age_s + cycle_s + 1e-9).contains(&(t - ts))
-        });
-        if !mag_age_ok {
-            faults |= fault::MAG_STALE;
-        }
-        let sat = self
-            .last_gyro
-            .is_some_and(|g| g.1.saturated.iter().any(|&s| s))
-            || self
-                .last_mag
-                .is_some_and(|m| m.1.saturated.iter().any(|&s| s));
-        if sat {
-            // Clipped values are still used (the sign is right), but reported.
-            faults |= fault::SENSOR_INVALID;
-        }
-        if self.rejected_since_report {
-            faults |= fault::FRAMES_REJECTED;
-            self.rejected_since_report = false;
-        }
-        let stale = faults & (fault::GYRO_STALE | fault::MAG_STALE) != 0;
-        let mut output = Output::ZERO;
-        let mut compute = 0.0;
-        let mut valid = !stale;
-        if valid {
-            let omega = self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]);
-            let mut b_body_t = self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]);
-            if schedule.is_some() && self.cfg.controller == ControllerChoice::Mpc {
-                let est = match self.field_estimate {
-                    Some((te, b)) if !mag_taken => turn_with_body(b, omega, t - te),
-                    _ => b_body_t,
-                };
-                self.field_estimate = Some((t, est));
-                b_body_t = est;
-            }
-            let meas = Measurement {
-                t_s: t,
-                omega_rad_s: omega,
-                b_body_t,
-            };
-            let bdot = self.cfg.controller == ControllerChoice::Bdot;
-            let bdot_held = if schedule.is_some() {
-                bdot && !mag_taken
-            } else {
-                bdot && step.mag.is_some_and(|m| !m.fresh)
-            };
-            if !bdot_held {
-                let start = Instant::now();
-                output = self.controller.update(&meas);
-                compute = start.elapsed().as_secs_f64();
-                if bdot {
-                    self.held_output = output;
-                }
-            } else if schedule.is_some() {
-                // The law runs once per clean sample; its command holds until the next.
-                output = self.held_output;
-            }
-            if !output.m_x_am2.is_finite() {
-                output = Output::REJECTED;
-            }
-            if output.rejected {
-                // No command from the law: say so rather than send a 0 as if it were one.
-                valid = false;
-                faults |= fault::SENSOR_INVALID;
-                self.report.rejected_samples += 1;
-            }
-        }
-        if valid == self.safe {
-            if valid {
-                self.log(&format!(
-                    "t={t:.1} s: sensor data good again, leaving safe mode"
-                ));
-            } else {
+        match a.safe_change {
+            Some(false) => self.log(&format!(
+                "t={t:.1} s: sensor data good again, leaving safe mode"
+            )),
+            Some(true) => {
                 self.report.safe_entries += 1;
-                let why = if stale {
+                let why = if a.stale {
                     "sensor data stale"
                 } else {
                     "the controller rejected the sample"
                 };
+                // The faults as they were on entry (before a solver recovery's bit).
+                let faults = a.faults & !fault::SOLVER_RECOVERED;
                 self.log(&format!(
                     "t={t:.1} s: entering safe mode (torquer off): {why}, faults 0x{faults:02X}"
                 ));
             }
-            self.safe = !valid;
-        }
-        if output.recovered {
-            faults |= fault::SOLVER_RECOVERED;
+            None => {}
         }
         if output.trigger != 0 {
             let k = usize::from(output.trigger).min(self.report.recovery_triggers.len() - 1);
@@ -719,90 +506,11 @@ impl FlightNode {
             ));
         }
         self.report.max_residual_evals = self.report.max_residual_evals.max(output.residual_evals);
-        let mode = if !valid {
-            FlightMode::Safe
-        } else {
-            match (self.cfg.controller, output.phase) {
-                (ControllerChoice::Mpc, 1) => FlightMode::MpcCondition1,
-                (ControllerChoice::Mpc, 2) => FlightMode::MpcCondition2,
-                _ => FlightMode::Detumble,
-            }
-        };
-        let m_x = match schedule {
-            _ if !valid => 0.0,
-            None => output.m_x_am2,
-            Some(_) if measuring => 0.0,
-            // The law's limit is the torquer's times the duty: dividing restores the torquer's.
-            Some(s) => {
-                let limit = match self.cfg.controller {
-                    ControllerChoice::Bdot => self.cfg.bdot.m_max,
-                    ControllerChoice::Mpc => self.cfg.mpc.m_max,
-                };
-                (output.m_x_am2 / s.duty()).clamp(-limit, limit)
-            }
-        };
-        self.prev_m_x = m_x;
-        if let Some(s) = schedule {
-            self.cycle_pos = (self.cycle_pos + 1) % s.cycle_periods;
-        }
-        let counter = (tick & 0x0F) as u8;
-        let reported_compute = if self.report_compute_time {
-            compute
-        } else {
-            0.0
-        };
-        let controller = match self.cfg.controller {
-            ControllerChoice::Bdot => ControllerKind::Bdot,
-            ControllerChoice::Mpc => ControllerKind::Mpc,
-        };
-        let mut msgs = vec![
-            Message::DipoleCommand(DipoleCommand {
-                tick,
-                m_x_am2: m_x,
-                enable: valid,
-                saturated: false,
-            }),
-            Message::FlightStatus(FlightStatus {
-                tick,
-                mode,
-                controller,
-                faults,
-                compute_time_s: reported_compute,
-                compute_time_saturated: false,
-                measuring,
-            }),
-        ];
-        if self.cfg.controller == ControllerChoice::Mpc {
-            msgs.push(Message::MpcStatus(MpcStatus {
-                f_norm: output.f_norm as f32,
-                v_am2: output.v,
-                switched: output.switched,
-                recovered: output.recovered,
-                v_saturated: false,
-            }));
-        }
-        for m in &msgs {
-            self.send(bus, m, counter).await?;
-        }
-        if t + 1e-9 >= self.next_heartbeat_s {
-            self.next_heartbeat_s = t + 1.0;
-            let state = if self.safe {
-                NodeState::Safe
-            } else {
-                NodeState::Running
-            };
-            let hb = Heartbeat {
-                state,
-                faults,
-                rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16,
-                tick,
-            };
-            let c = self.hb_counter;
-            self.hb_counter = (self.hb_counter + 1) & 0x0F;
-            self.send(bus, &Message::FlightHeartbeat(FlightHeartbeat(hb)), c)
-                .await?;
+        for (m, counter) in a.messages() {
+            self.send(bus, m, *counter).await?;
         }
         // Statistics.
+        let valid = a.mode != FlightMode::Safe;
         self.report.steps += 1;
         if !valid {
             self.report.safe_steps += 1;
@@ -823,20 +531,20 @@ impl FlightNode {
         if valid && self.cfg.controller == ControllerChoice::Mpc {
             self.report.min_v = self.report.min_v.min(output.v);
         }
-        self.report.max_abs_m_x = self.report.max_abs_m_x.max(m_x.abs());
+        self.report.max_abs_m_x = self.report.max_abs_m_x.max(a.m_x_am2.abs());
         let rec = StepRecord {
-            tick,
+            tick: a.tick,
             t_s: t,
-            m_x_am2: m_x,
+            m_x_am2: a.m_x_am2,
             output,
-            mode,
-            faults,
-            compute_time_s: compute,
+            mode: a.mode,
+            faults: a.faults,
+            compute_time_s: a.update_s,
         };
         if let Some(out) = self.step_log.as_mut() {
             writeln!(out, "{}", rec.csv_row())?;
         }
-        Ok(step.sync.last)
+        Ok(a.last)
     }
 
     async fn send<B: CanBus>(
