@@ -52,6 +52,11 @@ mod math {
 /// command. The laws see the limit times the duty (the mean the cycle can deliver), so the
 /// MPC predicts with what the schedule can apply on average. Only magnetometer samples taken
 /// after a whole period with 0 commanded are used.
+///
+/// Without the feature `schedule` the type has no values (a private field of the empty type
+/// `Infallible`), so [`StepSettings::schedule`] is always `None` and the schedule's code,
+/// with the sin/cos of [`turn_with_body`] (~10 KB of libm), drops out of the build: the
+/// firmware runs the default settings only (`hil/src/mcu.rs` refuses a schedule).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Schedule {
@@ -59,6 +64,9 @@ pub struct Schedule {
     pub cycle_periods: u32,
     /// Measure periods at the start of each cycle.
     pub blank_periods: u32,
+    #[cfg(not(feature = "schedule"))]
+    #[cfg_attr(feature = "serde", serde(skip))]
+    _none: core::convert::Infallible,
 }
 
 impl Schedule {
