@@ -61,7 +61,7 @@ fn direct(opts: &RunOptions) -> Direct {
         .unwrap_or(0.0);
         let g = sim.sample_gyro();
         let m = sim.sample_mag();
-        // Flight side: the node's rules (flight/src/node.rs, finish_step).
+        // Flight side: the node's rules (flight/step/src/lib.rs, finish_step).
         if g.fresh || last_gyro.is_none() {
             last_gyro = Some((t, g.rate_rad_s));
         }
