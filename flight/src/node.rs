@@ -23,13 +23,13 @@ use flight_core::{Controller, Measurement, Output};
 use flight_step::{ComputeTime, Intake, StepAnswer, StepCore, StepSettings};
 use protocol::{fault, ControllerKind, FlightMode, Message};
 // What the tests below name from here.
+use std::io::Write;
+use std::time::{Duration, Instant};
 #[cfg(test)]
 use {
     flight_step::{turn_with_body, SyncTrack, Track},
     protocol::{DipoleCommand, FlightStatus, Gyro, Mag, Sync},
 };
-use std::io::Write;
-use std::time::{Duration, Instant};
 
 /// The paper's bound on ||F|| (Fig. 4: "less than 1.5"), for the statistics.
 pub const F_NORM_PAPER_BOUND: f64 = 1.5;
@@ -406,9 +406,7 @@ impl FlightNode {
             self.log_frame(&frame)?;
             // At most two: a Sync finishes the open step and may complete its own.
             let mut answers = Vec::with_capacity(2);
-            let intake = self
-                .core
-                .on_frame(&frame, &WallClock, |a| answers.push(a));
+            let intake = self.core.on_frame(&frame, &WallClock, |a| answers.push(a));
             let mut answers = answers.into_iter();
             match intake {
                 Intake::SyncDropped(s) => {

@@ -158,7 +158,11 @@ impl Node {
             }
             Law::Mpc => {
                 let s = MpcSettings::default();
-                (ControllerKind::Mpc, Active::Mpc(DefaultMpcF32::new(s)), s.m_max)
+                (
+                    ControllerKind::Mpc,
+                    Active::Mpc(DefaultMpcF32::new(s)),
+                    s.m_max,
+                )
             }
         };
         let settings = StepSettings {

@@ -660,7 +660,10 @@ impl<C: Controller> StepCore<C> {
                 rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16,
                 tick,
             };
-            messages[3] = Some((Message::FlightHeartbeat(FlightHeartbeat(hb)), self.hb_counter));
+            messages[3] = Some((
+                Message::FlightHeartbeat(FlightHeartbeat(hb)),
+                self.hb_counter,
+            ));
             self.hb_counter = (self.hb_counter + 1) & 0x0F;
         }
         StepAnswer {
@@ -679,5 +682,158 @@ impl<C: Controller> StepCore<C> {
             started,
             messages,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Stamps are not needed here.
+    struct NoClock;
+    impl Clock for NoClock {
+        type Stamp = ();
+        fn now(&self) {}
+        fn seconds(&self, _: (), _: ()) -> f64 {
+            0.0
+        }
+    }
+
+    /// Commands 1 A m^2 whatever it sees.
+    struct One;
+    impl Controller for One {
+        fn update(&mut self, _: &Measurement) -> Output {
+            Output {
+                m_x_am2: 1.0,
+                ..Output::ZERO
+            }
+        }
+        fn reset(&mut self) {}
+    }
+
+    fn core() -> StepCore<One> {
+        let settings = StepSettings {
+            law: ControllerKind::Bdot,
+            max_sample_age_s: 0.25,
+            schedule: None,
+            m_max_am2: 1.0,
+            compute_time: ComputeTime::Off,
+        };
+        StepCore::new(settings, One)
+    }
+
+    fn frame(m: Message, counter: u8) -> CanFrame {
+        protocol::encode(&m, counter).unwrap()
+    }
+
+    fn sync(tick: u16, sensors: bool) -> CanFrame {
+        let s = Sync {
+            tick,
+            time_s: 0.1 * tick as f64,
+            gyro_follows: sensors,
+            mag_follows: sensors,
+            last: false,
+        };
+        frame(Message::Sync(s), (tick & 0x0F) as u8)
+    }
+
+    /// Feeds `f`; returns the intake and the ticks answered, in order.
+    fn feed(c: &mut StepCore<One>, f: &CanFrame) -> (Intake, [Option<u16>; 2]) {
+        let mut ticks = [None; 2];
+        let mut n = 0;
+        let intake = c.on_frame(f, &NoClock, |a| {
+            ticks[n] = Some(a.tick);
+            n += 1;
+        });
+        (intake, ticks)
+    }
+
+    #[test]
+    fn a_sync_closes_the_open_step_before_its_own_and_a_sensorless_one_is_answered_at_once() {
+        let mut c = core();
+        let gyro = Gyro {
+            rate_rad_s: [0.1, 0.0, 0.0],
+            saturated: [false; 3],
+            fresh: true,
+        };
+        let mag = Mag {
+            field_t: [2e-5, 0.0, 3e-5],
+            saturated: [false; 3],
+            fresh: true,
+        };
+        assert!(matches!(
+            feed(&mut c, &sync(0, true)).0,
+            Intake::Opened {
+                finished_prev: false,
+                restart_from: None,
+                ..
+            }
+        ));
+        assert_eq!(
+            feed(&mut c, &frame(Message::Gyro(gyro), 0)),
+            (Intake::Sample, [None, None])
+        );
+        assert_eq!(
+            feed(&mut c, &frame(Message::Mag(mag), 0)),
+            (Intake::Sample, [Some(0), None])
+        );
+        assert_eq!(c.open_tick(), None);
+        // Tick 1 waits for its sensors; tick 2 has none: one frame finishes both, in order.
+        feed(&mut c, &sync(1, true));
+        let (intake, ticks) = feed(&mut c, &sync(2, false));
+        assert!(
+            matches!(
+                intake,
+                Intake::Opened {
+                    finished_prev: true,
+                    ..
+                }
+            ),
+            "{intake:?}"
+        );
+        assert_eq!(ticks, [Some(1), Some(2)]);
+        // A sensor frame for no open step, and a frame that fails E2E.
+        assert_eq!(
+            feed(&mut c, &frame(Message::Mag(mag), 2)).0,
+            Intake::Unmatched
+        );
+        let bad = frame(Message::Mag(mag), 3).with_bit_flipped(3);
+        assert_eq!(feed(&mut c, &bad).0, Intake::Rejected);
+        // The next answer says frames were rejected; held samples (0.3 s old) are stale now.
+        let mut answer = None;
+        c.on_frame(&sync(3, false), &NoClock, |a| answer = Some(a));
+        let a = answer.expect("tick 3 answered at once");
+        assert_ne!(a.faults & fault::FRAMES_REJECTED, 0, "{:#x}", a.faults);
+        assert_ne!(a.faults & fault::MAG_STALE, 0, "{:#x}", a.faults);
+        assert_eq!(
+            (a.mode, a.safe_change, a.m_x_am2),
+            (FlightMode::Safe, Some(true), 0.0)
+        );
+        let kinds: [u16; 2] = core::array::from_fn(|i| {
+            let (m, _) = a.messages().nth(i).unwrap();
+            m.id()
+        });
+        assert_eq!(
+            kinds,
+            [protocol::id::DIPOLE_COMMAND, protocol::id::FLIGHT_STATUS]
+        );
+    }
+
+    #[test]
+    fn a_plant_whose_time_goes_back_is_followed_after_one_dropped_sync() {
+        let mut c = core();
+        for tick in 10..13 {
+            feed(&mut c, &sync(tick, false));
+        }
+        assert!(matches!(
+            feed(&mut c, &sync(0, false)).0,
+            Intake::SyncDropped(_)
+        ));
+        let (intake, ticks) = feed(&mut c, &sync(1, false));
+        assert!(
+            matches!(intake, Intake::Opened { restart_from: Some((12, t)), .. } if (t - 1.2).abs() < 1e-12),
+            "{intake:?}"
+        );
+        assert_eq!(ticks, [Some(1), None]);
     }
 }
