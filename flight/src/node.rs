@@ -22,9 +22,9 @@ use flight_core::mpc::RecoveryReason;
 use flight_core::{Controller, Measurement, Output};
 use flight_step::{ComputeTime, Intake, StepAnswer, StepCore, StepSettings};
 use protocol::{fault, ControllerKind, FlightMode, Message};
-// What the tests below name from here.
 use std::io::Write;
 use std::time::{Duration, Instant};
+// What the tests below name from here.
 #[cfg(test)]
 use {
     flight_step::{turn_with_body, SyncTrack, Track},
