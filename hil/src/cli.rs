@@ -108,6 +108,28 @@ impl Common {
     }
 }
 
+/// The nodes' CSP addresses (`--csp-plant-addr`, `--csp-flight-addr`), used with
+/// `--transport csp1|csp2`.
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct CspAddrArgs {
+    /// The plant's CSP address (with --transport csp1/csp2).
+    #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
+    csp_plant_addr: u16,
+    /// The flight computer's CSP address (with --transport csp1/csp2).
+    #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
+    csp_flight_addr: u16,
+}
+
+impl CspAddrArgs {
+    /// The addresses as the bus layer takes them.
+    pub fn addrs(&self) -> bus::csp::CspAddrs {
+        bus::csp::CspAddrs {
+            plant: self.csp_plant_addr,
+            flight: self.csp_flight_addr,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// One closed-loop run; writes truth.csv, bus.log, flight_status.csv, summary.json, figures.
@@ -132,12 +154,8 @@ enum Cmd {
         /// With --flight external the board must speak CSP too.
         #[arg(long, default_value = "native")]
         transport: bus::csp::Transport,
-        /// The plant's CSP address (with --transport csp1/csp2).
-        #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
-        csp_plant_addr: u16,
-        /// The flight computer's CSP address (with --transport csp1/csp2).
-        #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
-        csp_flight_addr: u16,
+        #[command(flatten)]
+        csp: CspAddrArgs,
         #[command(flatten)]
         pacing: plant::pacing::PacingArgs,
         /// Do not draw the figures.
@@ -189,12 +207,8 @@ enum Cmd {
         /// native frames they carry).
         #[arg(long, default_value = "native")]
         transport: bus::csp::Transport,
-        /// The plant's CSP address (with csp1 / csp2).
-        #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
-        csp_plant_addr: u16,
-        /// The flight computer's CSP address (with csp1 / csp2).
-        #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
-        csp_flight_addr: u16,
+        #[command(flatten)]
+        csp: CspAddrArgs,
     },
     /// The flight firmware in QEMU (mps2-an386) with its UART0 on a serial device, no bridge:
     /// e.g. `--serial pty` for `slcand` to make a SocketCAN interface of (docs/OBC_GUIDE.md
@@ -281,12 +295,8 @@ enum Cmd {
         /// csp1 or csp2: the run's transport.
         #[arg(long)]
         transport: bus::csp::Transport,
-        /// The plant's CSP address.
-        #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
-        csp_plant_addr: u16,
-        /// The flight computer's CSP address.
-        #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
-        csp_flight_addr: u16,
+        #[command(flatten)]
+        csp: CspAddrArgs,
     },
     /// Merges ensemble JSON-lines files (shards) and prints the statistics as JSON. Refuses
     /// shards of different ensembles and members recorded twice; failed or missing members
@@ -441,8 +451,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             bus,
             flight,
             transport,
-            csp_plant_addr,
-            csp_flight_addr,
+            csp,
             pacing,
             no_plots,
             flight_bus_log,
@@ -486,10 +495,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
                 None => load(&common)?,
             };
             opts.transport = transport;
-            opts.csp_addrs = bus::csp::CspAddrs {
-                plant: csp_plant_addr,
-                flight: csp_flight_addr,
-            };
+            opts.csp_addrs = csp.addrs();
             if let bus::csp::Transport::Csp(v) = transport {
                 opts.csp_addrs.plant(v).validate()?;
             }
@@ -755,18 +761,11 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
         Cmd::Monitor {
             bus,
             transport,
-            csp_plant_addr,
-            csp_flight_addr,
+            csp,
         } => {
             let csp = match transport {
                 bus::csp::Transport::Native => None,
-                bus::csp::Transport::Csp(v) => Some(bus::csp::CspSniffer::new(
-                    v,
-                    bus::csp::CspAddrs {
-                        plant: csp_plant_addr,
-                        flight: csp_flight_addr,
-                    },
-                )?),
+                bus::csp::Transport::Csp(v) => Some(bus::csp::CspSniffer::new(v, csp.addrs())?),
             };
             check_terminal()?;
             let rt = tokio::runtime::Builder::new_current_thread()
@@ -812,16 +811,12 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
         Cmd::CspDecode {
             log,
             transport,
-            csp_plant_addr,
-            csp_flight_addr,
+            csp,
         } => {
             let bus::csp::Transport::Csp(version) = transport else {
                 return Err("csp-decode: --transport must be csp1 or csp2".into());
             };
-            let addrs = bus::csp::CspAddrs {
-                plant: csp_plant_addr,
-                flight: csp_flight_addr,
-            };
+            let addrs = csp.addrs();
             let file = std::fs::File::open(&log)
                 .map_err(|e| format!("cannot open {}: {e}", log.display()))?;
             let stdout = std::io::stdout().lock();

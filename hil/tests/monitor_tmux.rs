@@ -49,11 +49,20 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-#[test]
-fn the_dashboard_shows_the_run_and_q_stops_it() {
+/// `hil run --monitor ARGS --out OUT --no-plots` in a detached tmux session (110 x 34), its
+/// exit status written to `exit`; `None` when MONITOR_TESTS=0 (said on stderr). Fails when
+/// tmux is missing.
+struct Session {
+    tmux: Tmux,
+    dir: PathBuf,
+    out: PathBuf,
+    exit: PathBuf,
+}
+
+fn start(name: &str, args: &str) -> Option<Session> {
     if std::env::var("MONITOR_TESTS").as_deref() == Ok("0") {
-        eprintln!("SKIPPED: the monitor's terminal test (MONITOR_TESTS=0)");
-        return;
+        eprintln!("SKIPPED: the monitor's terminal test {name} (MONITOR_TESTS=0)");
+        return None;
     }
     let have_tmux = Command::new("tmux")
         .arg("-V")
@@ -63,21 +72,18 @@ fn the_dashboard_shows_the_run_and_q_stops_it() {
         have_tmux,
         "tmux is not installed: run scripts/setup (or skip this test with MONITOR_TESTS=0)"
     );
-    let dir = tmp("run");
-    let out = dir.join("out");
-    let exit = dir.join("exit");
-    let hil = Path::new(env!("CARGO_BIN_EXE_hil"));
-    // Real time at 20x: 1 simulated minute is 3 s, long enough to look and to press q.
+    let dir = tmp(name);
+    let (out, exit) = (dir.join("out"), dir.join("exit"));
     let shell = format!(
-        "{} run --monitor --realtime --speed 20 --minutes 1 --out {} --no-plots; echo $? > {}",
-        hil.display(),
+        "{} run --monitor {args} --out {} --no-plots; echo $? > {}",
+        Path::new(env!("CARGO_BIN_EXE_hil")).display(),
         out.display(),
         exit.display()
     );
-    let t = Tmux {
-        socket: format!("hil-monitor-test-{}", std::process::id()),
+    let tmux = Tmux {
+        socket: format!("hil-monitor-{name}-{}", std::process::id()),
     };
-    let r = t.cmd(&[
+    let r = tmux.cmd(&[
         "new-session",
         "-d",
         "-s",
@@ -93,6 +99,42 @@ fn the_dashboard_shows_the_run_and_q_stops_it() {
         "tmux: {}",
         String::from_utf8_lossy(&r.stderr)
     );
+    Some(Session {
+        tmux,
+        dir,
+        out,
+        exit,
+    })
+}
+
+impl Session {
+    /// Presses q and waits for the run's exit status, which SIGINT's (130) must be.
+    fn quit(&self) {
+        self.tmux.cmd(&["send-keys", "-t", "mon", "q"]);
+        wait_for("the run's end after q", Duration::from_secs(20), || {
+            std::fs::read_to_string(&self.exit).is_ok_and(|e| e.ends_with('\n'))
+        });
+        assert_eq!(
+            std::fs::read_to_string(&self.exit).unwrap().trim(),
+            "130",
+            "SIGINT's exit status"
+        );
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+#[test]
+fn the_dashboard_shows_the_run_and_q_stops_it() {
+    // Real time at 20x: 1 simulated minute is 3 s, long enough to look and to press q.
+    let Some(r) = start("run", "--realtime --speed 20 --minutes 1") else {
+        return;
+    };
+    let t = &r.tmux;
     // Once a simulated second has passed, every per-step frame shows 10 per second.
     wait_for(
         "the dashboard with a second of frames",
@@ -118,69 +160,24 @@ fn the_dashboard_shows_the_run_and_q_stops_it() {
     ] {
         assert!(s.contains(want), "{want:?} not on the screen:\n{s}");
     }
-    t.cmd(&["send-keys", "-t", "mon", "q"]);
-    wait_for("the run's end after q", Duration::from_secs(20), || {
-        exit.exists() && std::fs::read_to_string(&exit).is_ok_and(|e| e.ends_with('\n'))
-    });
-    assert_eq!(
-        std::fs::read_to_string(&exit).unwrap().trim(),
-        "130",
-        "SIGINT's exit status"
-    );
-    let summary: String = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    r.quit();
+    let summary: String = std::fs::read_to_string(r.out.join("summary.json")).unwrap();
     assert!(summary.contains("\"status\": \"interrupted\""), "{summary}");
-    drop(t);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Under `--transport csp2` the wire carries 29-bit CFP frames; the monitor decodes them back
 /// to the native frames, so the dashboard shows the protocol's ids and numbers, not CFP's.
 #[test]
 fn under_csp_the_dashboard_shows_the_native_frames() {
-    if std::env::var("MONITOR_TESTS").as_deref() == Ok("0") {
-        eprintln!("SKIPPED: the monitor's terminal test under CSP (MONITOR_TESTS=0)");
+    let Some(r) = start("csp", "--transport csp2 --realtime --speed 20 --minutes 1") else {
         return;
-    }
-    assert!(
-        Command::new("tmux")
-            .arg("-V")
-            .output()
-            .is_ok_and(|o| o.status.success()),
-        "tmux is not installed: run scripts/setup (or skip this test with MONITOR_TESTS=0)"
-    );
-    let dir = tmp("csp");
-    let (out, exit) = (dir.join("out"), dir.join("exit"));
-    let shell = format!(
-        "{} run --monitor --transport csp2 --realtime --speed 20 --minutes 1 --out {} --no-plots; echo $? > {}",
-        Path::new(env!("CARGO_BIN_EXE_hil")).display(),
-        out.display(),
-        exit.display()
-    );
-    let t = Tmux {
-        socket: format!("hil-monitor-csp-test-{}", std::process::id()),
     };
-    let r = t.cmd(&[
-        "new-session",
-        "-d",
-        "-s",
-        "mon",
-        "-x",
-        "110",
-        "-y",
-        "34",
-        &shell,
-    ]);
-    assert!(
-        r.status.success(),
-        "tmux: {}",
-        String::from_utf8_lossy(&r.stderr)
-    );
     wait_for(
         "the dashboard with a second of decoded frames",
         Duration::from_secs(20),
-        || t.screen().contains("0x020 Sync                10 /s"),
+        || r.tmux.screen().contains("0x020 Sync                10 /s"),
     );
-    let s = t.screen();
+    let s = r.tmux.screen();
     for want in [
         "0x010 DipoleCommand",
         "0x030 Gyro",
@@ -189,11 +186,5 @@ fn under_csp_the_dashboard_shows_the_native_frames() {
     ] {
         assert!(s.contains(want), "{want:?} not on the screen:\n{s}");
     }
-    t.cmd(&["send-keys", "-t", "mon", "q"]);
-    wait_for("the run's end after q", Duration::from_secs(20), || {
-        std::fs::read_to_string(&exit).is_ok_and(|e| e.ends_with('\n'))
-    });
-    assert_eq!(std::fs::read_to_string(&exit).unwrap().trim(), "130");
-    drop(t);
-    let _ = std::fs::remove_dir_all(&dir);
+    r.quit();
 }

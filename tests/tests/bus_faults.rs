@@ -6,7 +6,7 @@ mod common;
 use bus::virtual_bus::VirtualBus;
 use bus::{CanBus, CanFrame};
 use embedded_can::Frame;
-use flight::{ControllerChoice, FlightConfig, FlightNode};
+use flight::ControllerChoice;
 use plant::Scenario;
 use std::time::Duration;
 
@@ -36,16 +36,8 @@ fn run(inject: bool) -> Outcome {
     let mut sc = Scenario::default();
     sc.sim.duration_s = 60.0;
     let (mut plant, truth) = common::plant_with_truth(&sc, 1.0);
-    let mut flight = FlightNode::new(FlightConfig {
-        controller: ControllerChoice::Mpc,
-        ..FlightConfig::default()
-    })
-    .quiet(true);
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap();
-    let (p, f, injected) = rt.block_on(async {
+    let mut flight = common::quiet_flight(ControllerChoice::Mpc);
+    let (p, f, injected) = common::runtime().block_on(async {
         let bus = VirtualBus::new();
         let (mut pb, mut fb, mut xb) = (bus.connect(), bus.connect(), bus.connect());
         let injector = async {

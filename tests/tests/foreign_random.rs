@@ -18,7 +18,7 @@ mod common;
 use bus::virtual_bus::VirtualBus;
 use bus::{CanBus, CanFrame};
 use embedded_can::Frame;
-use flight::{ControllerChoice, FlightConfig, FlightNode};
+use flight::ControllerChoice;
 use plant::node::{PlantReport, Timing};
 use plant::Scenario;
 use protocol::{DipoleCommand, Message};
@@ -170,23 +170,9 @@ fn a_flood_of_forged_commands_costs_the_flight_node_no_command() {
     let run_with_node = |inject: bool| {
         let mut sc = Scenario::default();
         sc.sim.duration_s = DURATION_S;
-        let (mut plant, truth) = common::plant_with_truth_timed(
-            &sc,
-            0.1,
-            Timing::Lockstep {
-                command_timeout: Duration::from_secs(2),
-            },
-        );
-        let mut flight = FlightNode::new(FlightConfig {
-            controller: ControllerChoice::Bdot,
-            ..FlightConfig::default()
-        })
-        .quiet(true);
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
-        let report = rt.block_on(async {
+        let (mut plant, truth) = common::plant_with_truth(&sc, 0.1);
+        let mut flight = common::quiet_flight(ControllerChoice::Bdot);
+        let report = common::runtime().block_on(async {
             let bus = VirtualBus::new();
             let (mut pb, mut fb, mut xb) = (bus.connect(), bus.connect(), bus.connect());
             let injector = async {

@@ -175,33 +175,13 @@ fn the_firmware_counts_and_skips_bad_serial_input_and_answers_the_next_step() {
         return;
     };
     let (_qemu, mut s) = start_firmware(&elf, "bdot").expect("QEMU");
-    let line = |f: &CanFrame| slcan::emit_frame(f).as_bytes().to_vec();
     let mut input = b"C\rS8\rO\r".to_vec();
     input.extend_from_slice(b"hello world\r"); // garbage
     input.extend_from_slice(&[b'7'; 200]); // an overlong line
     input.extend_from_slice(b"\r");
     input.extend_from_slice(b"t0208AB\r"); // a frame cut mid-line
     input.extend_from_slice(b"t02\xff8\r"); // not ASCII
-    let sync = Sync {
-        tick: 0,
-        time_s: 0.0,
-        gyro_follows: true,
-        mag_follows: true,
-        last: false,
-    };
-    let gyro = Gyro {
-        rate_rad_s: [0.1, 0.05, -0.05],
-        saturated: [false; 3],
-        fresh: true,
-    };
-    let mag = Mag {
-        field_t: [2e-5, -1e-5, 3e-5],
-        saturated: [false; 3],
-        fresh: true,
-    };
-    for m in [Message::Sync(sync), Message::Gyro(gyro), Message::Mag(mag)] {
-        input.extend_from_slice(&line(&encode::<CanFrame>(&m, 0).unwrap()));
-    }
+    input.extend_from_slice(&step_zero_lines());
     s.write_all(&input).unwrap();
     let (frames, report, bels) = read_step(&mut s);
     assert_eq!(bels, 4, "one BEL per bad line");

@@ -586,26 +586,12 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
     let budget = flight_core::mpc::MpcSettings::default().max_residual_evals as f64;
     let (runs, minutes) = whole_run_args();
     let whole = whole_runs(runs, minutes, || Box::new(DefaultMpc::default()));
-    let worst_e = whole.iter().map(|w| w.1).max().unwrap_or(0) as f64;
     let est = |e: f64| a + b * e + dev;
     println!(
         "cost model: instructions = {a:.0} + {b:.0} x (F evaluations), max deviation +{dev:.0} ({} QEMU updates)",
         per_eval.len()
     );
-    println!("whole runs (host, {minutes} min each, F evaluations per update):");
-    for (seed, worst, rec) in &whole {
-        println!(
-            "  seed {seed}: worst update {worst} evaluations = {:.2} M instructions; {rec} updates in a recovery",
-            est(*worst as f64) / 1e6
-        );
-    }
-    println!(
-        "  worst over the {runs} runs: {worst_e:.0} evaluations = {:.2} M instructions = {:.1} % of the 0.1 s period at 80 MHz (CPI 1), {:.1}-{:.1} % at CPI {cpi_lo:.2}-{cpi_hi:.2}",
-        est(worst_e) / 1e6,
-        est(worst_e) / 80e6 / 0.1 * 100.0,
-        est(worst_e) * cpi_lo / 80e6 / 0.1 * 100.0,
-        est(worst_e) * cpi_hi / 80e6 / 0.1 * 100.0
-    );
+    let worst_e = print_whole_runs("", &whole, minutes, &est, (cpi_lo, cpi_hi));
     println!(
         "  bound (max_residual_evals = {budget:.0}, any state): {:.2} M instructions = {:.1} % at 80 MHz (CPI 1)",
         est(budget) / 1e6,
@@ -622,23 +608,7 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
     );
     // The flight default (f32): its own whole runs, as the f64 ones above.
     let whole32 = whole_runs(runs, minutes, || Box::new(mpc_f32()));
-    let worst_e32 = whole32.iter().map(|w| w.1).max().unwrap_or(0) as f64;
-    println!("f32 whole runs (host, {minutes} min each, F evaluations per update):");
-    for (seed, worst, rec) in &whole32 {
-        println!(
-            "  seed {seed}: worst update {worst} evaluations = {:.3} M instructions; {rec} updates in a recovery",
-            est32(*worst as f64) / 1e6
-        );
-    }
-    println!(
-        "  worst over the {runs} runs: {worst_e32:.0} evaluations = {:.3} M instructions = {:.2} % of the 0.1 s period at 80 MHz (CPI 1), {:.2}-{:.2} % at CPI {:.2}-{:.2}",
-        est32(worst_e32) / 1e6,
-        est32(worst_e32) / 80e6 / 0.1 * 100.0,
-        est32(worst_e32) * cpi32.lo / 80e6 / 0.1 * 100.0,
-        est32(worst_e32) * cpi32.hi / 80e6 / 0.1 * 100.0,
-        cpi32.lo,
-        cpi32.hi
-    );
+    let worst_e32 = print_whole_runs("f32 ", &whole32, minutes, &est32, (cpi32.lo, cpi32.hi));
     println!("BENCH mcu.insn.f32_whole_run_worst {:.0}", est32(worst_e32));
     println!("BENCH mcu.evals.f32_whole_run_worst {worst_e32:.0}");
     println!("BENCH mcu.insn.per_eval {b:.0}");
@@ -722,6 +692,39 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
         );
     }
     Ok(())
+}
+
+/// Prints the whole runs `whole` (seed, most F evaluations of one update, updates in a
+/// recovery) of one precision, `label` first, with instructions by the cost model `est` and
+/// the period's share at 80 MHz at CPI 1 and over `cpi`; returns the worst evaluation count.
+#[cfg(not(target_os = "none"))]
+fn print_whole_runs(
+    label: &str,
+    whole: &[(usize, u16, u64)],
+    minutes: f64,
+    est: &dyn Fn(f64) -> f64,
+    cpi: (f64, f64),
+) -> f64 {
+    let worst_e = whole.iter().map(|w| w.1).max().unwrap_or(0) as f64;
+    let share = |n: f64| n / 80e6 / 0.1 * 100.0;
+    println!("{label}whole runs (host, {minutes} min each, F evaluations per update):");
+    for (seed, worst, rec) in whole {
+        println!(
+            "  seed {seed}: worst update {worst} evaluations = {:.3} M instructions; {rec} updates in a recovery",
+            est(f64::from(*worst)) / 1e6
+        );
+    }
+    println!(
+        "  worst over the {} runs: {worst_e:.0} evaluations = {:.3} M instructions = {:.2} % of the 0.1 s period at 80 MHz (CPI 1), {:.2}-{:.2} % at CPI {:.2}-{:.2}",
+        whole.len(),
+        est(worst_e) / 1e6,
+        share(est(worst_e)),
+        share(est(worst_e) * cpi.0),
+        share(est(worst_e) * cpi.1),
+        cpi.0,
+        cpi.1
+    );
+    worst_e
 }
 
 /// A CPI range of the cycle model and where it comes from; `profiled` is the instructions per

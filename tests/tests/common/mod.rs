@@ -57,3 +57,20 @@ pub fn plant_with_truth_timed(
     let plant = PlantNode::new(Simulation::new(sc).unwrap(), timing, outputs).quiet(true);
     (plant, truth)
 }
+
+/// A quiet flight node running `controller` with the default settings otherwise.
+pub fn quiet_flight(controller: flight::ControllerChoice) -> flight::FlightNode {
+    flight::FlightNode::new(flight::FlightConfig {
+        controller,
+        ..flight::FlightConfig::default()
+    })
+    .quiet(true)
+}
+
+/// A current-thread tokio runtime with time and IO (virtual time on the in-process bus).
+pub fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
