@@ -3,7 +3,8 @@
 //! options, panics and faults. Written by hand: a few registers, no HAL crate models this
 //! QEMU board. On a real board this file is what changes (docs/OBC_GUIDE.md).
 
-use core::arch::{asm, global_asm};
+use crate::semihosting;
+use core::arch::global_asm;
 use core::ptr::{read_volatile, write_volatile};
 
 /// The APB timer's clock (the board's 25 MHz peripheral clock).
@@ -71,52 +72,24 @@ global_asm!(
     ".size firmware_fault, . - firmware_fault",
 );
 
-fn semihost(op: u32, arg: usize) -> u32 {
-    let r;
-    // SAFETY: QEMU's semihosting handles the breakpoint; it only reads/writes the memory
-    // `arg` points to for the operations used here.
-    unsafe {
-        asm!("bkpt 0xab", inout("r0") op => r, in("r1") arg, options(nostack));
-    }
-    r
-}
-
-fn write0(s: &[u8]) {
-    semihost(0x04, s.as_ptr() as usize); // SYS_WRITE0
-}
-
-fn exit_failure() -> ! {
-    semihost(0x18, 0x2_0024); // SYS_EXIT, RunTimeErrorUnknown
-    loop {
-        core::hint::spin_loop();
-    }
-}
-
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
-    write0(b"flight-firmware: PANIC\n\0");
-    exit_failure()
+    semihosting::write0(b"flight-firmware: PANIC\n\0");
+    semihosting::exit(false)
 }
 
 /// Called from the fault vectors.
 #[no_mangle]
 extern "C" fn firmware_on_fault() -> ! {
-    write0(b"flight-firmware: FAULT\n\0");
-    exit_failure()
+    semihosting::write0(b"flight-firmware: FAULT\n\0");
+    semihosting::exit(false)
 }
 
 /// The start-up options from the semihosting command line: (MPC rather than B-dot, compute
 /// time in FlightStatus).
 pub fn options() -> (bool, bool) {
     let mut buf = [0u8; 64];
-    let mut block = [buf.as_mut_ptr() as usize, buf.len()];
-    // SYS_GET_CMDLINE: fills `buf`, sets block[1] to the length; 0 on success.
-    let ok = semihost(0x15, block.as_mut_ptr() as usize) == 0;
-    let line = if ok {
-        &buf[..block[1].min(buf.len())]
-    } else {
-        &[][..]
-    };
+    let line = semihosting::cmdline(&mut buf);
     let has = |w: &[u8]| line.split(|&c| c == b' ').any(|x| x == w);
     (!has(b"bdot"), has(b"time"))
 }

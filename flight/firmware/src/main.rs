@@ -21,6 +21,8 @@
 
 #[cfg(target_os = "none")]
 mod board;
+#[cfg(target_os = "none")]
+mod semihosting;
 
 #[cfg(target_os = "none")]
 mod image {

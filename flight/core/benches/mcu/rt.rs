@@ -66,16 +66,10 @@ global_asm!(
     "bx lr",
 );
 
-/// Semihosting call (`bkpt 0xab` on M-profile).
-fn semihost(op: u32, arg: usize) -> u32 {
-    let r;
-    // SAFETY: QEMU's semihosting handles the breakpoint; it only reads the memory `arg`
-    // points to for the operations used here.
-    unsafe {
-        asm!("bkpt 0xab", inout("r0") op => r, in("r1") arg, options(nostack));
-    }
-    r
-}
+/// Semihosting, the same module as the firmware's.
+#[path = "../../../firmware/src/semihosting.rs"]
+mod semihosting;
+pub use semihosting::{exit, write0};
 
 extern "C" {
     fn mcu_cycles_mark_begin();
@@ -86,32 +80,13 @@ extern "C" {
 /// the f64 MPC's updates (64), `profile32` the f32 MPC's (32); otherwise `None`.
 pub fn profile_mode() -> Option<u8> {
     let mut buf = [0u8; 64];
-    let mut block = [buf.as_mut_ptr() as usize, buf.len()];
-    // SYS_GET_CMDLINE: fills `buf`, sets block[1] to the length; 0 on success.
-    let r = semihost(0x15, block.as_mut_ptr() as usize);
-    let line = &buf[..block[1].min(buf.len())];
-    if r != 0 {
-        None
-    } else if line.starts_with(b"profile32") {
+    let line = semihosting::cmdline(&mut buf);
+    if line.starts_with(b"profile32") {
         Some(32)
     } else if line.starts_with(b"profile") {
         Some(64)
     } else {
         None
-    }
-}
-
-/// Writes a NUL-terminated string to the semihosting console.
-pub fn write0(s: &[u8]) {
-    semihost(0x04, s.as_ptr() as usize); // SYS_WRITE0
-}
-
-/// Stops QEMU: exit status 0 if `ok`, else a failure.
-pub fn exit(ok: bool) -> ! {
-    // SYS_EXIT with ADP_Stopped_ApplicationExit (QEMU exit status 0) or RunTimeErrorUnknown.
-    semihost(0x18, if ok { 0x2_0026 } else { 0x2_0024 });
-    loop {
-        core::hint::spin_loop();
     }
 }
 
