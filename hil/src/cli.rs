@@ -763,10 +763,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
             transport,
             csp,
         } => {
-            let csp = match transport {
-                bus::csp::Transport::Native => None,
-                bus::csp::Transport::Csp(v) => Some(bus::csp::CspSniffer::new(v, csp.addrs())?),
-            };
+            let csp = crate::monitor::sniffer(transport, csp.addrs())?;
             check_terminal()?;
             let rt = tokio::runtime::Builder::new_current_thread()
                 .enable_all()

@@ -282,6 +282,18 @@ impl Drop for Screen {
     }
 }
 
+/// The sniffer `watch` takes for a run of `transport` between the nodes at `addrs`: none for
+/// native frames.
+pub fn sniffer(
+    transport: bus::csp::Transport,
+    addrs: bus::csp::CspAddrs,
+) -> Result<Option<bus::csp::CspSniffer>, String> {
+    match transport {
+        bus::csp::Transport::Native => Ok(None),
+        bus::csp::Transport::Csp(v) => bus::csp::CspSniffer::new(v, addrs).map(Some),
+    }
+}
+
 /// Watches `bus` on the terminal until the plant's `Finished` heartbeat (then one last
 /// redraw, kept on screen for `linger`) or a bus error. A stop key requests `stop` as SIGINT
 /// would, and the monitor goes on until the run's end; without `stop` it ends the monitor.

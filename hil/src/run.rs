@@ -536,10 +536,7 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
                 // Owns the node: when the monitor ends, it leaves the bus (a node nobody reads
                 // would queue every frame and stop virtual time).
                 // Under CSP the monitor decodes the CFP frames back to native ones.
-                let csp = match opts.transport {
-                    Transport::Native => None,
-                    Transport::Csp(v) => Some(bus::csp::CspSniffer::new(v, opts.csp_addrs)?),
-                };
+                let csp = crate::monitor::sniffer(opts.transport, opts.csp_addrs)?;
                 let watch = async move {
                     crate::monitor::watch(&mut node, "in-process run", Some(stop), Duration::from_secs(1), csp).await
                 };

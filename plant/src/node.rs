@@ -268,6 +268,19 @@ enum CommandTick {
     Foreign,
 }
 
+impl CommandTick {
+    /// The class of tick echo `t` for step `k` (tick `tick`).
+    fn of(t: u16, tick: u16, k: u64) -> Self {
+        if t == tick {
+            CommandTick::Current
+        } else if k > 0 && t == tick.wrapping_sub(1) {
+            CommandTick::Previous
+        } else {
+            CommandTick::Foreign
+        }
+    }
+}
+
 /// Where the plant's outputs go.
 #[derive(Default)]
 pub struct Outputs {
@@ -510,9 +523,7 @@ impl PlantNode {
         // (`command_tick`) and must not become the counter reference either: a foreign node
         // with the public CRC would otherwise get the board's next command rejected.
         let checked = self.checker.check_then(frame, |d| match d.message {
-            Message::DipoleCommand(c) => {
-                c.tick == tick || (k > 0 && c.tick == tick.wrapping_sub(1))
-            }
+            Message::DipoleCommand(c) => CommandTick::of(c.tick, tick, k) != CommandTick::Foreign,
             _ => true,
         });
         match checked.accepted() {
@@ -670,17 +681,16 @@ impl PlantNode {
     /// Classifies the tick echo `t` of an accepted command received in step `k` (tick `tick`)
     /// and counts it if it is not the current one.
     fn command_tick(&mut self, t: u16, tick: u16, k: u64) -> CommandTick {
-        if t == tick {
-            return CommandTick::Current;
+        let class = CommandTick::of(t, tick, k);
+        if class != CommandTick::Current {
+            self.answers.other_tick = Some(t);
         }
-        self.answers.other_tick = Some(t);
-        if k > 0 && t == tick.wrapping_sub(1) {
-            self.report.commands_late += 1;
-            CommandTick::Previous
-        } else {
-            self.report.commands_foreign_tick += 1;
-            CommandTick::Foreign
+        match class {
+            CommandTick::Current => {}
+            CommandTick::Previous => self.report.commands_late += 1,
+            CommandTick::Foreign => self.report.commands_foreign_tick += 1,
         }
+        class
     }
 
     /// Applies the command through the actuator faults, then to the simulation.

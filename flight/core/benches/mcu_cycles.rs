@@ -53,7 +53,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use flight_core::bdot::Bdot;
-use flight_core::mpc::{DefaultMpc, DefaultMpcF32, Jacobian, MpcSettings};
+use flight_core::mpc::{DefaultMpc, DefaultMpcF32, MpcSettings};
 use flight_core::{Controller, Measurement};
 
 /// Closed-loop steps (0.1 s each: 5 min of flight).
@@ -142,10 +142,7 @@ fn timed<T>(now: &impl Fn() -> u32, f: impl FnOnce() -> T) -> (T, u64) {
 /// bench runs beside the f64 one, fed the same samples; its commands do not drive the plant
 /// (the f64 MPC's do), so both see one closed loop.
 fn mpc_f32() -> DefaultMpcF32 {
-    DefaultMpcF32::new(MpcSettings {
-        jacobian: Jacobian::Analytic,
-        ..MpcSettings::default()
-    })
+    DefaultMpcF32::new(MpcSettings::default())
 }
 
 /// Runs `steps` steps of the closed loop; `now` reads a down-counting clock, `nops` executes
