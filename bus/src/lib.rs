@@ -9,13 +9,16 @@
 //! * [`csp`]: the native messages carried as CSP packets over CFP (libcsp's CAN transport),
 //!   a wrapper around any bus ([`csp::CspBus`]).
 //! * [`slcan`]: a bridge from a serial line speaking slcan (LAWICEL ASCII) to any bus.
+//! * [`BusChoice`]: the bus a command line names (`virtual` or an interface).
 //! * [`send_message`]: a node's send path (encode, record, send, transient errors survived).
 //!
 //! Dependencies: `embedded-can` (the frame trait), `protocol` (the frame type, and the
 //! messages [`send_message`] encodes), `tokio` (async I/O and channels), `thiserror` (error
 //! types), `rand` + `rand_chacha` (the seeded fault generator), `socketcan` on Linux only.
+#![deny(missing_docs)]
 
 pub mod candump;
+mod choice;
 pub mod csp;
 pub mod faults;
 mod send;
@@ -26,6 +29,7 @@ pub mod virtual_bus;
 
 /// The frame type every backend carries (defined in `protocol`, so that the protocol's tests
 /// and the fuzz targets use the same one).
+pub use choice::BusChoice;
 pub use protocol::CanFrame;
 pub use send::{send_message, Sent};
 use std::future::Future;

@@ -16,7 +16,7 @@ use std::process::ExitCode;
 struct Args {
     /// CAN interface (SocketCAN), e.g. vcan0 or can0.
     #[arg(long, default_value = "vcan0")]
-    bus: String,
+    bus: bus::BusChoice,
     /// Control law (overrides the settings file).
     #[arg(long, value_enum)]
     controller: Option<ControllerChoice>,
@@ -30,6 +30,9 @@ struct Args {
     /// candump -l format: the OBC's-eye view of the bus, to compare with the plant's bus.log.
     #[arg(long)]
     bus_log: Option<PathBuf>,
+    /// Overwrite an existing --status-log or --bus-log file (never the --settings file).
+    #[arg(long)]
+    force: bool,
     /// Report 0 as the compute time in status frames, and stamp --bus-log with the simulated
     /// time of the last Sync instead of the wall clock, so logs repeat bit for bit.
     #[arg(long)]
@@ -57,6 +60,23 @@ struct Args {
     csp_peer: u16,
 }
 
+/// What this process reads and writes (the output-safety rule); existing logs only with
+/// --force.
+fn plan(args: &Args) -> Result<outputs::Plan, String> {
+    let mut p = outputs::Plan::new("flight");
+    if let Some(f) = &args.settings {
+        p.input(f);
+    }
+    for f in [&args.status_log, &args.bus_log].into_iter().flatten() {
+        outputs::check_new_file(f, args.force)?;
+        p.file(f);
+    }
+    if let Some(f) = &args.ready_file {
+        p.file(f);
+    }
+    Ok(p)
+}
+
 fn run(args: Args) -> Result<(), String> {
     let mut cfg = match &args.settings {
         Some(p) => FlightConfig::from_path(p).map_err(|e| e.to_string())?,
@@ -67,15 +87,16 @@ fn run(args: Args) -> Result<(), String> {
     }
     cfg.set_wait_start_s(args.wait_start_s)
         .map_err(|e| format!("--wait-start-s: {e}"))?;
-    if args.bus == "virtual" {
+    let Some(iface) = args.bus.interface() else {
         return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
-    }
+    };
+    plan(&args)?.check()?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the runtime: {e}"))?;
     rt.block_on(async {
-        let bus = bus::AnyBus::open_socketcan(&args.bus, &[]).map_err(|e| e.to_string())?;
+        let bus = bus::AnyBus::open_socketcan(iface, &[]).map_err(|e| e.to_string())?;
         let mut bus = bus::csp::TransportBus::new(bus, args.transport, |version| bus::csp::CspConfig {
             version,
             local: args.csp_addr,
@@ -88,7 +109,7 @@ fn run(args: Args) -> Result<(), String> {
         }
         if let Some(p) = &args.bus_log {
             let f = std::fs::File::create(p).map_err(|e| format!("cannot create {}: {e}", p.display()))?;
-            node = node.with_bus_log(Box::new(std::io::BufWriter::new(f)), &args.bus, args.reproducible);
+            node = node.with_bus_log(Box::new(std::io::BufWriter::new(f)), iface, args.reproducible);
         }
         if let Some(p) = &args.ready_file {
             std::fs::write(p, format!("{}\n", std::process::id()))

@@ -17,7 +17,8 @@ pub struct DecodeCounts {
     pub packets: u64,
     /// Completed packets from one node to the other that carry no native message.
     pub packets_rejected: u64,
-    /// Frames the reassembly refused (out of sequence, no BEGIN, ...), both sides.
+    /// Frames the reassembly refused (out of sequence, no BEGIN, ...), each counted once
+    /// (never more than `frames`).
     pub frames_refused: u64,
 }
 
@@ -42,6 +43,11 @@ pub fn decode(
     let mut sniffer = CspSniffer::new(version, addrs)?;
     let mut writer = Writer::new(out, "csp");
     let mut clock = std::time::Duration::ZERO;
+    let mut frames_refused = 0;
+    let refused_now = |s: &CspSniffer| {
+        let (p, f) = s.counters();
+        refused(p) + refused(f)
+    };
     for record in Reader::new(input) {
         let r = record.map_err(|e| e.to_string())?;
         // The reassembly's clock: the log's time stamps, never going back. candump's stamps
@@ -49,7 +55,13 @@ pub fn decode(
         // stamp before a packet's BEGIN would make its buffer look 49 days old and expire it.
         clock = clock.max(r.time);
         let now_ms = clock.as_millis() as u32;
-        for frame in sniffer.take(now_ms, &r.frame).into_iter().flatten() {
+        let before = refused_now(&sniffer);
+        let taken = sniffer.take(now_ms, &r.frame);
+        // Both directions' reassemblies may refuse the same frame: it counts once.
+        if refused_now(&sniffer) > before {
+            frames_refused += 1;
+        }
+        for frame in taken.into_iter().flatten() {
             writer
                 .write(r.time, &frame)
                 .map_err(|e| format!("cannot write the decoded log: {e}"))?;
@@ -58,12 +70,11 @@ pub fn decode(
     writer
         .flush()
         .map_err(|e| format!("cannot write the decoded log: {e}"))?;
-    let (p, f) = sniffer.counters();
     Ok(DecodeCounts {
         frames: sniffer.frames,
         packets: sniffer.packets,
         packets_rejected: sniffer.packets_rejected,
-        frames_refused: refused(p) + refused(f),
+        frames_refused,
     })
 }
 

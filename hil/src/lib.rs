@@ -5,6 +5,7 @@
 //! folder (truth log, bus log, flight status, summary.json, figures; an MCAP file on request)
 //! and, with `--monitor`, shows a live dashboard of the bus. Its own crate (library +
 //! the `hil` binary); the workspace's integration tests in `tests/` drive this library.
+#![deny(missing_docs)]
 
 pub mod cli;
 pub mod compare;

@@ -166,11 +166,17 @@ pub struct Summary {
     ///   at `duration_s`; the logs hold the last finite state;
     /// * "failed": the run ended with an error (a log could not be written, the bus failed).
     ///   Such a summary.json holds only `status` and `error` (best effort: the disk may be
-    ///   full).
+    ///   full);
+    /// * "flight_fault": ran to its end, but the flight software's output was not finite in
+    ///   some steps, or it answered no step at all;
+    /// * "board_lost": the flight side went silent and the plant ended the run.
     pub status: String,
     /// Why the run did not complete, for people (absent when complete).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub status_detail: Option<String>,
+    /// Steps in which the flight software's output (m_x, ||F||, v) was not finite: each was
+    /// commanded 0 in safe mode, and any makes the status `flight_fault`.
+    pub non_finite_steps: u64,
     /// Version of the `hil` tool that wrote the summary (its crate version).
     pub hil_version: String,
     /// Git commit `hil` was built from ("unknown" when built without git).
@@ -245,13 +251,58 @@ pub struct Summary {
     pub settings: serde_json::Value,
 }
 
+/// The run's status word and, when not complete, why: the plant's end first (interrupted,
+/// diverged, board lost), then the flight software's health (a run that ran to its end is
+/// `flight_fault` if its outputs were not finite or it answered nothing).
+fn health(p: &PlantReport, f: &FlightReport) -> (&'static str, Option<String>) {
+    if p.end != RunEnd::Complete {
+        return (p.end.status(), p.end.describe());
+    }
+    if f.non_finite_steps > 0 {
+        return (
+            FLIGHT_FAULT,
+            Some(format!(
+                "the flight software's output was not finite in {} of {} steps (each commanded 0 in safe mode)",
+                f.non_finite_steps, p.steps
+            )),
+        );
+    }
+    if p.steps > 0 && p.commands_on_time + p.commands_late == 0 {
+        return (
+            FLIGHT_FAULT,
+            Some(format!(
+                "the flight software answered none of the {} steps",
+                p.steps
+            )),
+        );
+    }
+    ("complete", None)
+}
+
+/// The status of a run whose flight software failed while the plant ran to its end.
+pub const FLIGHT_FAULT: &str = "flight_fault";
+
+/// The exit status of a `flight_fault` run.
+pub const FLIGHT_FAULT_EXIT: u8 = 3;
+
 impl Summary {
+    /// The conventional exit status of the run: the plant's end's, or
+    /// [`FLIGHT_FAULT_EXIT`] for a `flight_fault` run.
+    pub fn exit_code(&self) -> u8 {
+        if self.status == FLIGHT_FAULT {
+            FLIGHT_FAULT_EXIT
+        } else {
+            self.end.exit_code()
+        }
+    }
+
     /// Builds the summary from the two reports.
     pub fn from_reports(opts: &RunOptions, p: &PlantReport, f: &FlightReport) -> Self {
         let d = &p.detumble;
         Self {
-            status: p.end.status().into(),
-            status_detail: p.end.describe(),
+            status: health(p, f).0.into(),
+            status_detail: health(p, f).1,
+            non_finite_steps: f.non_finite_steps,
             hil_version: env!("CARGO_PKG_VERSION").into(),
             git_commit: env!("HIL_GIT_COMMIT").into(),
             end: p.end.clone(),
@@ -437,6 +488,40 @@ pub fn run_in_process(opts: &RunOptions) -> Result<Summary, String> {
 }
 
 fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
+    let (mut plant, mut flight, bar) = make_nodes(opts)?;
+    // Also set when the flight node fails, so that the plant ends the run rather than going on
+    // without answers.
+    let stop = opts.stop.clone().unwrap_or_default();
+    plant = plant.with_stop(stop.clone());
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    let wall = Instant::now();
+    let (p, f, injected) = rt.block_on(run_on_bus(opts, &mut plant, &mut flight, &stop))?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    // The plant's error first: it usually causes the flight node's.
+    let mut p = p?;
+    let f = f?;
+    p.wall_time_s = wall.elapsed().as_secs_f64();
+    let mut summary = Summary::from_reports(opts, &p, &f);
+    summary.faults_injected = FaultsInjected::from(injected);
+    if let Some(dir) = &opts.out_dir {
+        drop(flight); // flushes flight_status.csv
+        let json = serde_json::to_string_pretty(&summary.to_json()).map_err(|e| e.to_string())?;
+        let path = dir.join("summary.json");
+        std::fs::write(&path, json + "\n")
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(summary)
+}
+
+/// The two nodes of a run with their logs in the output folder, and the progress bar.
+fn make_nodes(
+    opts: &RunOptions,
+) -> Result<(PlantNode, FlightNode, Option<indicatif::ProgressBar>), String> {
     let sim = Simulation::new(&opts.scenario).map_err(|e| e.to_string())?;
     let mut outputs = Outputs::default();
     // Under the monitor, log lines on stderr would tear its screen.
@@ -460,137 +545,133 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
             command_timeout: opts.command_timeout,
         },
     };
-    // Also set when the flight node fails, so that the plant ends the run rather than going on
-    // without answers.
-    let stop = opts.stop.clone().unwrap_or_default();
-    let mut plant = PlantNode::new(sim, timing, outputs)
-        .quiet(quiet_nodes)
-        .with_stop(stop.clone());
+    let mut plant = PlantNode::new(sim, timing, outputs).quiet(quiet_nodes);
     let mut bar = None;
     if let Some((p, b)) = progress_bar(opts) {
         plant = plant.with_progress(p);
         bar = Some(b);
     }
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| e.to_string())?;
-    let wall = Instant::now();
+    Ok((plant, flight, bar))
+}
+
+/// What the two nodes reported, and the faults each transmit path injected.
+type NodeResults = (
+    Result<PlantReport, String>,
+    Result<FlightReport, String>,
+    (bus::faults::FaultCounts, bus::faults::FaultCounts),
+);
+
+/// Both nodes on one virtual bus (each behind its fault injector and transport), with the
+/// monitor listening when asked, until both have ended.
+async fn run_on_bus(
+    opts: &RunOptions,
+    plant: &mut PlantNode,
+    flight: &mut FlightNode,
+    stop: &StopFlag,
+) -> Result<NodeResults, String> {
+    // Lockstep runs on virtual time: a lost frame costs no wall time and the run does not
+    // depend on the machine's speed.
+    let bus = if opts.realtime_speed.is_some() {
+        VirtualBus::new()
+    } else {
+        VirtualBus::with_virtual_time()
+    };
+    // Bus faults on each node's transmit path, with separate seeded streams; under CSP they
+    // hit the CFP frames on the wire.
     let spec_p = opts.scenario.faults.bus_spec(0)?;
     let spec_f = opts.scenario.faults.bus_spec(1)?;
-    let (p, f, injected) = rt.block_on(async {
-        // Lockstep runs on virtual time: a lost frame costs no wall time and the run does not
-        // depend on the machine's speed.
-        let bus = if opts.realtime_speed.is_some() {
-            VirtualBus::new()
-        } else {
-            VirtualBus::with_virtual_time()
-        };
-        // Bus faults on each node's transmit path, with separate seeded streams; under CSP they
-        // hit the CFP frames on the wire.
-        let mut pb = TransportBus::new(
-            FaultyBus::new(bus.connect(), spec_p),
-            opts.transport,
-            |v| opts.csp_addrs.plant(v),
-        )?;
-        let mut fb = TransportBus::new(
-            FaultyBus::new(bus.connect(), spec_f),
-            opts.transport,
-            |v| opts.csp_addrs.flight(v),
-        )?;
-        // The monitor only listens: the run is the same with it (under CSP it sees the CFP
-        // frames of the wire, not native ones).
-        let monitor_node = opts.monitor.then(|| bus.connect());
-        // A block, so that the two futures (and their borrows of `pb`, `fb`) end before the
-        // fault counts are read.
-        let nodes = async {
-        let pf = plant.run(&mut pb);
-        let ff = flight.run(&mut fb);
-        tokio::pin!(pf, ff);
-        // Whichever node ends first, the other one must end too: a node that waits for ever
-        // on a bus nobody else uses any more would hang the run.
-        let (p, f) = tokio::select! {
-            p = &mut pf => {
-                // The plant's `Finished` heartbeat (also sent after an error) ends the flight
-                // node; if it was lost, do not wait for ever.
-                let f = match tokio::time::timeout(Duration::from_secs(10), &mut ff).await {
-                    Ok(f) => f.map_err(|e| format!("the flight node failed: {e}")),
-                    Err(_) => Err("the flight node did not end after the plant's last step".into()),
-                };
-                (p, f)
-            }
-            f = &mut ff => {
-                if f.is_err() {
-                    stop.request(0);
-                }
-                (pf.await, f.map_err(|e| format!("the flight node failed: {e}")))
-            }
-        };
-        (p, f)
-        };
-        let (p, f) = match monitor_node {
-            None => nodes.await,
-            Some(mut node) => {
-                tokio::pin!(nodes);
-                let stop = stop.clone();
-                // Owns the node: when the monitor ends, it leaves the bus (a node nobody reads
-                // would queue every frame and stop virtual time).
-                // Under CSP the monitor decodes the CFP frames back to native ones.
-                let csp = crate::monitor::sniffer(opts.transport, opts.csp_addrs)?;
-                let watch = async move {
-                    crate::monitor::watch(&mut node, "in-process run", Some(stop), Duration::from_secs(1), csp).await
-                };
-                tokio::select! {
-                    r = &mut nodes => r,
-                    w = watch => {
-                        // The monitor ended (the plant's last step, or it failed): the run
-                        // goes on to its end without it.
-                        if let Err(e) = w {
-                            eprintln!("hil: {e}");
-                        }
-                        nodes.await
+    let mut pb = TransportBus::new(FaultyBus::new(bus.connect(), spec_p), opts.transport, |v| {
+        opts.csp_addrs.plant(v)
+    })?;
+    let mut fb = TransportBus::new(FaultyBus::new(bus.connect(), spec_f), opts.transport, |v| {
+        opts.csp_addrs.flight(v)
+    })?;
+    // The monitor only listens: the run is the same with it (under CSP it sees the CFP
+    // frames of the wire, not native ones).
+    let monitor_node = opts.monitor.then(|| bus.connect());
+    let nodes = both_nodes(plant, flight, &mut pb, &mut fb, stop);
+    let (p, f) = match monitor_node {
+        None => nodes.await,
+        Some(mut node) => {
+            tokio::pin!(nodes);
+            let stop = stop.clone();
+            // Owns the node: when the monitor ends, it leaves the bus (a node nobody reads
+            // would queue every frame and stop virtual time).
+            // Under CSP the monitor decodes the CFP frames back to native ones.
+            let csp = crate::monitor::sniffer(opts.transport, opts.csp_addrs)?;
+            let watch = async move {
+                let name = "in-process run";
+                crate::monitor::watch(&mut node, name, Some(stop), Duration::from_secs(1), csp)
+                    .await
+            };
+            tokio::select! {
+                r = &mut nodes => r,
+                w = watch => {
+                    // The monitor ended (the plant's last step, or it failed): the run
+                    // goes on to its end without it.
+                    if let Err(e) = w {
+                        eprintln!("hil: {e}");
                     }
-                }
-            }
-        };
-        let p = p.map_err(|e| format!("the plant node failed: {e}"));
-        let injected = (pb.inner().counts(), fb.inner().counts());
-        if !opts.quiet {
-            for (node, b) in [("plant", &pb), ("flight", &fb)] {
-                if let Some((s, rx)) = b.csp_counts() {
-                    eprintln!(
-                        "{} {node}: sent {} packets in {} frames (refused {}), received {}, refused {}, native frames ignored {}; CFP reassembly: rx_error {}, frame {}, evicted {}",
-                        opts.transport,
-                        s.packets_sent,
-                        s.frames_sent,
-                        s.send_refused,
-                        s.packets_received,
-                        s.packets_rejected,
-                        s.native_ignored,
-                        rx.rx_error,
-                        rx.frame,
-                        rx.evicted
-                    );
+                    nodes.await
                 }
             }
         }
-        Ok::<_, String>((p, f, injected))
-    })?;
-    if let Some(b) = bar {
-        b.finish_and_clear();
+    };
+    let p = p.map_err(|e| format!("the plant node failed: {e}"));
+    if !opts.quiet {
+        print_csp_counts(opts, &pb, &fb);
     }
-    // The plant's error first: it usually causes the flight node's.
-    let mut p = p?;
-    let f = f?;
-    p.wall_time_s = wall.elapsed().as_secs_f64();
-    let mut summary = Summary::from_reports(opts, &p, &f);
-    summary.faults_injected = FaultsInjected::from(injected);
-    if let Some(dir) = &opts.out_dir {
-        drop(flight); // flushes flight_status.csv
-        let json = serde_json::to_string_pretty(&summary.to_json()).map_err(|e| e.to_string())?;
-        let path = dir.join("summary.json");
-        std::fs::write(&path, json + "\n")
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    Ok((p, f, (pb.inner().counts(), fb.inner().counts())))
+}
+
+/// The plant and the flight node until both end. Whichever ends first, the other one must
+/// end too: a node that waits for ever on a bus nobody else uses any more would hang the run.
+async fn both_nodes<B: bus::CanBus>(
+    plant: &mut PlantNode,
+    flight: &mut FlightNode,
+    pb: &mut B,
+    fb: &mut B,
+    stop: &StopFlag,
+) -> (Result<PlantReport, plant::node::PlantError>, Result<FlightReport, String>) {
+    let pf = plant.run(pb);
+    let ff = flight.run(fb);
+    tokio::pin!(pf, ff);
+    tokio::select! {
+        p = &mut pf => {
+            // The plant's `Finished` heartbeat (also sent after an error) ends the flight
+            // node; if it was lost, do not wait for ever.
+            let f = match tokio::time::timeout(Duration::from_secs(10), &mut ff).await {
+                Ok(f) => f.map_err(|e| format!("the flight node failed: {e}")),
+                Err(_) => Err("the flight node did not end after the plant's last step".into()),
+            };
+            (p, f)
+        }
+        f = &mut ff => {
+            if f.is_err() {
+                stop.request(0);
+            }
+            (pf.await, f.map_err(|e| format!("the flight node failed: {e}")))
+        }
     }
-    Ok(summary)
+}
+
+/// The CSP transports' counters of both nodes, on stderr.
+fn print_csp_counts<B: bus::CanBus>(opts: &RunOptions, pb: &TransportBus<B>, fb: &TransportBus<B>) {
+    for (node, b) in [("plant", pb), ("flight", fb)] {
+        if let Some((s, rx)) = b.csp_counts() {
+            eprintln!(
+                "{} {node}: sent {} packets in {} frames (refused {}), received {}, refused {}, native frames ignored {}; CFP reassembly: rx_error {}, frame {}, evicted {}",
+                opts.transport,
+                s.packets_sent,
+                s.frames_sent,
+                s.send_refused,
+                s.packets_received,
+                s.packets_rejected,
+                s.native_ignored,
+                rx.rx_error,
+                rx.frame,
+                rx.evicted
+            );
+        }
+    }
 }

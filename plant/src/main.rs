@@ -28,7 +28,7 @@ struct Args {
     scenario: Option<PathBuf>,
     /// CAN interface (SocketCAN), e.g. vcan0 or can0.
     #[arg(long, default_value = "vcan0")]
-    bus: String,
+    bus: bus::BusChoice,
     /// Output folder for truth.csv, bus.log and plant_report.json.
     #[arg(long, default_value = "out/plant")]
     out: PathBuf,
@@ -63,7 +63,8 @@ struct Args {
 /// The plant's own files in --out.
 const OWN_FILES: [&str; 3] = ["truth.csv", "bus.log", "plant_report.json"];
 
-fn run(a: Args) -> Result<RunEnd, String> {
+/// The scenario file (or the paper's case) with --minutes on top.
+fn scenario(a: &Args) -> Result<Scenario, String> {
     let mut sc = match &a.scenario {
         Some(p) => Scenario::from_path(p).map_err(|e| format!("{}: {e}", p.display()))?,
         None => Scenario::default(),
@@ -76,11 +77,22 @@ fn run(a: Args) -> Result<RunEnd, String> {
             return Err(format!("--minutes must be > 0, got {m}"));
         }
         sc.sim.duration_s = m * 60.0;
+        sc.validate().map_err(|e| format!("--minutes {m}: {e}"))?;
     }
+    Ok(sc)
+}
+
+fn run(a: Args) -> Result<RunEnd, String> {
+    let sc = scenario(&a)?;
     let timing = a.pacing.timing()?;
-    if a.bus == "virtual" {
+    let Some(iface) = a.bus.interface() else {
         return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
+    };
+    let mut plan = outputs::Plan::new("plant");
+    if let Some(p) = &a.scenario {
+        plan.input(p);
     }
+    plan.dir(&a.out, &OWN_FILES).check()?;
     let sim = Simulation::new(&sc).map_err(|e| e.to_string())?;
     let stop = StopFlag::on_signals().map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -89,7 +101,7 @@ fn run(a: Args) -> Result<RunEnd, String> {
         .map_err(|e| format!("cannot start the runtime: {e}"))?;
     // The bus first: a bus that does not open leaves --out as it was.
     let bus = rt
-        .block_on(async { bus::AnyBus::open_socketcan(&a.bus, &[]) })
+        .block_on(async { bus::AnyBus::open_socketcan(iface, &[]) })
         .map_err(|e| e.to_string())?;
     let mut bus = bus::csp::TransportBus::new(bus, a.transport, |version| bus::csp::CspConfig {
         version,
@@ -112,7 +124,7 @@ fn run(a: Args) -> Result<RunEnd, String> {
             ),
             bus_log: Some(bus::candump::Writer::new(
                 output::create_log(&a.out, "bus.log")?,
-                &a.bus,
+                iface,
             )),
         };
         let mut node = PlantNode::new(sim, timing, outputs)
@@ -120,6 +132,11 @@ fn run(a: Args) -> Result<RunEnd, String> {
             .with_stop(stop);
         node.run(&mut bus).await.map_err(|e| e.to_string())
     });
+    finish(&a, report)
+}
+
+/// Writes plant_report.json (a failed run's too, best effort) and says how the run went.
+fn finish(a: &Args, report: Result<plant::node::PlantReport, String>) -> Result<RunEnd, String> {
     let path = a.out.join("plant_report.json");
     let report = match report {
         Ok(r) => r,

@@ -11,7 +11,7 @@
 //!
 //! Time on every x axis is in minutes since the first row of `truth.csv`.
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 mod cdf;
 mod csv;

@@ -119,7 +119,8 @@ fn a_different_flight_software_fails_the_gate() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["pass"], false);
     assert!(v["mismatched"].as_u64().unwrap() > 500);
-    hil::replay::run_replay(cli(&[l, "--bus", "none", "--json", j, "-q"])).expect("passes");
+    hil::replay::run_replay(cli(&[l, "--bus", "none", "--json", j, "--force", "-q"]))
+        .expect("passes");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(

@@ -12,6 +12,7 @@ pub mod records;
 pub mod rerun;
 
 use crate::run::{run_in_process, RunOptions, Summary};
+use plant::end::StopFlag;
 use dispersion::{fnv64, Dispersions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -348,6 +349,19 @@ pub fn run_ensemble(
     e: &Ensemble,
     indices: &[usize],
     jobs: usize,
+    on_record: impl FnMut(&Record) + Send,
+) -> Result<Vec<Record>, String> {
+    run_ensemble_until(e, indices, jobs, None, on_record)
+}
+
+/// [`run_ensemble`] that starts no further member once `stop` is requested (a signal): the
+/// members running then finish, so every record is whole; the rest are not run (the caller
+/// compares the records' count with `indices`).
+pub fn run_ensemble_until(
+    e: &Ensemble,
+    indices: &[usize],
+    jobs: usize,
+    stop: Option<&StopFlag>,
     mut on_record: impl FnMut(&Record) + Send,
 ) -> Result<Vec<Record>, String> {
     let info = e.info();
@@ -361,6 +375,9 @@ pub fn run_ensemble(
     std::thread::scope(|s| {
         for _ in 0..jobs.max(1) {
             s.spawn(|| loop {
+                if stop.and_then(StopFlag::requested).is_some() {
+                    break;
+                }
                 let i = next.fetch_add(1, Ordering::SeqCst);
                 let Some((index, o, inputs)) = members.get(i) else {
                     break;

@@ -29,10 +29,38 @@ pub fn read_files(files: &[PathBuf]) -> Result<Vec<Located>, String> {
             }
             let record = Record::from_line(&line)
                 .map_err(|e| format!("{at}: not an ensemble record: {e}"))?;
+            if let Record::Done(m) = &record {
+                check_result(m).map_err(|e| format!("{at}: member {}: {e}", m.index))?;
+            }
             out.push(Located { record, at });
         }
     }
     Ok(out)
+}
+
+/// The values a member's results can take: times within the run, rates finite. A line that
+/// breaks them was edited or corrupted, and would bend the statistics.
+fn check_result(m: &MemberResult) -> Result<(), String> {
+    let horizon = m.ensemble.as_ref().map_or(f64::INFINITY, |i| i.duration_s);
+    for (name, t) in [
+        ("detumble_x_s", m.detumble_x_s),
+        ("detumble_all_s", m.detumble_all_s),
+        ("last_f_norm_over_1_5_s", m.last_f_norm_over_1_5_s),
+    ] {
+        if let Some(t) = t {
+            if !(t.is_finite() && (0.0..=horizon).contains(&t)) {
+                return Err(format!("{name} = {t} is not a time within the run (0..={horizon} s)"));
+            }
+        }
+    }
+    let rates = m.final_rates_deg_s.iter().chain(&m.peak_rates_deg_s);
+    if !m.diverged && rates.clone().any(|r| !r.is_finite()) {
+        return Err("a final or peak rate is not finite in a member that did not diverge".into());
+    }
+    if m.wall_time_s < 0.0 || !m.wall_time_s.is_finite() {
+        return Err(format!("wall_time_s = {} is not a duration", m.wall_time_s));
+    }
+    Ok(())
 }
 
 /// The records of one ensemble, checked.

@@ -34,12 +34,71 @@ pub fn member_from_record(file: &std::path::Path, k: &str) -> Result<(RunOptions
     };
     flight.controller = <ControllerChoice as ValueEnum>::from_str(&info.controller, true)
         .map_err(|_| format!("member {index}: unknown controller {:?}", info.controller))?;
+    check_record(&rec, &scenario)
+        .map_err(|e| format!("{}: member {index}'s record is not consistent: {e}", file.display()))?;
     let opts = RunOptions {
         scenario,
         flight,
         ..RunOptions::paper(ControllerChoice::Mpc)
     };
     Ok((opts, rec))
+}
+
+/// Every setting a record states twice agrees with itself: the ensemble's settings with the
+/// member's own scenario, the inputs with that scenario, the flight settings' hash with their
+/// text. An edited record is refused rather than rerun as if it were the member.
+fn check_record(rec: &Record, scenario: &Scenario) -> Result<(), String> {
+    let (Some(inputs), Some(info)) = (rec.inputs(), rec.ensemble()) else {
+        return Ok(());
+    };
+    let mut bad = Vec::new();
+    let mut same = |name: &str, recorded: String, member: String| {
+        if recorded != member {
+            bad.push(format!("{name}: recorded {recorded}, the member's scenario has {member}"));
+        }
+    };
+    same(
+        "duration_s",
+        format!("{:?}", info.duration_s),
+        format!("{:?}", scenario.sim.duration_s),
+    );
+    same(
+        "q0_wxyz",
+        format!("{:?}", inputs.q0_wxyz),
+        format!("{:?}", scenario.initial.q0_wxyz),
+    );
+    same(
+        "mean_anomaly_deg",
+        format!("{:?}", inputs.mean_anomaly_deg),
+        format!("{:?}", scenario.orbit.mean_anomaly_deg),
+    );
+    same(
+        "fault_seed",
+        inputs.fault_seed.to_string(),
+        scenario.faults.bus.seed.to_string(),
+    );
+    same(
+        "flight_hash",
+        info.flight_hash.clone(),
+        super::hex_hash(inputs.flight_settings_toml.as_deref().unwrap_or("")),
+    );
+    if let Record::Done(m) = rec {
+        same("seed", m.seed.to_string(), scenario.sim.seed.to_string());
+        same(
+            "omega0_rad_s",
+            format!("{:?}", m.omega0_rad_s),
+            format!("{:?}", scenario.initial.omega0_rad_s),
+        );
+        same("controller", m.controller.clone(), info.controller.clone());
+    }
+    if info.runs <= rec.index() {
+        bad.push(format!("index {} is not below the ensemble's runs {}", rec.index(), info.runs));
+    }
+    if bad.is_empty() {
+        Ok(())
+    } else {
+        Err(bad.join("; "))
+    }
 }
 
 /// Compares a member rerun's results with its record: a line saying they agree, or an error

@@ -223,10 +223,23 @@ pub fn replay_str(text: &str, opts: &ReplayOptions) -> Result<ReplayReport, Repl
 
 /// `hil replay`: runs the replay, prints the table (or the result line with `--quiet`),
 /// writes `--json`, and returns an error on a failed comparison or a stopped replay, so the
-/// exit status gates a CI job.
-pub fn run_replay(args: ReplayArgs) -> Result<(), String> {
-    let opts = ReplayOptions::from_args(&args)?;
-    let report = replay(&args.log, &opts).map_err(|e| e.to_string())?;
+/// exit status gates a CI job. `Ok(0)` when it passes; `Ok(130|143)` when a signal ended it
+/// (the steps done are reported and written).
+pub fn run_replay(args: ReplayArgs) -> Result<u8, String> {
+    args.plan()?.check()?;
+    let mut opts = ReplayOptions::from_args(&args)?;
+    let stop = plant::end::StopFlag::on_signals()
+        .map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
+    opts.stop = Some(stop.clone());
+    let mut report = replay(&args.log, &opts).map_err(|e| e.to_string())?;
+    let signal = stop.requested();
+    if let Some(sig) = signal {
+        report.pass = false;
+        report.reason = format!(
+            "interrupted by signal {sig} after {} steps (the report covers those)",
+            report.steps
+        );
+    }
     if args.quiet {
         println!(
             "replay {}: {} steps, {} compared, {} identical{}",
@@ -245,11 +258,11 @@ pub fn run_replay(args: ReplayArgs) -> Result<(), String> {
     }
     if let Some(p) = &args.json {
         let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
-        std::fs::write(p, json + "\n").map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+        outputs::write_file(p, args.force, (json + "\n").as_bytes())?;
     }
-    if report.pass {
-        Ok(())
-    } else {
-        Err(format!("replay failed: {}", report.reason))
+    match (signal, report.pass) {
+        (Some(sig), _) => Ok((128 + sig).clamp(1, 255) as u8),
+        (None, true) => Ok(0),
+        (None, false) => Err(format!("replay failed: {}", report.reason)),
     }
 }

@@ -98,18 +98,39 @@ pub struct ReplayArgs {
     /// Scenario file whose [flight] table configures the in-process flight software.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
-    /// Write the report as JSON here.
+    /// Write the report as JSON here (an existing file only with --force).
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Write one CSV row per step here.
+    /// Write one CSV row per step here (an existing file only with --force).
     #[arg(long)]
     pub steps_csv: Option<PathBuf>,
-    /// Record the replay session (frames played and answers received) as a candump log here.
+    /// Record the replay session (frames played and answers received) as a candump log here
+    /// (an existing file only with --force).
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Overwrite existing --json, --steps-csv and --record files (never the log replayed).
+    #[arg(long)]
+    pub force: bool,
     /// Print only the result line (and errors).
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+impl ReplayArgs {
+    /// The files a replay reads and writes, for the output-safety rule; also refuses an
+    /// existing output file without `--force`.
+    pub fn plan(&self) -> Result<outputs::Plan, String> {
+        let mut p = outputs::Plan::new("hil replay");
+        p.input(&self.log);
+        for f in self.flight_settings.iter().chain(&self.scenario) {
+            p.input(f);
+        }
+        for f in [&self.json, &self.steps_csv, &self.record].into_iter().flatten() {
+            plant::output::check_new_file(f, self.force)?;
+            p.file(f);
+        }
+        Ok(p)
+    }
 }
 
 fn parse_id(s: &str) -> Result<u16, String> {
@@ -210,6 +231,9 @@ pub struct ReplayOptions {
     pub steps_csv: Option<PathBuf>,
     /// Candump log of the session.
     pub record: Option<PathBuf>,
+    /// Ends the replay at the next frame once requested (a signal): the steps done are
+    /// reported, the outputs flushed.
+    pub stop: Option<plant::end::StopFlag>,
 }
 
 impl ReplayOptions {
@@ -233,6 +257,7 @@ impl ReplayOptions {
             flight: None,
             steps_csv: None,
             record: None,
+            stop: None,
         }
     }
 

@@ -7,7 +7,7 @@ use super::ReplayError;
 use bus::candump::{self, ReadError, Reader};
 use bus::CanFrame;
 use flight::ControllerChoice;
-use protocol::{decode, encode, ControllerKind, Message, Sync};
+use protocol::{decode, encode, ControllerKind, DecodeError, Decoded, Message, Sync};
 use std::io::BufRead;
 use std::time::Duration;
 
@@ -98,6 +98,8 @@ impl Source {
     }
 
     /// The next step (or the frames before the first sync), `None` at the end of the log.
+    // Long: one pass over the records applying, in order, the map, the id, the window, the
+    // gap and the step-boundary rules; they share the reader's state and its early exits.
     pub(super) fn next_step(
         &mut self,
         o: &ReplayOptions,
@@ -105,6 +107,10 @@ impl Source {
         n: &mut Counters,
     ) -> Result<Option<Step>, ReplayError> {
         while !self.done {
+            if o.stop.as_ref().is_some_and(|s| s.requested().is_some()) {
+                self.done = true;
+                break;
+            }
             let Some(item) = self.reader.next() else {
                 self.done = true;
                 break;
@@ -112,29 +118,7 @@ impl Source {
             let rec = match item {
                 Ok(r) => r,
                 Err(e) => {
-                    let issue = match e {
-                        ReadError::Parse(candump::ParseError::Malformed {
-                            line,
-                            what,
-                            text,
-                            ..
-                        }) => Issue {
-                            line,
-                            kind: IssueKind::Malformed,
-                            message: format!("{what}: {text:?}"),
-                        },
-                        ReadError::Truncated { line } => Issue {
-                            line,
-                            kind: IssueKind::Truncated,
-                            message: "the file ends in the middle of a record (truncated log?)"
-                                .into(),
-                        },
-                        ReadError::Io { line, message } => Issue {
-                            line,
-                            kind: IssueKind::ReadError,
-                            message,
-                        },
-                    };
+                    let issue = issue_of(e);
                     issues.report(issue, self.in_window)?;
                     continue;
                 }
@@ -189,37 +173,16 @@ impl Source {
                 }
                 self.in_window = rel >= o.from_s;
                 if self.in_window {
-                    if let Some((pt, ptime)) = self.prev_sync {
-                        let dt = s.time_s - ptime;
-                        let why = if s.tick != pt.wrapping_add(1) {
-                            Some(format!(
-                                "sync tick {} (t={:.4} s) follows tick {pt} (t={ptime:.4} s)",
-                                s.tick, s.time_s
-                            ))
-                        } else if dt > o.max_gap_s + 1e-9 {
-                            Some(format!(
-                                "sync tick {} jumps {dt:.4} s of simulated time (more than {} s)",
-                                s.tick, o.max_gap_s
-                            ))
-                        } else if dt < 0.0 {
-                            Some(format!(
-                                "sync tick {} goes back {:.4} s in simulated time",
-                                s.tick, -dt
-                            ))
-                        } else {
-                            None
-                        };
-                        if let Some(message) = why {
-                            self.prev_sync = Some((s.tick, s.time_s));
-                            issues.report(
-                                Issue {
-                                    line,
-                                    kind: IssueKind::Gap,
-                                    message,
-                                },
-                                true,
-                            )?;
-                        }
+                    if let Some(message) = self.prev_sync.and_then(|p| gap_reason(p, &s, o)) {
+                        self.prev_sync = Some((s.tick, s.time_s));
+                        issues.report(
+                            Issue {
+                                line,
+                                kind: IssueKind::Gap,
+                                message,
+                            },
+                            true,
+                        )?;
                     }
                 }
                 self.prev_sync = Some((s.tick, s.time_s));
@@ -265,35 +228,95 @@ impl Source {
                 frames: Vec::new(),
                 logged: Vec::new(),
             });
-            if id == protocol::id::DIPOLE_COMMAND {
-                match decoded {
-                    Ok(d) => {
-                        if let Message::DipoleCommand(c) = d.message {
-                            step.logged.push(Cmd {
-                                tick: c.tick,
-                                m_x: if c.enable { c.m_x_am2 } else { 0.0 },
-                                enable: c.enable,
-                                frame,
-                            });
-                        }
-                    }
-                    Err(_) => n.undecodable_logged += 1,
-                }
-                n.not_played += 1;
-            } else if o.play_ids.contains(&id) {
-                if decoded.is_err() {
-                    n.undecodable_played += 1;
-                }
-                step.frames.push(Played {
-                    frame,
-                    time: rec.time,
-                    is_sync: false,
-                });
-            } else {
-                n.not_played += 1;
-            }
+            add_frame(step, id, decoded, frame, rec.time, o, n);
         }
         Ok(self.current.take())
+    }
+}
+
+/// A read error of the log as a replay issue.
+fn issue_of(e: ReadError) -> Issue {
+    match e {
+        ReadError::Parse(candump::ParseError::Malformed {
+            line, what, text, ..
+        }) => Issue {
+            line,
+            kind: IssueKind::Malformed,
+            message: format!("{what}: {text:?}"),
+        },
+        ReadError::Truncated { line } => Issue {
+            line,
+            kind: IssueKind::Truncated,
+            message: "the file ends in the middle of a record (truncated log?)".into(),
+        },
+        ReadError::Io { line, message } => Issue {
+            line,
+            kind: IssueKind::ReadError,
+            message,
+        },
+    }
+}
+
+/// Why sync `s` does not follow the previous one `(tick, time)` (a gap), if it does not.
+fn gap_reason((pt, ptime): (u16, f64), s: &Sync, o: &ReplayOptions) -> Option<String> {
+    let dt = s.time_s - ptime;
+    if s.tick != pt.wrapping_add(1) {
+        Some(format!(
+            "sync tick {} (t={:.4} s) follows tick {pt} (t={ptime:.4} s)",
+            s.tick, s.time_s
+        ))
+    } else if dt > o.max_gap_s + 1e-9 {
+        Some(format!(
+            "sync tick {} jumps {dt:.4} s of simulated time (more than {} s)",
+            s.tick, o.max_gap_s
+        ))
+    } else if dt < 0.0 {
+        Some(format!(
+            "sync tick {} goes back {:.4} s in simulated time",
+            s.tick, -dt
+        ))
+    } else {
+        None
+    }
+}
+
+/// A frame after a step's sync: a recorded command to compare with, a frame to play, or
+/// one not played.
+fn add_frame(
+    step: &mut Step,
+    id: u16,
+    decoded: Result<Decoded, DecodeError>,
+    frame: CanFrame,
+    time: Duration,
+    o: &ReplayOptions,
+    n: &mut Counters,
+) {
+    if id == protocol::id::DIPOLE_COMMAND {
+        match decoded {
+            Ok(d) => {
+                if let Message::DipoleCommand(c) = d.message {
+                    step.logged.push(Cmd {
+                        tick: c.tick,
+                        m_x: if c.enable { c.m_x_am2 } else { 0.0 },
+                        enable: c.enable,
+                        frame,
+                    });
+                }
+            }
+            Err(_) => n.undecodable_logged += 1,
+        }
+        n.not_played += 1;
+    } else if o.play_ids.contains(&id) {
+        if decoded.is_err() {
+            n.undecodable_played += 1;
+        }
+        step.frames.push(Played {
+            frame,
+            time,
+            is_sync: false,
+        });
+    } else {
+        n.not_played += 1;
     }
 }
 
