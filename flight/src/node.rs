@@ -112,6 +112,9 @@ pub struct FlightReport {
     pub plant_restarts: u64,
     /// Samples the controller refused (screened out, time not advancing): safe-mode steps.
     pub rejected_samples: u64,
+    /// Steps whose controller output was not finite (m_x, v or ||F||): no command, safe mode,
+    /// trigger `non_finite` in the step log. A healthy run has none.
+    pub non_finite_steps: u64,
     /// Largest ||F|| over all steps, and over steps that were not a weight switch.
     pub max_f_norm: f64,
     /// Largest ||F|| excluding switch instants (and the step right after).
@@ -467,6 +470,9 @@ impl FlightNode {
         if a.refused {
             self.report.rejected_samples += 1;
         }
+        if a.non_finite {
+            self.report.non_finite_steps += 1;
+        }
         match a.safe_change {
             Some(false) => self.log(&format!(
                 "t={t:.1} s: sensor data good again, leaving safe mode"
@@ -475,6 +481,8 @@ impl FlightNode {
                 self.report.safe_entries += 1;
                 let why = if a.stale {
                     "sensor data stale"
+                } else if a.non_finite {
+                    "the controller's output was not finite"
                 } else {
                     "the controller rejected the sample"
                 };
@@ -486,7 +494,9 @@ impl FlightNode {
             }
             None => {}
         }
-        if output.trigger != 0 {
+        // A non-finite output's trigger is the node's verdict, not a trigger of the MPC's
+        // recovery: it is counted in non_finite_steps.
+        if output.trigger != 0 && !a.non_finite {
             let k = usize::from(output.trigger).min(self.report.recovery_triggers.len() - 1);
             self.report.recovery_triggers[k] += 1;
             if output.recovered {
@@ -780,6 +790,113 @@ mod bus_tests {
             (r.rejected_samples, r.safe_steps, r.safe_entries),
             (3, 3, 3)
         );
+    }
+
+    /// Commands 1 A m^2 in condition 1, but at the steps of `bad` puts the value given into
+    /// one of its reals (0: m_x, 1: v, 2: ||F||).
+    struct NonFiniteAt {
+        k: usize,
+        bad: Vec<(usize, usize, f64)>,
+    }
+
+    impl Controller for NonFiniteAt {
+        fn update(&mut self, _: &Measurement) -> Output {
+            let mut o = Output {
+                m_x_am2: 1.0,
+                v: 2.0,
+                f_norm: 0.5,
+                phase: 1,
+                residual_evals: 13,
+                ..Output::ZERO
+            };
+            if let Some(&(_, field, x)) = self.bad.iter().find(|b| b.0 == self.k) {
+                *[&mut o.m_x_am2, &mut o.v, &mut o.f_norm][field] = x;
+            }
+            self.k += 1;
+            o
+        }
+        fn reset(&mut self) {
+            self.k = 0;
+        }
+    }
+
+    /// A step log the test can read after the node wrote it.
+    #[derive(Clone, Default)]
+    struct SharedLog(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+    impl Write for SharedLog {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_non_finite_output_is_a_counted_safe_step_and_the_node_recovers() {
+        let bad = vec![
+            (2, 2, f64::NAN),
+            (3, 1, f64::INFINITY),
+            (6, 0, f64::NEG_INFINITY),
+        ];
+        let is_bad = |k: usize| bad.iter().any(|b| b.0 == k);
+        let log = SharedLog::default();
+        let bus = VirtualBus::with_virtual_time();
+        let (mut pb, mut fb) = (bus.connect(), bus.connect());
+        let mut node = FlightNode::new(FlightConfig::default())
+            .with_controller(Box::new(NonFiniteAt {
+                k: 0,
+                bad: bad.clone(),
+            }))
+            .with_step_log(Box::new(log.clone()))
+            .unwrap()
+            .quiet(true);
+        let (r, answers) = rt().block_on(async {
+            let plant = async {
+                let mut a = vec![];
+                for tick in 0..9 {
+                    a.push(step(&mut pb, tick, tick == 8).await);
+                }
+                a
+            };
+            tokio::join!(node.run(&mut fb), plant)
+        });
+        let r = r.unwrap();
+        let csv = String::from_utf8(log.0.lock().unwrap().clone()).unwrap();
+        let rows: Vec<&str> = csv.lines().skip(1).collect();
+        assert_eq!(rows.len(), 9, "{csv}");
+        for (k, ((cmd, status), row)) in answers.iter().zip(&rows).enumerate() {
+            let trigger = row.split(',').nth(11).unwrap();
+            if is_bad(k) {
+                assert!(!cmd.enable && cmd.m_x_am2 == 0.0, "step {k}: {cmd:?}");
+                assert_eq!(status.mode, FlightMode::Safe, "step {k}");
+                assert_ne!(status.faults & fault::SENSOR_INVALID, 0, "step {k}");
+                assert_eq!(trigger, "non_finite", "step {k}: {row}");
+            } else {
+                assert!(cmd.enable && cmd.m_x_am2 == 1.0, "step {k}: {cmd:?}");
+                assert_eq!(status.mode, FlightMode::MpcCondition1, "step {k}");
+                assert_eq!(status.faults & fault::SENSOR_INVALID, 0, "step {k}");
+                assert_eq!(trigger, "none", "step {k}: {row}");
+            }
+            // No NaN or inf reaches the log either.
+            assert!(!row.contains("NaN") && !row.contains("inf"), "{row}");
+        }
+        // Steps 2-3 and 6: three counted steps, two entries into safe mode, every answer sent
+        // (the MpcStatus of a bad step too: its ||F|| is 0, not a NaN that cannot be encoded).
+        assert_eq!(
+            (
+                r.non_finite_steps,
+                r.safe_steps,
+                r.safe_entries,
+                r.rejected_samples
+            ),
+            (3, 3, 2, 0)
+        );
+        assert_eq!(r.recovery_triggers, [0; 7], "not the MPC's own triggers");
+        assert_eq!((r.max_f_norm, r.steps), (0.5, 9));
+        assert!(r.frames_sent >= 9 * 3, "{}", r.frames_sent);
     }
 
     #[test]

@@ -18,12 +18,9 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(missing_docs)]
 
-use flight_core::{Controller, Measurement, Output};
+use flight_core::{Controller, Output};
 use protocol::checker::Checker;
-use protocol::{
-    fault, CanFrame, ControllerKind, DipoleCommand, FlightHeartbeat, FlightMode, FlightStatus,
-    Gyro, Heartbeat, Mag, Message, MpcStatus, NodeState, Sync,
-};
+use protocol::{CanFrame, ControllerKind, FlightMode, Gyro, Mag, Message, NodeState, Sync};
 
 /// The f64 maths of [`turn_with_body`]: the platform's with `std` (the host node's logs
 /// stay bit for bit what they were), else libm's.
@@ -137,76 +134,11 @@ pub fn turn_with_body(b: [f64; 3], w: [f64; 3], dt: f64) -> [f64; 3] {
     core::array::from_fn(|i| b[i] * c + x[i] * s + u[i] * ub * (1.0 - c))
 }
 
-/// Plausibility of the step sequence. The CRC-8 and the 4-bit counter let one forged or stray
-/// frame in 256 x 16 through; a Sync is also the frame that can end the run, so it must fit the
-/// sequence: tick 1..=16 ahead of the last one and simulated time advancing by the same period.
-/// A Sync that does not fit is dropped, unless the next one continues it (the plant restarted).
-#[derive(Debug, Default)]
-pub struct SyncTrack {
-    last: Option<(u16, f64)>,
-    period: Option<f64>,
-    candidate: Option<(u16, f64)>,
-}
+mod sync;
+pub use sync::{SyncTrack, Track};
 
-/// What [`SyncTrack::accept`] made of a Sync.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Track {
-    /// It does not fit the sequence: dropped.
-    Dropped,
-    /// The next step of the sequence, or the first Sync of all.
-    Next,
-    /// It continues a Sync dropped before: a new sequence is adopted; the old one had got to
-    /// `from` (tick, time). With time going backwards, the plant restarted.
-    Resync {
-        /// The last (tick, time) of the old sequence.
-        from: (u16, f64),
-    },
-}
-
-impl SyncTrack {
-    fn fits(&self, from: (u16, f64), s: &Sync) -> bool {
-        let d = s.tick.wrapping_sub(from.0);
-        let dt = s.time_s - from.1;
-        (1..=16).contains(&d)
-            && dt > 0.0
-            && self
-                .period
-                .is_none_or(|p| libm::fabs(dt - d as f64 * p) <= 0.5 * p)
-    }
-
-    /// Takes a Sync: whether it continues the sequence (and then it becomes the last one).
-    pub fn accept(&mut self, s: &Sync) -> Track {
-        let track = match self.last {
-            None => Track::Next,
-            Some(last) if self.fits(last, s) => Track::Next,
-            Some(last) if self.candidate.is_some_and(|c| self.fits(c, s)) => {
-                Track::Resync { from: last }
-            }
-            Some(_) => Track::Dropped,
-        };
-        if track == Track::Dropped {
-            self.candidate = Some((s.tick, s.time_s));
-        } else {
-            if let Some(last) = self.last.filter(|l| self.fits(*l, s)) {
-                let d = s.tick.wrapping_sub(last.0) as f64;
-                self.period.get_or_insert((s.time_s - last.1) / d);
-            }
-            self.last = Some((s.tick, s.time_s));
-            self.candidate = None;
-        }
-        track
-    }
-
-    /// The last Sync accepted: (tick, simulated time s).
-    pub fn last(&self) -> Option<(u16, f64)> {
-        self.last
-    }
-
-    /// The control period of the sequence, s, once two Syncs have shown it.
-    pub fn period(&self) -> Option<f64> {
-        self.period
-    }
-}
+// Finishing a step, job by job (`finish.rs`).
+mod finish;
 
 /// The step being assembled: its Sync and the sensor frames that came for it.
 #[derive(Debug, Clone, Copy)]
@@ -271,6 +203,10 @@ pub struct StepAnswer<S> {
     pub stale: bool,
     /// The controller refused the sample (screened out, time not advancing).
     pub refused: bool,
+    /// The controller's output was not finite (m_x, v or ||F||): no command (0, safe mode,
+    /// fault bit 2), and [`StepAnswer::output`] has 0 in place of its floats and the trigger
+    /// `non_finite`.
+    pub non_finite: bool,
     /// The node entered (`Some(true)`) or left (`Some(false)`) safe mode at this step.
     pub safe_change: Option<bool>,
     /// Dipole commanded, A m^2.
@@ -431,7 +367,7 @@ impl<C: Controller> StepCore<C> {
                 if hb.0.state == NodeState::Finished
                     && self
                         .syncs
-                        .last
+                        .last()
                         .is_none_or(|(t, _)| hb.0.tick.wrapping_sub(t) <= 2) =>
             {
                 if let Some(prev) = self.open.take() {
@@ -468,226 +404,13 @@ impl<C: Controller> StepCore<C> {
         self.held_output = Output::ZERO;
         self.field_estimate = None;
     }
-
-    /// Computes the answer of one step.
-    fn finish_step<K: Clock>(&mut self, step: OpenStep, clock: &K) -> StepAnswer<K::Stamp> {
-        let started = clock.now();
-        let law = self.settings.law;
-        let max_age = self.settings.max_sample_age_s;
-        let t = step.sync.time_s;
-        let tick = step.sync.tick;
-        let schedule = self.settings.schedule;
-        let measuring = schedule.is_some_and(|s| s.measuring(self.cycle_pos));
-        if let Some(g) = step.gyro {
-            if g.fresh || self.last_gyro.is_none() {
-                self.last_gyro = Some((t, g));
-            }
-        }
-        // With a schedule, only a sample taken after a whole period with the torquer off.
-        let mag_clean = schedule.is_none() || self.prev_m_x == 0.0;
-        let mut mag_taken = false;
-        if let Some(m) = step.mag.filter(|_| mag_clean) {
-            if m.fresh || self.last_mag.is_none() {
-                self.last_mag = Some((t, m));
-                mag_taken = m.fresh;
-            }
-        }
-        let mut faults = 0u8;
-        // A sample from after this step (a negative age) is no better than a stale one.
-        let age_ok =
-            |s: Option<f64>| s.is_some_and(|ts| (-1e-9..=max_age + 1e-9).contains(&(t - ts)));
-        if law == ControllerKind::Mpc && !age_ok(self.last_gyro.map(|x| x.0)) {
-            faults |= fault::GYRO_STALE;
-        }
-        // A schedule takes one clean sample per cycle: its age may grow by a cycle.
-        let cycle_s = schedule.map_or(0.0, |s| {
-            s.cycle_periods as f64 * self.syncs.period.unwrap_or(0.0)
-        });
-        let mag_age_ok = self
-            .last_mag
-            .is_some_and(|(ts, _)| (-1e-9..=max_age + cycle_s + 1e-9).contains(&(t - ts)));
-        if !mag_age_ok {
-            faults |= fault::MAG_STALE;
-        }
-        let sat = self
-            .last_gyro
-            .is_some_and(|g| g.1.saturated.iter().any(|&s| s))
-            || self
-                .last_mag
-                .is_some_and(|m| m.1.saturated.iter().any(|&s| s));
-        if sat {
-            // Clipped values are still used (the sign is right), but reported.
-            faults |= fault::SENSOR_INVALID;
-        }
-        if self.rejected_since_report {
-            faults |= fault::FRAMES_REJECTED;
-            self.rejected_since_report = false;
-        }
-        let stale = faults & (fault::GYRO_STALE | fault::MAG_STALE) != 0;
-        let mut output = Output::ZERO;
-        let mut update_s = 0.0;
-        let mut valid = !stale;
-        let mut refused = false;
-        if valid {
-            let omega = self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]);
-            let mut b_body_t = self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]);
-            if schedule.is_some() && law == ControllerKind::Mpc {
-                let est = match self.field_estimate {
-                    Some((te, b)) if !mag_taken => turn_with_body(b, omega, t - te),
-                    _ => b_body_t,
-                };
-                self.field_estimate = Some((t, est));
-                b_body_t = est;
-            }
-            let meas = Measurement {
-                t_s: t,
-                omega_rad_s: omega,
-                b_body_t,
-            };
-            let bdot = law == ControllerKind::Bdot;
-            let bdot_held = if schedule.is_some() {
-                bdot && !mag_taken
-            } else {
-                bdot && step.mag.is_some_and(|m| !m.fresh)
-            };
-            if !bdot_held {
-                let from = clock.now();
-                output = self.controller.update(&meas);
-                update_s = clock.seconds(from, clock.now());
-                if bdot {
-                    self.held_output = output;
-                }
-            } else if schedule.is_some() {
-                // The law runs once per clean sample; its command holds until the next.
-                output = self.held_output;
-            }
-            if !output.m_x_am2.is_finite() {
-                output = Output::REJECTED;
-            }
-            if output.rejected {
-                // No command from the law: say so rather than send a 0 as if it were one.
-                valid = false;
-                faults |= fault::SENSOR_INVALID;
-                refused = true;
-            }
-        }
-        let safe_change = (valid == self.safe).then_some(!valid);
-        self.safe = !valid;
-        if output.recovered {
-            faults |= fault::SOLVER_RECOVERED;
-        }
-        let mode = if !valid {
-            FlightMode::Safe
-        } else {
-            match (law, output.phase) {
-                (ControllerKind::Mpc, 1) => FlightMode::MpcCondition1,
-                (ControllerKind::Mpc, 2) => FlightMode::MpcCondition2,
-                _ => FlightMode::Detumble,
-            }
-        };
-        let m_x = match schedule {
-            _ if !valid => 0.0,
-            None => output.m_x_am2,
-            Some(_) if measuring => 0.0,
-            // The law's limit is the torquer's times the duty: dividing restores the torquer's.
-            Some(s) => {
-                let limit = self.settings.m_max_am2;
-                // f64::clamp's steps, without its panic on a bad limit (and its float
-                // formatting, ~20 KB of firmware).
-                let m = output.m_x_am2 / s.duty();
-                if m < -limit {
-                    -limit
-                } else if m > limit {
-                    limit
-                } else {
-                    m
-                }
-            }
-        };
-        self.prev_m_x = m_x;
-        if let Some(s) = schedule {
-            self.cycle_pos = (self.cycle_pos + 1) % s.cycle_periods;
-        }
-        let counter = (tick & 0x0F) as u8;
-        let reported_compute = match self.settings.compute_time {
-            ComputeTime::Off => 0.0,
-            ComputeTime::Update => update_s,
-            ComputeTime::Step => clock.seconds(started, clock.now()),
-        };
-        let mut messages = [None; 4];
-        messages[0] = Some((
-            Message::DipoleCommand(DipoleCommand {
-                tick,
-                m_x_am2: m_x,
-                enable: valid,
-                saturated: false,
-            }),
-            counter,
-        ));
-        messages[1] = Some((
-            Message::FlightStatus(FlightStatus {
-                tick,
-                mode,
-                controller: law,
-                faults,
-                compute_time_s: reported_compute,
-                compute_time_saturated: false,
-                measuring,
-            }),
-            counter,
-        ));
-        if law == ControllerKind::Mpc {
-            messages[2] = Some((
-                Message::MpcStatus(MpcStatus {
-                    f_norm: output.f_norm as f32,
-                    v_am2: output.v,
-                    switched: output.switched,
-                    recovered: output.recovered,
-                    v_saturated: false,
-                }),
-                counter,
-            ));
-        }
-        if t + 1e-9 >= self.next_heartbeat_s {
-            self.next_heartbeat_s = t + 1.0;
-            let hb = Heartbeat {
-                state: if self.safe {
-                    NodeState::Safe
-                } else {
-                    NodeState::Running
-                },
-                faults,
-                rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16,
-                tick,
-            };
-            messages[3] = Some((
-                Message::FlightHeartbeat(FlightHeartbeat(hb)),
-                self.hb_counter,
-            ));
-            self.hb_counter = (self.hb_counter + 1) & 0x0F;
-        }
-        StepAnswer {
-            tick,
-            t_s: t,
-            last: step.sync.last,
-            output,
-            mode,
-            faults,
-            stale,
-            refused,
-            safe_change,
-            m_x_am2: m_x,
-            measuring,
-            update_s,
-            started,
-            messages,
-        }
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use flight_core::Measurement;
+    use protocol::fault;
 
     /// Stamps are not needed here.
     struct NoClock;
