@@ -7,7 +7,7 @@
 
 use crate::CanFrame;
 use embedded_can::Frame;
-use std::io::{self, BufRead, Write};
+use std::io::{self, BufRead, Read, Write};
 use std::time::Duration;
 
 /// One line of a candump log.
@@ -135,11 +135,20 @@ pub fn parse_line(text: &str, line_no: u64) -> Result<Record, ParseError> {
     })
 }
 
-/// Streams the records of a candump log; each item is a record or the error of its line.
+/// The longest line [`Reader`] reads by default (bytes, without the newline): a candump line
+/// is under 100 bytes, so a longer one means the input is not a candump log (`/dev/zero`, a
+/// binary file) and is refused before it fills the memory.
+pub const MAX_LINE: usize = 4096;
+
+/// Streams the records of a candump log; each item is a record or the error of its line. A
+/// line longer than its limit ([`MAX_LINE`] unless [`Reader::with_max_line`]) is an
+/// [`ReadError::Io`] naming it, and ends the stream (at most the limit + 1 bytes are read).
 pub struct Reader<R> {
     input: R,
     line_no: u64,
-    buf: String,
+    buf: Vec<u8>,
+    max_line: usize,
+    done: bool,
 }
 
 impl<R: BufRead> Reader<R> {
@@ -148,8 +157,16 @@ impl<R: BufRead> Reader<R> {
         Self {
             input,
             line_no: 0,
-            buf: String::new(),
+            buf: Vec::new(),
+            max_line: MAX_LINE,
+            done: false,
         }
+    }
+
+    /// The same reader with lines of at most `max_line` bytes.
+    pub fn with_max_line(mut self, max_line: usize) -> Self {
+        self.max_line = max_line;
+        self
     }
 
     /// The number of the last line read (1-based).
@@ -163,31 +180,55 @@ impl<R: BufRead> Iterator for Reader<R> {
 
     fn next(&mut self) -> Option<Self::Item> {
         loop {
+            if self.done {
+                return None;
+            }
             self.buf.clear();
-            match self.input.read_line(&mut self.buf) {
+            let limit = self.max_line as u64 + 1;
+            let n = match (&mut self.input)
+                .take(limit)
+                .read_until(b'\n', &mut self.buf)
+            {
                 Ok(0) => return None,
-                Ok(_) => {
-                    self.line_no += 1;
-                    if !self.buf.ends_with('\n') {
-                        // A last line without newline is a truncated file unless it parses.
-                        return Some(
-                            parse_line(self.buf.trim_end(), self.line_no)
-                                .map_err(|_| ReadError::Truncated { line: self.line_no }),
-                        );
-                    }
-                    let line = self.buf.trim();
-                    if line.is_empty() {
-                        continue;
-                    }
-                    return Some(parse_line(line, self.line_no).map_err(ReadError::Parse));
-                }
+                Ok(n) => n,
                 Err(e) => {
                     return Some(Err(ReadError::Io {
                         line: self.line_no + 1,
                         message: e.to_string(),
                     }))
                 }
+            };
+            let complete = self.buf.last() == Some(&b'\n');
+            if !complete && n as u64 == limit {
+                self.done = true;
+                return Some(Err(ReadError::Io {
+                    line: self.line_no + 1,
+                    message: format!(
+                        "longer than {} bytes (a candump line is under 100: is this a candump log?)",
+                        self.max_line
+                    ),
+                }));
             }
+            let Ok(text) = std::str::from_utf8(&self.buf) else {
+                // As `read_line` has it: the line is consumed, its number not counted.
+                return Some(Err(ReadError::Io {
+                    line: self.line_no + 1,
+                    message: "stream did not contain valid UTF-8".into(),
+                }));
+            };
+            self.line_no += 1;
+            if !complete {
+                // A last line without newline is a truncated file unless it parses.
+                return Some(
+                    parse_line(text.trim_end(), self.line_no)
+                        .map_err(|_| ReadError::Truncated { line: self.line_no }),
+                );
+            }
+            let line = text.trim();
+            if line.is_empty() {
+                continue;
+            }
+            return Some(parse_line(line, self.line_no).map_err(ReadError::Parse));
         }
     }
 }
@@ -316,5 +357,50 @@ mod tests {
         assert_eq!(got[1], Err(ReadError::Truncated { line: 2 }));
         let msg = parse_line("(1.5) vcan0", 9).unwrap_err().to_string();
         assert!(msg.starts_with("line 9: missing frame"), "{msg}");
+    }
+
+    #[test]
+    fn a_line_too_long_ends_the_log_without_reading_it_all() {
+        // `hil replay /dev/zero`: one error at line 1, then the end, at once.
+        let zero = std::io::BufReader::new(std::fs::File::open("/dev/zero").unwrap());
+        let got: Vec<_> = Reader::new(zero).collect();
+        assert_eq!(got.len(), 1);
+        let msg = got[0].as_ref().unwrap_err().to_string();
+        assert!(
+            msg.starts_with("line 1: read error: longer than 4096 bytes"),
+            "{msg}"
+        );
+        // The limit counts the line without its newline; lines before a long one are read.
+        let ok = "(1.000000) vcan0 030#00";
+        let log = format!("{ok}\n{ok}\n{}\n{ok}\n", "x".repeat(30));
+        let got: Vec<_> = Reader::new(log.as_bytes())
+            .with_max_line(ok.len())
+            .collect();
+        assert!(got[0].is_ok() && got[1].is_ok());
+        assert!(
+            matches!(&got[2], Err(ReadError::Io { line: 3, message }) if message.contains(&format!("longer than {} bytes", ok.len()))),
+            "{got:?}"
+        );
+        assert_eq!(got.len(), 3, "the stream ends at the long line");
+        // A line of exactly MAX_LINE bytes is read (and reported as what it is).
+        let long = format!("(1.000000) vcan0 030#00 {}\n", "y".repeat(MAX_LINE - 24));
+        let got: Vec<_> = Reader::new(long.as_bytes()).collect();
+        assert!(
+            matches!(
+                &got[0],
+                Err(ReadError::Parse(ParseError::Malformed {
+                    what: "trailing text after the frame",
+                    ..
+                }))
+            ),
+            "{got:?}"
+        );
+        // Not UTF-8: as before, an I/O error for the line, and reading goes on.
+        let bad = b"\xff\xfe\n(1.000000) vcan0 030#00\n";
+        let got: Vec<_> = Reader::new(&bad[..]).collect();
+        assert!(
+            matches!(&got[0], Err(ReadError::Io { line: 1, message }) if message.contains("UTF-8"))
+        );
+        assert!(got[1].is_ok());
     }
 }
