@@ -1,56 +1,37 @@
-//! Placeholder of the output-safety crate (replaced by its real implementation).
+//! Outputs that never destroy inputs, each other, or anything a run did not write.
+//!
+//! * [`Plan`]: what one command reads and writes, checked before anything is written: no
+//!   output is, lies inside or contains an input; no two outputs overlap (a file inside a
+//!   declared run folder is fine unless it is one of that folder's own files).
+//! * Run folders ([`claim`], [`claim_for`], [`claim_shared`], [`OutDir`]): a lock
+//!   ([`LOCK`]) stops two runs writing one folder at once; the marker ([`MARKER`]) is the
+//!   folder's manifest, the program on its first line and then each file the run created.
+//!   `force` deletes exactly those files, and refuses (deleting nothing) a folder that holds
+//!   anything else, is or contains the home, current or root directory, holds a `.git`, or
+//!   holds the live lock of another run anywhere below it.
+//! * [`AtomicFile`], [`write_file`]: a single output file written under a temporary name and
+//!   renamed into place, so that a reader never sees half of it and an interrupted write
+//!   leaves the old file as it was.
+//! * [`read_to_string_limited`], [`LimitedLines`]: reading inputs with a size limit, so that
+//!   `/dev/zero` or a huge file given by mistake is an error, not the machine's memory.
+//! * Log files whose write errors name the file ([`Named`], [`create_log`],
+//!   [`create_line_log`]) and the clean-up after a failed run ([`trim_to_whole_lines`],
+//!   [`write_or_remove`]).
 #![deny(missing_docs)]
-use std::path::{Path, PathBuf};
 
-/// What one command reads and writes.
-#[derive(Debug, Default, Clone)]
-pub struct Plan {
-    command: String,
-    inputs: Vec<PathBuf>,
-    files: Vec<PathBuf>,
-    dirs: Vec<(PathBuf, Vec<String>)>,
-}
+mod atomic;
+mod clear;
+mod dir;
+mod limited;
+mod logs;
+mod manifest;
+mod plan;
 
-impl Plan {
-    /// A plan for `command`.
-    pub fn new(command: &str) -> Self {
-        Plan { command: command.into(), ..Default::default() }
-    }
-    /// A file or folder the command reads.
-    pub fn input(&mut self, p: impl AsRef<Path>) -> &mut Self {
-        self.inputs.push(p.as_ref().into());
-        self
-    }
-    /// An output file.
-    pub fn file(&mut self, p: impl AsRef<Path>) -> &mut Self {
-        self.files.push(p.as_ref().into());
-        self
-    }
-    /// An output folder and its own files.
-    pub fn dir(&mut self, p: impl AsRef<Path>, own: &[&str]) -> &mut Self {
-        self.dirs.push((p.as_ref().into(), own.iter().map(|s| s.to_string()).collect()));
-        self
-    }
-    /// Checks the plan.
-    pub fn check(&self) -> Result<(), String> {
-        let _ = &self.command;
-        Ok(())
-    }
-}
-
-/// Refuses to overwrite an existing file unless `force`.
-pub fn check_new_file(path: &Path, force: bool) -> Result<(), String> {
-    if path.exists() && !force {
-        return Err(format!(
-            "{} exists: give --force to overwrite it, or choose another --out",
-            path.display()
-        ));
-    }
-    Ok(())
-}
-
-/// Writes `bytes` to `dest` (placeholder: not atomic).
-pub fn write_file(dest: &Path, force: bool, bytes: &[u8]) -> Result<(), String> {
-    check_new_file(dest, force)?;
-    std::fs::write(dest, bytes).map_err(|e| format!("cannot write {}: {e}", dest.display()))
-}
+pub use atomic::{write_file, AtomicFile};
+pub use dir::{claim, claim_for, claim_shared, OutDir, LOCK, MARKER};
+pub use limited::{read_to_string_limited, LimitedLines};
+pub use logs::{
+    check_new_file, create_line_log, create_log, trim_to_whole_lines, write_or_remove, Named,
+};
+pub use manifest::KNOWN_RUN_FILES;
+pub use plan::Plan;
