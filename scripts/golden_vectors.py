@@ -49,6 +49,16 @@ def dipole_vectors():
     """[(tick, m_x, enable, counter, 'ID#HEX')] for DIPOLE_CASES."""
     return [(t, m, e, c, f"010#{dipole(t, m, e, c).hex().upper()}") for t, m, e, c in DIPOLE_CASES]
 
+# The protocol version (PROTOCOL.md's changelog, the DBC's VERSION), carried by the heartbeats
+# in bits 4-7 of byte 5 above a 12-bit rejected count.
+PROTOCOL_VERSION = 3
+
+def heartbeat(can_id: int, state: int, faults: int, rejected: int, tick: int, counter: int,
+              version: int = PROTOCOL_VERSION) -> bytes:
+    """PlantHeartbeat (0x700) / FlightHeartbeat (0x701): the rejected count saturates at 4095."""
+    word = min(rejected, 0x0FFF) | (version << 12)
+    return frame(can_id, counter & 0x0F, struct.pack('<BBHH', state, faults, word, tick))
+
 def show(name, can_id, b):
     print(f"{name}: {can_id:03X}#{b.hex().upper()}")
 
@@ -65,6 +75,11 @@ if __name__ == "__main__":
     show("sync", 0x020, frame(0x020, 0x30 | 12, struct.pack('<HI', 300, 300_000)))
     # MpcStatus f=0.5, v=3.125, switched, counter 1
     show("mpc", 0x101, frame(0x101, 0x10 | 1, struct.pack('<fh', 0.5, 3125)))
+    # PlantHeartbeat Running, fault bit 3, 5 rejected, tick 10, counter 1; FlightHeartbeat Safe,
+    # 5000 rejected (sent as 4095), tick 65535, counter 15; a version-0 (pre-3) PlantHeartbeat
+    show("plant heartbeat", 0x700, heartbeat(0x700, 1, 0x08, 5, 10, 1))
+    show("flight heartbeat", 0x701, heartbeat(0x701, 5, 0x03, 5000, 65535, 15))
+    show("plant heartbeat v0", 0x700, heartbeat(0x700, 3, 0x00, 5, 600, 2, version=0))
     # DipoleCommands: negative, m_max, rounding, disabled, saturated, several counters
     for t, m, e, c, golden in dipole_vectors():
         print(f"dipole tick {t} m_x {m} enable {int(e)} counter {c}: {golden}")

@@ -92,6 +92,7 @@ fn step_messages(tick: u16) -> Vec<(Message, f64)> {
         faults: 0,
         rejected: 0,
         tick,
+        version: protocol::PROTOCOL_VERSION,
     };
     // (message, frames per second at 10 Hz control)
     vec![

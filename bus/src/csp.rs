@@ -1,12 +1,14 @@
-//! The bench's messages as CSP packets (issue 19): [`CspBus`] wraps any [`CanBus`] and carries
-//! every native protocol frame as one CSP packet over CFP (libcsp's CAN transport, v1 or v2,
-//! from [`protocol::csp`]), so that a libcsp node can talk to the bench.
+//! The bench's messages as CSP packets: [`CspBus`] wraps any [`CanBus`] and carries every
+//! native protocol frame as one CSP packet over CFP (libcsp's CAN transport, v1 or v2, from
+//! [`protocol::csp`]), so that a libcsp node can talk to the bench.
 //!
-//! * One CSP port per message kind ([`PORTS`]); the packet's payload is the native frame's 8
-//!   bytes unchanged, E2E CRC-8 and alive counter included, so the receiver's
-//!   [`protocol::checker`] still applies end to end.
-//! * Node addresses are configurable ([`CspConfig`]); messages meant for one node go to its
-//!   address, messages "to all" (Sync, the statuses, the heartbeats) to the broadcast address.
+//! * One CSP port per message kind ([`PortMap`], default [`PORTS`]: 8..=15, which a stock
+//!   libcsp delivers); the packet's payload is the native frame's 8 bytes unchanged, E2E CRC-8
+//!   and alive counter included, so the receiver's [`protocol::checker`] still applies end to
+//!   end.
+//! * Node addresses are configurable ([`CspAddrs`], [`CspConfig`]); by default every message
+//!   goes to the peer's address (a stock libcsp's SocketCAN filter drops broadcasts); a
+//!   message's route can be set to broadcast ([`Route`]).
 //! * Priorities: commands (DipoleCommand, Sync) above telemetry ([`PORTS`]).
 //! * Native 11-bit traffic may share the bus: the CSP side ignores standard frames (counted in
 //!   [`CspStats::native_ignored`]), and frames of no protocol id are sent natively.
@@ -19,6 +21,7 @@ use crate::{BusError, CanBus, CanFrame};
 use embedded_can::{Frame, Id};
 use protocol::csp::{
     crc32, Counters, CspId, Packet, Reassembler, Transmit, Transmitter, Version, FLAG_CRC32,
+    MAX_PORT,
 };
 use protocol::id;
 use std::time::Duration;
@@ -61,17 +64,42 @@ impl std::fmt::Display for Transport {
 /// Who a message goes to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Route {
-    /// The peer node's address.
+    /// The peer node's address: what a stock libcsp board receives.
     Peer,
-    /// The broadcast address (31 in v1, 16383 in v2).
+    /// The broadcast address (31 in v1, 16383 in v2). A stock libcsp SocketCAN driver drops
+    /// these in its kernel filter: the board must open the interface promiscuous, and then
+    /// reassembles every other node's traffic too.
     Broadcast,
+}
+
+/// Which node sends a message: the direction a port belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// The plant: Sync, Gyro, Mag, PlantHeartbeat.
+    Plant,
+    /// The flight computer: DipoleCommand, FlightStatus, MpcStatus, FlightHeartbeat.
+    Flight,
+}
+
+impl Side {
+    /// The other node.
+    pub fn other(self) -> Side {
+        match self {
+            Side::Plant => Side::Flight,
+            Side::Flight => Side::Plant,
+        }
+    }
 }
 
 /// How one native message kind travels as CSP.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct PortMap {
+pub struct PortEntry {
     /// The native 11-bit id.
     pub id: u16,
+    /// Its name in the text form of [`PortMap`].
+    pub name: &'static str,
+    /// The node that sends it.
+    pub sender: Side,
     /// The CSP port (destination and source port alike).
     pub port: u8,
     /// The CSP priority (0 critical .. 3 low).
@@ -80,71 +108,214 @@ pub struct PortMap {
     pub route: Route,
 }
 
-/// Port, priority and destination of every message. Ports 16..=23 (CSP's services use 0..=6);
-/// commands priority 1 (high), sensor data and heartbeats 2 (normal), statuses 3 (low).
-pub const PORTS: [PortMap; 8] = [
-    PortMap {
-        id: id::DIPOLE_COMMAND,
-        port: 16,
-        prio: 1,
+const fn entry(id: u16, name: &'static str, sender: Side, port: u8, prio: u8) -> PortEntry {
+    PortEntry {
+        id,
+        name,
+        sender,
+        port,
+        prio,
         route: Route::Peer,
-    },
-    PortMap {
-        id: id::SYNC,
-        port: 17,
-        prio: 1,
-        route: Route::Broadcast,
-    },
-    PortMap {
-        id: id::GYRO,
-        port: 18,
-        prio: 2,
-        route: Route::Peer,
-    },
-    PortMap {
-        id: id::MAG,
-        port: 19,
-        prio: 2,
-        route: Route::Peer,
-    },
-    PortMap {
-        id: id::FLIGHT_STATUS,
-        port: 20,
-        prio: 3,
-        route: Route::Broadcast,
-    },
-    PortMap {
-        id: id::MPC_STATUS,
-        port: 21,
-        prio: 3,
-        route: Route::Broadcast,
-    },
-    PortMap {
-        id: id::PLANT_HEARTBEAT,
-        port: 22,
-        prio: 2,
-        route: Route::Broadcast,
-    },
-    PortMap {
-        id: id::FLIGHT_HEARTBEAT,
-        port: 23,
-        prio: 2,
-        route: Route::Broadcast,
-    },
+    }
+}
+
+/// The default plan: ports 8..=15, every message to the peer's address. A stock libcsp
+/// (`CSP_PORT_MAX_BIND` 16, promiscuous filter off) delivers all of them; 0..=7 are left to
+/// libcsp's services (0 CMP .. 6 uptime). Commands (DipoleCommand, Sync) priority 1 (high),
+/// sensor data and heartbeats 2 (normal), statuses 3 (low).
+pub const PORTS: [PortEntry; 8] = [
+    entry(id::DIPOLE_COMMAND, "dipole", Side::Flight, 8, 1),
+    entry(id::SYNC, "sync", Side::Plant, 9, 1),
+    entry(id::GYRO, "gyro", Side::Plant, 10, 2),
+    entry(id::MAG, "mag", Side::Plant, 11, 2),
+    entry(id::FLIGHT_STATUS, "flight_status", Side::Flight, 12, 3),
+    entry(id::MPC_STATUS, "mpc_status", Side::Flight, 13, 3),
+    entry(id::PLANT_HEARTBEAT, "plant_heartbeat", Side::Plant, 14, 2),
+    entry(
+        id::FLIGHT_HEARTBEAT,
+        "flight_heartbeat",
+        Side::Flight,
+        15,
+        2,
+    ),
 ];
+
+/// The plan of protocol versions 1 and 2 (`legacy` in the text form): ports 16..=23, Sync,
+/// the statuses and the heartbeats broadcast. A stock libcsp delivers none of it (ports above
+/// 16 are never delivered; broadcasts are filtered): kept for nodes built against it.
+pub const LEGACY_PORTS: [PortEntry; 8] = {
+    let mut p = PORTS;
+    let mut k = 0;
+    while k < p.len() {
+        p[k].port += 8;
+        p[k].route = match p[k].id {
+            id::DIPOLE_COMMAND | id::GYRO | id::MAG => Route::Peer,
+            _ => Route::Broadcast,
+        };
+        k += 1;
+    }
+    p
+};
+
+/// The CSP port, priority and destination of each of the eight messages.
+///
+/// Text form (`--csp-ports`): comma-separated `name=PORT` or `name=PORT:broadcast` (or
+/// `:peer`), names as in [`PORTS`] (`dipole`, `sync`, `gyro`, `mag`, `flight_status`,
+/// `mpc_status`, `plant_heartbeat`, `flight_heartbeat`), each changing one message of the
+/// default plan; a first item `default` or `legacy` picks the plan they change. [`Display`]
+/// writes all eight, so its output parses back to the same map.
+///
+/// [`Display`]: std::fmt::Display
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PortMap {
+    entries: [PortEntry; 8],
+}
+
+impl Default for PortMap {
+    fn default() -> Self {
+        Self { entries: PORTS }
+    }
+}
+
+impl PortMap {
+    /// The plan of protocol versions 1 and 2 ([`LEGACY_PORTS`]).
+    pub fn legacy() -> Self {
+        Self {
+            entries: LEGACY_PORTS,
+        }
+    }
+
+    /// The eight entries, in the protocol's id order.
+    pub fn entries(&self) -> &[PortEntry; 8] {
+        &self.entries
+    }
+
+    /// The entry of the native id `id`, if it is one of the eight.
+    pub fn by_id(&self, id: u16) -> Option<&PortEntry> {
+        self.entries.iter().find(|e| e.id == id)
+    }
+
+    /// The message that a packet from `sender` to destination port `port` carries. A port of
+    /// the sender's direction wins; failing that, one of the other direction's (a node
+    /// impersonating the receiver, which the receiver's E2E checker then refuses by its own id).
+    pub fn received(&self, sender: Side, port: u8) -> Option<&PortEntry> {
+        let of = |side: Side| {
+            self.entries
+                .iter()
+                .find(move |e| e.sender == side && e.port == port)
+        };
+        of(sender).or_else(|| of(sender.other()))
+    }
+
+    /// Sets the port and route of the message named `name`.
+    pub fn set(&mut self, name: &str, port: u8, route: Route) -> Result<(), String> {
+        let e = self
+            .entries
+            .iter_mut()
+            .find(|e| e.name == name)
+            .ok_or_else(|| {
+                let names: Vec<_> = PORTS.iter().map(|e| e.name).collect();
+                format!(
+                    "CSP port map: unknown message '{name}' (one of: {})",
+                    names.join(", ")
+                )
+            })?;
+        e.port = port;
+        e.route = route;
+        Ok(())
+    }
+
+    /// Checks the plan: every port within 0..=[`MAX_PORT`] (6 bits in CSP 1 and 2), and the
+    /// ports of one sender distinct (the port is all that tells its messages apart; the two
+    /// directions may share numbers, each node listening only to the other's).
+    pub fn validate(&self) -> Result<(), String> {
+        for (k, e) in self.entries.iter().enumerate() {
+            if e.port > MAX_PORT {
+                return Err(format!(
+                    "CSP port map: {}={}: a CSP port is 0..={MAX_PORT}",
+                    e.name, e.port
+                ));
+            }
+            if let Some(o) = self.entries[..k]
+                .iter()
+                .find(|o| o.sender == e.sender && o.port == e.port)
+            {
+                return Err(format!(
+                    "CSP port map: {} and {} are both on port {} and both sent by the {}: the ports of one sender must differ",
+                    o.name,
+                    e.name,
+                    e.port,
+                    if e.sender == Side::Plant { "plant" } else { "flight node" }
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl std::str::FromStr for PortMap {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let mut map = PortMap::default();
+        for (k, item) in s.split(',').map(str::trim).enumerate() {
+            match item {
+                "default" if k == 0 => continue,
+                "legacy" if k == 0 => {
+                    map = PortMap::legacy();
+                    continue;
+                }
+                _ => {}
+            }
+            let bad = |why: &str| format!("CSP port map: '{item}': {why}");
+            let (name, value) = item.split_once('=').ok_or_else(|| {
+                bad("expected name=PORT[:broadcast], or default/legacy as the first item")
+            })?;
+            let (port, route) = match value.split_once(':') {
+                None => (value, Route::Peer),
+                Some((p, "peer")) => (p, Route::Peer),
+                Some((p, "broadcast")) => (p, Route::Broadcast),
+                Some((_, r)) => return Err(bad(&format!("route '{r}' is not peer or broadcast"))),
+            };
+            let port = port
+                .trim()
+                .parse::<u8>()
+                .map_err(|_| bad(&format!("port '{port}' is not a number 0..={MAX_PORT}")))?;
+            map.set(name.trim(), port, route)?;
+        }
+        map.validate()?;
+        Ok(map)
+    }
+}
+
+impl std::fmt::Display for PortMap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for (k, e) in self.entries.iter().enumerate() {
+            let sep = if k == 0 { "" } else { "," };
+            let route = match e.route {
+                Route::Peer => "",
+                Route::Broadcast => ":broadcast",
+            };
+            write!(f, "{sep}{}={}{route}", e.name, e.port)?;
+        }
+        Ok(())
+    }
+}
 
 /// The default CSP address of the flight computer (the OBC).
 pub const FLIGHT_ADDR: u16 = 1;
 /// The default CSP address of the plant (the simulated ADCS hardware).
 pub const PLANT_ADDR: u16 = 2;
 
-/// The CSP addresses of the two nodes of a run.
+/// The CSP settings of a run: the two nodes' addresses and the port plan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CspAddrs {
     /// The plant's address.
     pub plant: u16,
     /// The flight computer's address.
     pub flight: u16,
+    /// The port plan both nodes use.
+    pub ports: PortMap,
 }
 
 impl Default for CspAddrs {
@@ -152,6 +323,7 @@ impl Default for CspAddrs {
         Self {
             plant: PLANT_ADDR,
             flight: FLIGHT_ADDR,
+            ports: PortMap::default(),
         }
     }
 }
@@ -163,6 +335,8 @@ impl CspAddrs {
             version,
             local: self.plant,
             peer: self.flight,
+            side: Side::Plant,
+            ports: self.ports,
         }
     }
 
@@ -172,6 +346,8 @@ impl CspAddrs {
             version,
             local: self.flight,
             peer: self.plant,
+            side: Side::Flight,
+            ports: self.ports,
         }
     }
 }
@@ -185,28 +361,25 @@ pub struct CspConfig {
     pub local: u16,
     /// The other node's address.
     pub peer: u16,
+    /// Which node this is: it sends that side's messages and takes the other side's.
+    pub side: Side,
+    /// The port plan.
+    pub ports: PortMap,
 }
 
 impl CspConfig {
-    /// The plant's side with the default addresses.
+    /// The plant's side with the default addresses and ports.
     pub fn plant(version: Version) -> Self {
-        Self {
-            version,
-            local: PLANT_ADDR,
-            peer: FLIGHT_ADDR,
-        }
+        CspAddrs::default().plant(version)
     }
 
-    /// The flight node's side with the default addresses.
+    /// The flight node's side with the default addresses and ports.
     pub fn flight(version: Version) -> Self {
-        Self {
-            version,
-            local: FLIGHT_ADDR,
-            peer: PLANT_ADDR,
-        }
+        CspAddrs::default().flight(version)
     }
 
-    /// Checks the addresses: within the version's range, not broadcast, and different.
+    /// Checks the addresses (within the version's range, not broadcast, and different) and
+    /// the port plan ([`PortMap::validate`]).
     pub fn validate(&self) -> Result<(), String> {
         let max = self.version.max_address();
         for (what, a) in [("local", self.local), ("peer", self.peer)] {
@@ -223,7 +396,7 @@ impl CspConfig {
                 self.local
             ));
         }
-        Ok(())
+        self.ports.validate()
     }
 }
 
@@ -301,7 +474,7 @@ impl<B: CanBus> CspBus<B> {
         if frame.is_remote_frame() {
             return None;
         }
-        let map = PORTS.iter().find(|m| m.id == sid)?;
+        let map = self.cfg.ports.by_id(sid)?;
         let dst = match map.route {
             Route::Peer => self.cfg.peer,
             Route::Broadcast => self.cfg.version.max_address(),
@@ -323,9 +496,8 @@ impl<B: CanBus> CspBus<B> {
         let mut p = *packet;
         let ours = p.id.dst == self.cfg.local
             && (p.id.flags & FLAG_CRC32 == 0 || crc32::verify(&mut p, self.cfg.version).is_ok());
-        let frame = PORTS
-            .iter()
-            .find(|m| m.port == p.id.dport)
+        let frame = (self.cfg.ports)
+            .received(self.cfg.side.other(), p.id.dport)
             .filter(|_| ours)
             .and_then(|m| CanFrame::standard(m.id, p.payload()));
         match frame {
@@ -520,13 +692,24 @@ impl CspSniffer {
     /// reassembly timeout): the native frames of the packets it completed (at most one per
     /// direction), in the order plant-bound, flight-bound.
     pub fn take(&mut self, now_ms: u32, frame: &CanFrame) -> [Option<CanFrame>; 2] {
+        let ports = self.addrs.ports;
         let sides = [
-            (&mut self.to_plant, self.addrs.plant, self.addrs.flight),
-            (&mut self.to_flight, self.addrs.flight, self.addrs.plant),
+            (
+                &mut self.to_plant,
+                self.addrs.plant,
+                self.addrs.flight,
+                Side::Flight,
+            ),
+            (
+                &mut self.to_flight,
+                self.addrs.flight,
+                self.addrs.plant,
+                Side::Plant,
+            ),
         ];
         let mut out = [None, None];
         let mut rejected = 0;
-        for (slot, (rx, local, peer)) in out.iter_mut().zip(sides) {
+        for (slot, (rx, local, peer, sender)) in out.iter_mut().zip(sides) {
             let version = rx.version();
             let Ok(Some(p)) = rx.receive_frame(now_ms, frame) else {
                 continue;
@@ -535,9 +718,8 @@ impl CspSniffer {
             let ok = p.id.dst == local
                 && p.id.src == peer
                 && (p.id.flags & FLAG_CRC32 == 0 || crc32::verify(&mut p, version).is_ok());
-            *slot = PORTS
-                .iter()
-                .find(|m| m.port == p.id.dport)
+            *slot = ports
+                .received(sender, p.id.dport)
                 .filter(|_| ok)
                 .and_then(|m| CanFrame::standard(m.id, p.payload()));
             if slot.is_none() && p.id.src == peer {

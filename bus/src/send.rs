@@ -92,6 +92,7 @@ mod tests {
             faults: 0,
             rejected: 0,
             tick: 7,
+            version: protocol::PROTOCOL_VERSION,
         }))
     }
 

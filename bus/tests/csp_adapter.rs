@@ -1,5 +1,5 @@
-//! `bus::csp::CspBus` (issue 19): native messages across the virtual bus as CSP packets, for
-//! both CFP versions; what the wire carries; the E2E checker still applying through CSP;
+//! `bus::csp::CspBus`: native messages across the virtual bus as CSP packets, for
+//! both CFP versions; the port plan (`PortMap`: default, legacy, text form, validation); what the wire carries; the E2E checker still applying through CSP;
 //! native traffic on the same bus ignored; and 29-bit candump logs (libcsp's own, from
 //! `protocol/tests/data/csp/raw/`) read and written back unchanged.
 
@@ -79,12 +79,16 @@ fn the_e2e_checker_still_applies_inside_csp() {
         assert_eq!(native.standard_id(), Some(protocol::id::GYRO));
         assert!(decode(&native).is_ok());
         let mut tx = protocol::csp::Transmitter::new(Version::V2, 2);
+        let port = bus::csp::PortMap::default()
+            .by_id(protocol::id::GYRO)
+            .unwrap()
+            .port;
         let id = protocol::csp::CspId {
             prio: 2,
             src: 2,
             dst: 1,
-            dport: 18,
-            sport: 18,
+            dport: port,
+            sport: port,
             flags: 0,
         };
         let p = protocol::csp::Packet::new(id, native.data()).unwrap();
@@ -120,6 +124,9 @@ fn native_frames_on_the_bus_are_ignored_and_foreign_packets_refused() {
                 version: Version::V1,
                 local: 5,
                 peer: 9, // Gyro goes to node 9, not to the flight node (1)
+                // and its heartbeat to all, on the default plan's port
+                ports: "plant_heartbeat=14:broadcast".parse().unwrap(),
+                ..CspConfig::plant(Version::V1)
             },
         )
         .unwrap();
@@ -149,12 +156,14 @@ fn bad_settings_are_refused_and_transports_parse() {
         version: Version::V2,
         local: 3,
         peer: 3,
+        ..CspConfig::plant(Version::V2)
     };
     assert!(CspBus::new(VirtualBus::new().connect(), same).is_err());
     let broadcast = CspConfig {
         version: Version::V1,
         local: 31,
         peer: 1,
+        ..CspConfig::flight(Version::V1)
     };
     assert!(broadcast.validate().unwrap_err().contains("broadcast"));
     assert_eq!("csp1".parse::<Transport>(), Ok(Transport::Csp(Version::V1)));
@@ -209,12 +218,56 @@ fn libcsp_candump_logs_round_trip_with_29_bit_ids() {
 }
 
 /// The worked examples of protocol/PROTOCOL.md's CSP section, frame for frame: a Gyro (plant
-/// to flight, prio 2, port 18), a DipoleCommand (flight to plant, prio 1, port 16) and a Sync
-/// (plant to broadcast, prio 1, port 17), payload 11 22 .. 88, each the node's first packet.
+/// to flight, prio 2), a DipoleCommand (flight to plant, prio 1) and a Sync (plant, prio 1),
+/// payload 11 22 .. 88, each the node's first packet; on the default plan (ports 10, 8, 9, all
+/// to the peer) and on the legacy plan given explicitly (ports 18, 16, 17, the Sync broadcast).
+/// The legacy frames are those the section had when libcsp's vectors were made; the default
+/// plan's were derived from the section's bit layout by a separate script (scripts/vm-tests/
+/// t10_libcsp.sh also has libcsp itself send them).
 #[test]
 fn protocol_md_worked_examples() {
+    use bus::csp::{CspAddrs, PortMap};
     let payload = [0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88];
-    let cases: [(u16, bool, Version, [&str; 2]); 6] = [
+    type Case = (u16, bool, Version, [&'static str; 2]);
+    let default: [Case; 6] = [
+        (
+            protocol::id::GYRO,
+            true,
+            Version::V1,
+            ["02080400#84128A0000081122", "020C0000#334455667788"],
+        ),
+        (
+            protocol::id::GYRO,
+            true,
+            Version::V2,
+            ["10002102#0008A28011223344", "10002105#55667788"],
+        ),
+        (
+            protocol::id::DIPOLE_COMMAND,
+            false,
+            Version::V1,
+            ["01100400#4222080000081122", "01140000#334455667788"],
+        ),
+        (
+            protocol::id::DIPOLE_COMMAND,
+            false,
+            Version::V2,
+            ["08004082#0004820011223344", "08004085#55667788"],
+        ),
+        (
+            protocol::id::SYNC,
+            true,
+            Version::V1,
+            ["02080400#4412490000081122", "020C0000#334455667788"],
+        ),
+        (
+            protocol::id::SYNC,
+            true,
+            Version::V2,
+            ["08002102#0008924011223344", "08002105#55667788"],
+        ),
+    ];
+    let legacy: [Case; 6] = [
         (
             protocol::id::GYRO,
             true,
@@ -252,29 +305,140 @@ fn protocol_md_worked_examples() {
             ["0FFFE102#0009144011223344", "0FFFE105#55667788"],
         ),
     ];
-    for (id, from_plant, version, want) in cases {
+    let md = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../protocol/PROTOCOL.md"
+    ))
+    .unwrap();
+    for (ports, cases) in [(PortMap::default(), default), (PortMap::legacy(), legacy)] {
+        let addrs = CspAddrs {
+            ports,
+            ..CspAddrs::default()
+        };
+        for (id, from_plant, version, want) in cases {
+            rt().block_on(async {
+                let bus = VirtualBus::new();
+                let cfg = if from_plant {
+                    addrs.plant(version)
+                } else {
+                    addrs.flight(version)
+                };
+                let mut node = CspBus::new(bus.connect(), cfg).unwrap();
+                let mut wire = bus.connect();
+                node.send(&CanFrame::standard(id, &payload).unwrap())
+                    .await
+                    .unwrap();
+                for w in want {
+                    let f = wire.try_recv().unwrap();
+                    let hex: String = f.data().iter().map(|b| format!("{b:02X}")).collect();
+                    assert_eq!(
+                        format!("{:08X}#{hex}", f.raw_id()),
+                        w,
+                        "{id:03X} {version:?} {ports}"
+                    );
+                    assert!(md.contains(&format!("`{w}`")), "PROTOCOL.md lacks `{w}`");
+                }
+                assert!(wire.try_recv().is_none());
+            });
+        }
+    }
+}
+
+/// The port plan: the default delivers on a stock libcsp (ports 8..=15, to the peer), the
+/// legacy plan is the old one, the text form round-trips, and bad plans are refused with a
+/// message naming the item.
+#[test]
+fn port_maps_parse_print_and_validate() {
+    use bus::csp::{PortMap, Route, Side, LEGACY_PORTS, PORTS};
+    let d = PortMap::default();
+    assert!(d
+        .entries()
+        .iter()
+        .all(|e| (8..=15).contains(&e.port) && e.route == Route::Peer));
+    assert_eq!(
+        d.to_string(),
+        "dipole=8,sync=9,gyro=10,mag=11,flight_status=12,mpc_status=13,plant_heartbeat=14,flight_heartbeat=15"
+    );
+    assert_eq!(PortMap::legacy().entries(), &LEGACY_PORTS);
+    let legacy = PortMap::legacy().to_string();
+    assert_eq!(
+        legacy,
+        "dipole=16,sync=17:broadcast,gyro=18,mag=19,flight_status=20:broadcast,mpc_status=21:broadcast,plant_heartbeat=22:broadcast,flight_heartbeat=23:broadcast"
+    );
+    for m in [d, PortMap::legacy()] {
+        assert_eq!(m.to_string().parse::<PortMap>(), Ok(m));
+    }
+    assert_eq!("legacy".parse::<PortMap>(), Ok(PortMap::legacy()));
+    assert_eq!("default".parse::<PortMap>(), Ok(d));
+    let m: PortMap = "sync=9:broadcast, mag=40".parse().unwrap();
+    assert_eq!(m.by_id(protocol::id::SYNC).unwrap().route, Route::Broadcast);
+    assert_eq!(m.by_id(protocol::id::MAG).unwrap().port, 40);
+    assert_eq!(m.by_id(protocol::id::GYRO), Some(&PORTS[2]));
+    // The two directions may share a port: each side decodes the other's message.
+    let shared: PortMap = "dipole=9".parse().unwrap();
+    assert_eq!(
+        shared.received(Side::Plant, 9).unwrap().id,
+        protocol::id::SYNC
+    );
+    assert_eq!(
+        shared.received(Side::Flight, 9).unwrap().id,
+        protocol::id::DIPOLE_COMMAND
+    );
+    for (bad, says) in [
+        ("gyro=9", "sync and gyro are both on port 9"),
+        ("mag=64", "mag=64: a CSP port is 0..=63"),
+        ("mag=300", "'mag=300': port '300'"),
+        ("spin=3", "unknown message 'spin'"),
+        ("sync", "'sync': expected name=PORT"),
+        ("sync=9:everyone", "route 'everyone'"),
+        ("gyro=12,legacy", "'legacy': expected"),
+    ] {
+        let e = bad.parse::<PortMap>().unwrap_err();
+        assert!(e.contains(says), "{bad}: {e}");
+    }
+}
+
+/// With the default plan nothing is broadcast: a node of a third address hears nothing of a
+/// run, while with a message set to broadcast it does.
+#[test]
+fn the_default_plan_sends_everything_point_to_point() {
+    use bus::csp::CspAddrs;
+    for version in [Version::V1, Version::V2] {
         rt().block_on(async {
             let bus = VirtualBus::new();
-            let cfg = if from_plant {
-                CspConfig::plant(version)
-            } else {
-                CspConfig::flight(version)
+            let mut plant = CspBus::new(bus.connect(), CspConfig::plant(version)).unwrap();
+            let third = CspAddrs {
+                plant: 2,
+                flight: 7,
+                ..CspAddrs::default()
             };
-            let mut node = CspBus::new(bus.connect(), cfg).unwrap();
+            let mut other = CspBus::new(bus.connect(), third.flight(version)).unwrap();
             let mut wire = bus.connect();
-            node.send(&CanFrame::standard(id, &payload).unwrap())
-                .await
-                .unwrap();
-            for w in want {
-                let f = wire.try_recv().unwrap();
-                let hex: String = f.data().iter().map(|b| format!("{b:02X}")).collect();
-                assert_eq!(
-                    format!("{:08X}#{hex}", f.raw_id()),
-                    w,
-                    "{id:03X} {version:?}"
-                );
+            for f in natives() {
+                plant.send(&f).await.unwrap();
             }
-            assert!(wire.try_recv().is_none());
+            assert_eq!(
+                other.recv_timeout(Duration::from_millis(20)).await.unwrap(),
+                None
+            );
+            assert_eq!(other.stats().packets_received, 0);
+            let mut n = 0;
+            while let Some(w) = wire.try_recv() {
+                let dst = match version {
+                    Version::V1 => (w.raw_id() >> 19) & 0x1F,
+                    Version::V2 => (w.raw_id() >> 13) & 0x3FFF,
+                };
+                assert_eq!(dst, 1, "{version:?}: {w:?} not to the flight node");
+                n += 1;
+            }
+            assert_eq!(n, natives().len() * cfp::frame_count(version, 8));
+            let bc = CspAddrs {
+                ports: "sync=9:broadcast".parse().unwrap(),
+                ..CspAddrs::default()
+            };
+            let mut plant = CspBus::new(bus.connect(), bc.plant(version)).unwrap();
+            plant.send(&natives()[1]).await.unwrap();
+            assert_eq!(other.recv().await.unwrap(), natives()[1]);
         });
     }
 }
@@ -366,6 +530,68 @@ fn a_sniffer_refuses_clashing_addresses() {
     let same = CspAddrs {
         plant: 3,
         flight: 3,
+        ..CspAddrs::default()
     };
     assert!(CspSniffer::new(Version::V2, same).is_err());
+}
+
+/// The libcsp board example (docs/examples/libcsp_obc/bdot_obc.c) and the VM test's Python
+/// board (scripts/vm-tests/relay_bdot.py) use the default plan's ports and this protocol
+/// version: they are built and run only in the VM, so a change of the plan must fail here.
+#[test]
+fn the_libcsp_examples_follow_the_default_plan() {
+    use bus::csp::PortMap;
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let read = |rel: &str| {
+        let p = format!("{root}/{rel}");
+        std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p}: {e}"))
+    };
+    let c = read("docs/examples/libcsp_obc/bdot_obc.c");
+    let define = |name: &str| -> u8 {
+        let key = format!("#define {name} ");
+        let line = c
+            .lines()
+            .find(|l| l.starts_with(&key))
+            .unwrap_or_else(|| panic!("bdot_obc.c: no {key}"));
+        line[key.len()..].trim().parse().unwrap()
+    };
+    let py = read("scripts/vm-tests/relay_bdot.py");
+    let py_line = py
+        .lines()
+        .find(|l| l.starts_with("P_DIPOLE, "))
+        .expect("relay_bdot.py: no port line");
+    let py_ports: Vec<u8> = py_line
+        .split('=')
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|s| s.trim().parse().unwrap())
+        .collect();
+    let d = PortMap::default();
+    let port = |id| d.by_id(id).unwrap().port;
+    use protocol::id;
+    let want = [
+        ("PORT_DIPOLE", id::DIPOLE_COMMAND),
+        ("PORT_SYNC", id::SYNC),
+        ("PORT_GYRO", id::GYRO),
+        ("PORT_MAG", id::MAG),
+        ("PORT_FLIGHT_STATUS", id::FLIGHT_STATUS),
+        ("PORT_PLANT_HEARTBEAT", id::PLANT_HEARTBEAT),
+        ("PORT_FLIGHT_HEARTBEAT", id::FLIGHT_HEARTBEAT),
+    ];
+    for (k, (name, id)) in want.iter().enumerate() {
+        assert_eq!(define(name), port(*id), "bdot_obc.c {name}");
+        assert_eq!(
+            py_ports[k],
+            port(*id),
+            "relay_bdot.py, item {k} of {py_line:?}"
+        );
+    }
+    assert_eq!(
+        define("PROTOCOL_VERSION"),
+        protocol::PROTOCOL_VERSION,
+        "bdot_obc.c"
+    );
+    let v = format!("\nPROTOCOL_VERSION = {}\n", protocol::PROTOCOL_VERSION);
+    assert!(py.contains(&v), "relay_bdot.py: no line {v:?}");
 }

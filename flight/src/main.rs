@@ -80,6 +80,7 @@ fn run(args: Args) -> Result<(), String> {
             version,
             local: args.csp_addr,
             peer: args.csp_peer,
+            ..bus::csp::CspConfig::flight(version)
         })?;
         let mut node = FlightNode::new(cfg).quiet(args.quiet).report_compute_time(!args.reproducible);
         if let Some(p) = &args.status_log {

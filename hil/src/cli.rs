@@ -126,6 +126,7 @@ impl CspAddrArgs {
         bus::csp::CspAddrs {
             plant: self.csp_plant_addr,
             flight: self.csp_flight_addr,
+            ..Default::default()
         }
     }
 }

@@ -95,6 +95,7 @@ fn run(a: Args) -> Result<RunEnd, String> {
         version,
         local: a.csp_addr,
         peer: a.csp_peer,
+        ..bus::csp::CspConfig::plant(version)
     })?;
     let _dir = if a.shared_out {
         output::claim_shared(&a.out, &OWN_FILES, a.force, "plant")?

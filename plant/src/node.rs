@@ -721,6 +721,7 @@ impl PlantNode {
             faults,
             rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16,
             tick,
+            version: protocol::PROTOCOL_VERSION,
         };
         let c = self.hb_counter;
         self.hb_counter = (c + 1) & 0x0F;

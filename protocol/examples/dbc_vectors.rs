@@ -188,12 +188,18 @@ fn main() {
                         NodeState::Safe,
                     ][(r.next() % 6) as usize],
                     faults: r.next() as u8,
-                    rejected: r.next() as u16,
+                    // Counts above the 12-bit field too: they are sent saturated.
+                    rejected: (r.next() % 6000) as u16,
                     tick: r.next() as u16,
+                    version: (r.next() % 16) as u8,
                 };
                 let s = format!(
-                    r#""State":{},"Faults":{},"Rejected":{},"Tick":{}"#,
-                    hb.state as u8, hb.faults, hb.rejected, hb.tick
+                    r#""State":{},"Faults":{},"Rejected":{},"ProtocolVersion":{},"Tick":{}"#,
+                    hb.state as u8,
+                    hb.faults,
+                    hb.rejected.min(HEARTBEAT_REJECTED_MAX),
+                    hb.version,
+                    hb.tick
                 );
                 let m = if k == 6 {
                     Message::PlantHeartbeat(PlantHeartbeat(hb))

@@ -442,6 +442,16 @@ impl NodeState {
     }
 }
 
+/// The protocol version this crate speaks (PROTOCOL.md's changelog, the DBC's `VERSION`). Both
+/// heartbeats carry it in bits 4-7 of byte 5, bits that senders before version 3 left 0 (their
+/// rejected count stayed far below 4096) and that their decoders read as part of the count,
+/// which no node acts on.
+pub const PROTOCOL_VERSION: u8 = 3;
+
+/// The largest rejected count a heartbeat carries (12 bits, bytes 4-5 bits 0-11): a higher
+/// count is sent as this.
+pub const HEARTBEAT_REJECTED_MAX: u16 = 0x0FFF;
+
 /// Heartbeat contents shared by both nodes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Heartbeat {
@@ -449,27 +459,37 @@ pub struct Heartbeat {
     pub state: NodeState,
     /// Fault bits, see [`fault`].
     pub faults: u8,
-    /// Frames this node rejected since it started (saturates at 65535).
+    /// Frames this node rejected since it started (sent saturated at [`HEARTBEAT_REJECTED_MAX`]).
     pub rejected: u16,
     /// The last tick this node handled.
     pub tick: u16,
+    /// The sender's protocol version, 0..=15 ([`PROTOCOL_VERSION`] from this crate; 0 from a
+    /// sender older than version 3).
+    pub version: u8,
 }
 
 impl Heartbeat {
-    fn emit(&self, d: &mut [u8; 8]) {
+    fn emit(&self, d: &mut [u8; 8]) -> Result<(), EncodeError> {
+        if self.version > 0x0F {
+            return Err(EncodeError::OutOfRange { field: "version" });
+        }
         d[2] = self.state as u8;
         d[3] = self.faults;
-        put16(d, 4, self.rejected.to_le_bytes());
+        let word = self.rejected.min(HEARTBEAT_REJECTED_MAX) | u16::from(self.version) << 12;
+        put16(d, 4, word.to_le_bytes());
         put16(d, 6, self.tick.to_le_bytes());
+        Ok(())
     }
 
     fn parse(d: &[u8; 8], id: u16) -> Result<Self, DecodeError> {
+        let word = get_u16(d, 4);
         Ok(Self {
             state: NodeState::from_u8(d[2])
                 .ok_or(DecodeError::InvalidValue { id, field: "state" })?,
             faults: d[3],
-            rejected: get_u16(d, 4),
+            rejected: word & HEARTBEAT_REJECTED_MAX,
             tick: get_u16(d, 6),
+            version: (word >> 12) as u8,
         })
     }
 }
@@ -480,8 +500,7 @@ pub struct PlantHeartbeat(pub Heartbeat);
 
 impl PlantHeartbeat {
     pub(crate) fn emit(&self, d: &mut [u8; 8]) -> Result<(), EncodeError> {
-        self.0.emit(d);
-        Ok(())
+        self.0.emit(d)
     }
     pub(crate) fn parse(d: &[u8; 8]) -> Result<Self, DecodeError> {
         Heartbeat::parse(d, id::PLANT_HEARTBEAT).map(Self)
@@ -494,8 +513,7 @@ pub struct FlightHeartbeat(pub Heartbeat);
 
 impl FlightHeartbeat {
     pub(crate) fn emit(&self, d: &mut [u8; 8]) -> Result<(), EncodeError> {
-        self.0.emit(d);
-        Ok(())
+        self.0.emit(d)
     }
     pub(crate) fn parse(d: &[u8; 8]) -> Result<Self, DecodeError> {
         Heartbeat::parse(d, id::FLIGHT_HEARTBEAT).map(Self)

@@ -109,3 +109,40 @@ fn mpc_status() {
     };
     check(Message::MpcStatus(s), 1, "101#30110000003F350C");
 }
+
+#[test]
+fn heartbeats_carry_the_protocol_version() {
+    let hb = |state, faults, rejected, tick, version| Heartbeat {
+        state,
+        faults,
+        rejected,
+        tick,
+        version,
+    };
+    let p = hb(NodeState::Running, 0x08, 5, 10, PROTOCOL_VERSION);
+    check(
+        Message::PlantHeartbeat(PlantHeartbeat(p)),
+        1,
+        "700#A901010805300A00",
+    );
+    // A count beyond 12 bits is sent saturated; the version stays in its nibble.
+    let f = hb(NodeState::Safe, 0x03, 5000, 65535, PROTOCOL_VERSION);
+    let bytes = encode_bytes(&Message::FlightHeartbeat(FlightHeartbeat(f)), 15).unwrap();
+    assert_eq!(hex_frame("701#B50F0503FF3FFFFF").1, bytes.to_vec());
+    let back = decode_raw(id::FLIGHT_HEARTBEAT, &bytes).unwrap().message;
+    let saturated = hb(NodeState::Safe, 0x03, HEARTBEAT_REJECTED_MAX, 65535, 3);
+    assert_eq!(back, Message::FlightHeartbeat(FlightHeartbeat(saturated)));
+    // A sender from before version 3 (those bits 0) decodes as version 0, its count intact.
+    let old = hb(NodeState::Finished, 0, 5, 600, 0);
+    check(
+        Message::PlantHeartbeat(PlantHeartbeat(old)),
+        2,
+        "700#6102030005005802",
+    );
+    // A version that does not fit the nibble is refused, not wrapped.
+    let bad = hb(NodeState::Running, 0, 0, 0, 16);
+    assert_eq!(
+        encode_bytes(&Message::PlantHeartbeat(PlantHeartbeat(bad)), 0),
+        Err(EncodeError::OutOfRange { field: "version" })
+    );
+}

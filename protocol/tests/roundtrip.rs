@@ -204,6 +204,7 @@ fn errors_for_every_kind_of_bad_frame() {
         faults: 0,
         rejected: 0,
         tick: 0,
+        version: PROTOCOL_VERSION,
     };
     let mut b = encode_bytes(&Message::PlantHeartbeat(PlantHeartbeat(hb)), 0).unwrap();
     b[1] |= 0x10;

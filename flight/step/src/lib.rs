@@ -659,6 +659,7 @@ impl<C: Controller> StepCore<C> {
                 faults,
                 rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16,
                 tick,
+                version: protocol::PROTOCOL_VERSION,
             };
             messages[3] = Some((
                 Message::FlightHeartbeat(FlightHeartbeat(hb)),

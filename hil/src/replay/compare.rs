@@ -374,6 +374,7 @@ impl Core {
                 .back()
                 .map(|p| p.tick.wrapping_add(1))
                 .unwrap_or(0),
+            version: protocol::PROTOCOL_VERSION,
         }));
         let c = self.hb_counter;
         self.hb_counter = (c + 1) & 0x0F;

@@ -83,8 +83,8 @@ impl CspId {
         in_range("prio", self.prio.into(), 3)?;
         in_range("src", self.src, max_addr)?;
         in_range("dst", self.dst, max_addr)?;
-        in_range("dport", self.dport.into(), 63)?;
-        in_range("sport", self.sport.into(), 63)
+        in_range("dport", self.dport.into(), super::MAX_PORT.into())?;
+        in_range("sport", self.sport.into(), super::MAX_PORT.into())
     }
 
     /// Parses the 4-byte v1 header at the start of `buf`.

@@ -29,6 +29,10 @@ pub const MTU: usize = 256;
 /// Header flag: the payload ends in a CRC-32C ([`crc32`]).
 pub const FLAG_CRC32: u8 = 0x01;
 
+/// The highest CSP port, in both versions: libcsp's `CSP_ID1_PORT_SIZE` and `CSP_ID2_PORT_SIZE`
+/// are 6 bits. (A stock libcsp build delivers only ports up to its `CSP_PORT_MAX_BIND`, 16.)
+pub const MAX_PORT: u8 = 63;
+
 /// CSP (and with it CFP) version.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Version {
