@@ -168,60 +168,69 @@ pub const LEGACY_PORTS: [PortEntry; 8] = {
 /// [`Display`]: std::fmt::Display
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PortMap {
-    entries: [PortEntry; 8],
+    /// Per message, in [`PORTS`]' order: what a plan may change (the rest is fixed).
+    ports: [u8; 8],
+    routes: [Route; 8],
 }
 
 impl Default for PortMap {
     fn default() -> Self {
-        Self { entries: PORTS }
+        Self::of(&PORTS)
     }
 }
 
 impl PortMap {
-    /// The plan of protocol versions 1 and 2 ([`LEGACY_PORTS`]).
-    pub fn legacy() -> Self {
+    fn of(entries: &[PortEntry; 8]) -> Self {
         Self {
-            entries: LEGACY_PORTS,
+            ports: entries.map(|e| e.port),
+            routes: entries.map(|e| e.route),
         }
     }
 
+    /// The plan of protocol versions 1 and 2 ([`LEGACY_PORTS`]).
+    pub fn legacy() -> Self {
+        Self::of(&LEGACY_PORTS)
+    }
+
     /// The eight entries, in the protocol's id order.
-    pub fn entries(&self) -> &[PortEntry; 8] {
-        &self.entries
+    pub fn entries(&self) -> [PortEntry; 8] {
+        let mut e = PORTS;
+        for (k, e) in e.iter_mut().enumerate() {
+            e.port = self.ports[k];
+            e.route = self.routes[k];
+        }
+        e
     }
 
     /// The entry of the native id `id`, if it is one of the eight.
-    pub fn by_id(&self, id: u16) -> Option<&PortEntry> {
-        self.entries.iter().find(|e| e.id == id)
+    pub fn by_id(&self, id: u16) -> Option<PortEntry> {
+        self.entries().into_iter().find(|e| e.id == id)
     }
 
     /// The message that a packet from `sender` to destination port `port` carries. A port of
     /// the sender's direction wins; failing that, one of the other direction's (a node
     /// impersonating the receiver, which the receiver's E2E checker then refuses by its own id).
-    pub fn received(&self, sender: Side, port: u8) -> Option<&PortEntry> {
+    pub fn received(&self, sender: Side, port: u8) -> Option<PortEntry> {
+        let entries = self.entries();
         let of = |side: Side| {
-            self.entries
-                .iter()
-                .find(move |e| e.sender == side && e.port == port)
+            entries
+                .into_iter()
+                .find(|e| e.sender == side && e.port == port)
         };
         of(sender).or_else(|| of(sender.other()))
     }
 
     /// Sets the port and route of the message named `name`.
     pub fn set(&mut self, name: &str, port: u8, route: Route) -> Result<(), String> {
-        let e = self
-            .entries
-            .iter_mut()
-            .find(|e| e.name == name)
-            .ok_or_else(|| {
-                let names: Vec<_> = PORTS.iter().map(|e| e.name).collect();
-                format!(
-                    "CSP port map: unknown message '{name}' (one of: {})",
-                    names.join(", ")
-                )
-            })?;
-        e.port = port;
-        e.route = route;
+        let k = PORTS.iter().position(|e| e.name == name).ok_or_else(|| {
+            let names: Vec<_> = PORTS.iter().map(|e| e.name).collect();
+            format!(
+                "CSP port map: unknown message '{name}' (one of: {})",
+                names.join(", ")
+            )
+        })?;
+        self.ports[k] = port;
+        self.routes[k] = route;
         Ok(())
     }
 
@@ -229,14 +238,15 @@ impl PortMap {
     /// ports of one sender distinct (the port is all that tells its messages apart; the two
     /// directions may share numbers, each node listening only to the other's).
     pub fn validate(&self) -> Result<(), String> {
-        for (k, e) in self.entries.iter().enumerate() {
+        let entries = self.entries();
+        for (k, e) in entries.iter().enumerate() {
             if e.port > MAX_PORT {
                 return Err(format!(
                     "CSP port map: {}={}: a CSP port is 0..={MAX_PORT}",
                     e.name, e.port
                 ));
             }
-            if let Some(o) = self.entries[..k]
+            if let Some(o) = entries[..k]
                 .iter()
                 .find(|o| o.sender == e.sender && o.port == e.port)
             {
@@ -290,7 +300,7 @@ impl std::str::FromStr for PortMap {
 
 impl std::fmt::Display for PortMap {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        for (k, e) in self.entries.iter().enumerate() {
+        for (k, e) in self.entries().iter().enumerate() {
             let sep = if k == 0 { "" } else { "," };
             let route = match e.route {
                 Route::Peer => "",

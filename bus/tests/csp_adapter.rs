@@ -359,7 +359,7 @@ fn port_maps_parse_print_and_validate() {
         d.to_string(),
         "dipole=8,sync=9,gyro=10,mag=11,flight_status=12,mpc_status=13,plant_heartbeat=14,flight_heartbeat=15"
     );
-    assert_eq!(PortMap::legacy().entries(), &LEGACY_PORTS);
+    assert_eq!(PortMap::legacy().entries(), LEGACY_PORTS);
     let legacy = PortMap::legacy().to_string();
     assert_eq!(
         legacy,
@@ -373,7 +373,7 @@ fn port_maps_parse_print_and_validate() {
     let m: PortMap = "sync=9:broadcast, mag=40".parse().unwrap();
     assert_eq!(m.by_id(protocol::id::SYNC).unwrap().route, Route::Broadcast);
     assert_eq!(m.by_id(protocol::id::MAG).unwrap().port, 40);
-    assert_eq!(m.by_id(protocol::id::GYRO), Some(&PORTS[2]));
+    assert_eq!(m.by_id(protocol::id::GYRO), Some(PORTS[2]));
     // The two directions may share a port: each side decodes the other's message.
     let shared: PortMap = "dipole=9".parse().unwrap();
     assert_eq!(
