@@ -87,7 +87,7 @@ check_closed_loop() {
 }
 
 # 2. The C OBC on libcsp, CSP 2.
-"$OBC" -d vcan0 -a 1 -p 2 -v 2 -q 2>"$T/obc_csp2.err" &
+"$OBC" -d vcan0 -a 1 -p 2 -v 2 -q >"$T/obc_csp2.err" 2>&1 &
 opid=$!
 wait_text $opid "$T/obc_csp2.err" listening || fail "bdot_obc did not start: $(cat "$T/obc_csp2.err")"
 plant_against obc_csp2 "$T/obc_csp2.err" $opid csp2 --minutes "$MIN"
@@ -103,7 +103,7 @@ plant_against relay_csp2 "$T/relay_csp2.err" $rpid csp2 --minutes "$MIN"
 check_closed_loop relay_csp2
 
 # 4. CSP 1: the OBC gives up after 5 s without a Sync; 30 steps of 0.1 s timeouts meanwhile.
-"$OBC" -d vcan0 -a 1 -p 2 -v 1 -w 5 -q 2>"$T/obc_csp1.err" &
+"$OBC" -d vcan0 -a 1 -p 2 -v 1 -w 5 -q >"$T/obc_csp1.err" 2>&1 &
 opid=$!
 wait_text $opid "$T/obc_csp1.err" listening || fail "bdot_obc -v 1 did not start: $(cat "$T/obc_csp1.err")"
 plant_against obc_csp1 "$T/obc_csp1.err" $opid csp1 --minutes 0.05 --command-timeout-ms 100
