@@ -58,6 +58,11 @@ struct Args {
     /// The plant's CSP address (with --transport csp1/csp2).
     #[arg(long, default_value_t = bus::csp::PLANT_ADDR)]
     csp_peer: u16,
+    /// The CSP port of each message (with --transport csp1/csp2): the default plan (ports
+    /// 8..15, point to point) changed by `name=PORT[:broadcast|:peer]` items; `legacy` first
+    /// starts from the old plan (16..23). See PROTOCOL.md.
+    #[arg(long, default_value_t = bus::csp::PortMap::default())]
+    csp_ports: bus::csp::PortMap,
 }
 
 /// What this process reads and writes (the output-safety rule); existing logs only with
@@ -101,6 +106,8 @@ fn run(args: Args) -> Result<(), String> {
             version,
             local: args.csp_addr,
             peer: args.csp_peer,
+            ports: args.csp_ports,
+            ..bus::csp::CspConfig::flight(version)
         })?;
         let mut node = FlightNode::new(cfg).quiet(args.quiet).report_compute_time(!args.reproducible);
         if let Some(p) = &args.status_log {

@@ -128,6 +128,7 @@ fn start_flight(t: &TwoProcesses) -> Result<std::process::Child, String> {
     c.arg("--transport").arg(opts.transport.to_string());
     c.arg("--csp-addr").arg(opts.csp_addrs.flight.to_string());
     c.arg("--csp-peer").arg(opts.csp_addrs.plant.to_string());
+    c.arg("--csp-ports").arg(opts.csp_addrs.ports.to_string());
     let ready = t.out.join("flight.ready");
     let _ = std::fs::remove_file(&ready);
     c.arg("--ready-file").arg(&ready);
@@ -176,6 +177,7 @@ fn plant_command(t: &TwoProcesses, scenario_file: &Path) -> std::process::Comman
     p.arg("--transport").arg(opts.transport.to_string());
     p.arg("--csp-addr").arg(opts.csp_addrs.plant.to_string());
     p.arg("--csp-peer").arg(opts.csp_addrs.flight.to_string());
+    p.arg("--csp-ports").arg(opts.csp_addrs.ports.to_string());
     p
 }
 

@@ -58,6 +58,11 @@ struct Args {
     /// The flight computer's CSP address (with --transport csp1/csp2).
     #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
     csp_peer: u16,
+    /// The CSP port of each message (with --transport csp1/csp2): the default plan (ports
+    /// 8..15, point to point) changed by `name=PORT[:broadcast|:peer]` items; `legacy` first
+    /// starts from the old plan (16..23). See PROTOCOL.md.
+    #[arg(long, default_value_t = bus::csp::PortMap::default())]
+    csp_ports: bus::csp::PortMap,
 }
 
 /// The plant's own files in --out.
@@ -107,6 +112,8 @@ fn run(a: Args) -> Result<RunEnd, String> {
         version,
         local: a.csp_addr,
         peer: a.csp_peer,
+        ports: a.csp_ports,
+        ..bus::csp::CspConfig::plant(version)
     })?;
     let _dir = if a.shared_out {
         output::claim_shared(&a.out, &OWN_FILES, a.force, "plant")?

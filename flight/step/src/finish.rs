@@ -324,6 +324,7 @@ impl<C: Controller> StepCore<C> {
                 faults,
                 rejected: self.checker.counts().rejected().min(u16::MAX as u32) as u16,
                 tick,
+                version: protocol::PROTOCOL_VERSION,
             };
             let counter = self.hb_counter;
             self.hb_counter = (self.hb_counter + 1) & 0x0F;

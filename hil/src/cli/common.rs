@@ -86,6 +86,12 @@ pub struct CspAddrArgs {
     /// The flight computer's CSP address (with --transport csp1/csp2).
     #[arg(long, default_value_t = bus::csp::FLIGHT_ADDR)]
     csp_flight_addr: u16,
+    /// The CSP port of each message (with --transport csp1/csp2): the default plan
+    /// (ports 8..15, point to point, which a stock libcsp delivers) changed by
+    /// `name=PORT[:broadcast|:peer]` items, e.g. `sync=20,gyro=21`; a first item `legacy`
+    /// starts from the old plan (16..23, Sync and PlantHeartbeat broadcast). See PROTOCOL.md.
+    #[arg(long, default_value_t = bus::csp::PortMap::default())]
+    csp_ports: bus::csp::PortMap,
 }
 
 impl CspAddrArgs {
@@ -94,6 +100,7 @@ impl CspAddrArgs {
         bus::csp::CspAddrs {
             plant: self.csp_plant_addr,
             flight: self.csp_flight_addr,
+            ports: self.csp_ports,
         }
     }
 }
