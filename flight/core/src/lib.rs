@@ -45,7 +45,7 @@
 //!   in f32 with analytic Jacobians ([`mpc::DefaultMpcF32`]), weight hysteresis 0.01 deg/s,
 //!   field predicted over the horizon, the updated `U[0]` applied, a budget of 13 `F`
 //!   evaluations per update; chosen on seeded ensembles (`docs/MPC_TUNING.md`,
-//!   `scripts/mpc-sweep`).
+//!   `scripts/experiments/mpc-sweep`).
 //!
 //! No heap, no panics on bad input, and all per-update work is bounded by
 //! `MpcSettings::max_residual_evals` evaluations of the optimality residual.

@@ -193,7 +193,7 @@ fn f32_analytic_derivative_matches_f64() {
 /// size (`N = 20`, `K = 10`, default settings) with analytic Jacobians: it ends detumbled
 /// (every |w| below the 0.1 deg/s threshold), with `||F||` always finite and no recovery, as
 /// `tests/tests/ensemble.rs` requires of the default (difference) MPC. (The harness ensemble
-/// compares success counts and detumble times: `scripts/f32-ensemble`, docs/BENCHMARKS.md.)
+/// compares success counts and detumble times: `scripts/experiments/f32-ensemble`, docs/BENCHMARKS.md.)
 fn detumbles_without_recovery(name: &str, c: &mut dyn Controller) {
     let mut worst_f: f64 = 0.0;
     let p = run_closed_loop(c, 250.0, |o| {

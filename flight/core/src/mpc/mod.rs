@@ -58,7 +58,7 @@
 //! updates. `tests/mpc.rs` asserts the bound over whole closed loops;
 //! `scripts/mcu-cycles` turns it into Cortex-M4F instructions.
 //!
-//! # Closed-loop tuning (docs/MPC_TUNING.md, `scripts/mpc-sweep`)
+//! # Closed-loop tuning (docs/MPC_TUNING.md, `scripts/experiments/mpc-sweep`)
 //! Defaults: Tf = 30 s, N = 20, K = 10, R2 = 0.1, predicted field, previous `U[0]`
 //! applied, chosen on 8-seed 250-min ensembles of the full harness. The former default
 //! (Tf = 25 s, N = 10, R2 = 1e-5, held field) saturates the torquer with `v ~ 1e-5` and
@@ -344,7 +344,7 @@ impl Default for MpcSettings {
         Self {
             n: DEFAULT_N,
             k_max: DEFAULT_K,
-            // Chosen by the seeded-ensemble sweep of docs/MPC_TUNING.md (scripts/mpc-sweep):
+            // Chosen by the seeded-ensemble sweep of docs/MPC_TUNING.md (scripts/experiments/mpc-sweep):
             // Tf = 22 s, N = 20, R2 = 0.1, predicted field, updated U[0] applied, the full
             // K = 10 (budget 13), computed in f32 with analytic Jacobians (the flight default
             // precision, `flight.mpc.precision`) detumbled 8/8 (median 56.5 min) and 24/24
