@@ -1,5 +1,5 @@
 #![no_std]
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 // Index loops over small fixed-size arrays mirror the paper's component-wise
 // equations; rewriting them as iterator chains would obscure the maths.
 #![allow(clippy::needless_range_loop)]
@@ -11,9 +11,10 @@
 //! * [`bdot::Bdot`]: B-dot from successive magnetometer samples (paper eq. 8,
 //!   plus sign and saturated-proportional variants).
 //! * [`mpc::Mpc`]: nonlinear MPC solved by continuation/GMRES (C/GMRES, paper
-//!   section III.C-E), with the paper's weight switch and a branch recovery; in f64 (the
-//!   default) or, as [`mpc::single::Mpc`], the same code in f32 for a single-precision FPU
-//!   (with the analytic Jacobians of [`mpc::Jacobian::Analytic`]).
+//!   section III.C-E), with the paper's weight switch and a branch recovery, written once over
+//!   the scalar [`Real`]: in f64 or, as [`mpc::single::Mpc`] (the flight default,
+//!   [`mpc::DefaultMpcF32`]), in f32 for a single-precision FPU (with the analytic Jacobians
+//!   of [`mpc::Jacobian::Analytic`]).
 //!
 //! # Units and sign conventions
 //! * SI everywhere: seconds, rad/s, tesla, A m^2, kg m^2, N m.
@@ -39,13 +40,9 @@
 //!   increasing) produce `m_x = 0` with [`Output::rejected`] set and leave
 //!   the controller state untouched.
 //!
-//! * Defaults not in the paper (see [`mpc::MpcSettings`]): control period
-//!   0.1 s, `Tf = 22 s`, `N = 20`, `R2 = 0.1` (the paper's 1e-5 lets `v` cross 0),
-//!   `alpha = 0.5 1/s`, `zeta = 10 1/s` (`zeta dt = 1`), `h = 1e-6`, `k_max = 10`,
-//!   in f32 with analytic Jacobians ([`mpc::DefaultMpcF32`]), weight hysteresis 0.01 deg/s,
-//!   field predicted over the horizon, the updated `U[0]` applied, a budget of 13 `F`
-//!   evaluations per update; chosen on seeded ensembles (`docs/MPC_TUNING.md`,
-//!   `scripts/mpc-sweep`).
+//! * Settings the paper does not give (horizon, `R2`, the field model, the applied `U[0]`,
+//!   the per-update budget, ...): [`mpc::MpcSettings::default`], each with its reason there,
+//!   chosen on seeded ensembles (`docs/MPC_TUNING.md`, `scripts/mpc-sweep`).
 //!
 //! No heap, no panics on bad input, and all per-update work is bounded by
 //! `MpcSettings::max_residual_evals` evaluations of the optimality residual.
@@ -54,6 +51,9 @@ pub mod bdot;
 pub mod mpc;
 
 mod linalg;
+mod real;
+
+pub use real::Real;
 
 /// One sensor sample handed to a controller.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]

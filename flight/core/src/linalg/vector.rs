@@ -1,10 +1,9 @@
-//! Vector helpers on fixed arrays and slices (no alloc) in the scalar `R` of the MPC
-//! instantiation that mounts this file (`mpc/double.rs`, `mpc/single.rs`).
+//! Vector helpers on fixed arrays and slices (no alloc) in the MPC's scalar `R`.
 
-use super::{sqrt, R};
+use crate::Real;
 
 /// Cross product `a x b`.
-pub(crate) fn cross(a: &[R; 3], b: &[R; 3]) -> [R; 3] {
+pub(crate) fn cross<R: Real>(a: &[R; 3], b: &[R; 3]) -> [R; 3] {
     [
         a[1] * b[2] - a[2] * b[1],
         a[2] * b[0] - a[0] * b[2],
@@ -17,7 +16,7 @@ const LANES: usize = 8;
 
 /// The fixed reduction of the partial sums: a balanced tree.
 #[inline(always)]
-fn reduce(s: &[R; LANES]) -> R {
+fn reduce<R: Real>(s: &[R; LANES]) -> R {
     ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]))
 }
 
@@ -26,10 +25,10 @@ fn reduce(s: &[R; LANES]) -> R {
 /// instead of one: the adds overlap (their latency, not the flops, bounds these short
 /// vectors); the order is fixed, so host and MCU agree.
 #[inline(always)]
-fn fused<const AXPY: bool>(y: &mut [R], a: R, x: &[R], z: impl Fn(&[R], usize) -> R) -> R {
+fn fused<R: Real, const AXPY: bool>(y: &mut [R], a: R, x: &[R], z: impl Fn(&[R], usize) -> R) -> R {
     let n = y.len();
     assert!(!AXPY || x.len() == n);
-    let mut s = [0.0; LANES];
+    let mut s = [R::ZERO; LANES];
     let mut i = 0;
     while i + LANES <= n {
         for j in 0..LANES {
@@ -51,10 +50,10 @@ fn fused<const AXPY: bool>(y: &mut [R], a: R, x: &[R], z: impl Fn(&[R], usize) -
 
 /// Dot product of equal-length slices (eight partial sums, see [`fused`]).
 #[inline(always)]
-pub(crate) fn dot(a: &[R], b: &[R]) -> R {
+pub(crate) fn dot<R: Real>(a: &[R], b: &[R]) -> R {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
-    let mut s = [0.0; LANES];
+    let mut s = [R::ZERO; LANES];
     let mut i = 0;
     while i + LANES <= n {
         for j in 0..LANES {
@@ -72,27 +71,27 @@ pub(crate) fn dot(a: &[R], b: &[R]) -> R {
 /// operations in the same order as [`axpy`] followed by [`dot`] (the Gram-Schmidt loop of
 /// GMRES fuses each projection with the next inner product).
 #[inline(always)]
-pub(crate) fn axpy_dot(y: &mut [R], a: R, x: &[R], z: &[R]) -> R {
+pub(crate) fn axpy_dot<R: Real>(y: &mut [R], a: R, x: &[R], z: &[R]) -> R {
     assert!(z.len() == y.len());
-    fused::<true>(y, a, x, |_, e| z[e])
+    fused::<R, true>(y, a, x, |_, e| z[e])
 }
 
 /// `y += a x`, then [`dot`]`(y, y)` of the updated `y`, in one pass (as [`axpy_dot`]).
 #[inline(always)]
-pub(crate) fn axpy_norm2(y: &mut [R], a: R, x: &[R]) -> R {
-    fused::<true>(y, a, x, |y, e| y[e])
+pub(crate) fn axpy_norm2<R: Real>(y: &mut [R], a: R, x: &[R]) -> R {
+    fused::<R, true>(y, a, x, |y, e| y[e])
 }
 
 /// Euclidean norm of a slice.
 #[inline(always)]
-pub(crate) fn norm(a: &[R]) -> R {
-    sqrt(dot(a, a))
+pub(crate) fn norm<R: Real>(a: &[R]) -> R {
+    dot(a, a).sqrt()
 }
 
 /// `y += a * x`.
 #[inline(always)]
-pub(crate) fn axpy(y: &mut [R], a: R, x: &[R]) {
+pub(crate) fn axpy<R: Real>(y: &mut [R], a: R, x: &[R]) {
     for (yi, xi) in y.iter_mut().zip(x.iter()) {
-        *yi += a * xi;
+        *yi += a * *xi;
     }
 }

@@ -58,78 +58,54 @@
 //! updates. `tests/mpc.rs` asserts the bound over whole closed loops;
 //! `scripts/mcu-cycles` turns it into Cortex-M4F instructions.
 //!
-//! # Closed-loop tuning (docs/MPC_TUNING.md, `scripts/mpc-sweep`)
-//! Defaults: Tf = 30 s, N = 20, K = 10, R2 = 0.1, predicted field, previous `U[0]`
-//! applied, chosen on 8-seed 250-min ensembles of the full harness. The former default
-//! (Tf = 25 s, N = 10, R2 = 1e-5, held field) saturates the torquer with `v ~ 1e-5` and
-//! crosses `v = 0` in every member without a recovery.
-
+//! # Defaults and tuning
+//! [`MpcSettings::default`] is the flight default, and [`DefaultMpcF32`] its size and
+//! precision (f32, analytic Jacobians): what the flight software and the firmware run without
+//! a `[flight.mpc]` table. Each value is set, with the reason for it, in that `Default` impl;
+//! docs/MPC_TUNING.md has the seeded-ensemble sweep (`scripts/mpc-sweep`) they came from, the
+//! former defaults and how they compare.
+//!
 //! # Layout
 //! * this module: [`MpcSettings`] and the other settings types, shared by both precisions;
-//! * `double` (f64, re-exported here: [`Mpc`], [`UVec`]) and [`single`] (f32): the two
-//!   instantiations of the scalar-generic files under `mpc/real/`:
-//! * `real/controller.rs`: [`Mpc`], its state and the public update ([`Controller::update`](crate::Controller::update));
-//! * `real/problem.rs`: the discretised optimal control problem (dynamics, costate, `F(U)`,
-//!   cost);
-//! * `real/tangent.rs`: the exact directional derivative `F'(U, x, t) (dU, dx, dt)`
+//! * `controller.rs`: [`Mpc`], its state and the public update
+//!   ([`Controller::update`](crate::Controller::update));
+//! * `problem.rs`: the discretised optimal control problem (dynamics, costate, `F(U)`, cost);
+//! * `tangent.rs`: the exact directional derivative `F'(U, x, t) (dU, dx, dt)`
 //!   ([`Jacobian::Analytic`]);
-//! * `real/continuation.rs`: one C/GMRES continuation step ([`Mpc::continuation_step`]);
-//! * `real/recovery.rs`: the triggers ([`Mpc::check_u`]) and the re-solve of `F = 0`
+//! * `continuation.rs`: one C/GMRES continuation step ([`Mpc::continuation_step`]);
+//! * `recovery.rs`: the triggers ([`Mpc::check_u`]) and the re-solve of `F = 0`
 //!   ([`Mpc::recover`]).
 //!
-//! The Krylov solver (GMRES) is linear algebra and lives in `crate::linalg` (mounted per
-//! precision too).
+//! The Krylov solver (GMRES) and the vector helpers are linear algebra and live in
+//! `crate::linalg`.
 //!
 //! # Precision
-//! [`Mpc`] computes in f64. [`single::Mpc`] ([`PaperMpcF32`], [`DefaultMpcF32`]: the flight
-//! default) is the same code in f32 for an MCU whose FPU is single precision; it needs
-//! [`Jacobian::Analytic`] (forward differences with `h = 1e-6` are rounding noise in f32).
+//! All of it is written once over the scalar `R` ([`Real`](crate::Real)): [`Mpc`]`<N, K>`
+//! computes in f64, [`single::Mpc`]`<N, K>` (= `Mpc<N, K, f32>`; [`PaperMpcF32`],
+//! [`DefaultMpcF32`]: the flight default) in f32 for an MCU whose FPU is single precision. The
+//! f32 one needs [`Jacobian::Analytic`] (forward differences with `h = 1e-6` are rounding noise
+//! in f32; the flight config rejects the combination).
 
-/// Mounts the scalar-generic MPC files (`mpc/real/*`, `linalg/{gmres,vector}.rs`) in the
-/// calling module, which defines `R`, `BREAKDOWN`, `V_MIN`, `sqrt`, `exp`, `real` and `wide`
-/// for its precision (`double.rs`: f64, `single.rs`: f32). One list for both, so they cannot
-/// drift apart.
-macro_rules! mount_real {
-    () => {
-        use super::{
-            ApplyInput, FieldModel, Jacobian, MpcSettings, RecoveryMode, RecoveryReason,
-            SWEEP_EVALS, SWITCH_GRACE,
-        };
-        use vector::{axpy, axpy_dot, axpy_norm2, cross, dot, norm};
+mod continuation;
+mod controller;
+mod problem;
+mod recovery;
+mod tangent;
 
-        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-        #[path = "../linalg/gmres.rs"]
-        mod gmres;
-        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-        #[path = "../linalg/vector.rs"]
-        mod vector;
-        use gmres::{gmres, gmres_from};
+pub use controller::{Mpc, UVec};
 
-        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-        #[path = "real/continuation.rs"]
-        mod continuation;
-        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-        #[path = "real/controller.rs"]
-        mod controller;
-        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-        #[path = "real/problem.rs"]
-        mod problem;
-        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-        #[path = "real/recovery.rs"]
-        mod recovery;
-        #[allow(clippy::duplicate_mod)] // mounted once per precision, on purpose
-        #[path = "real/tangent.rs"]
-        mod tangent;
-
-        pub use controller::{Mpc, UVec};
-    };
+/// The f32 MPC by name: [`Mpc`] and [`UVec`] with `R = f32`, for the Cortex-M4F's
+/// single-precision FPU (f64 is software floating point there). Settings, measurements and
+/// outputs stay f64 (converted once per update); times are kept in f64 and only the time since
+/// start and the period enter f32.
+pub mod single {
+    /// The scalar of this precision.
+    pub type R = f32;
+    /// [`super::Mpc`] in f32.
+    pub type Mpc<const N: usize, const K: usize> = super::Mpc<N, K, f32>;
+    /// [`super::UVec`] in f32.
+    pub type UVec<const N: usize> = super::UVec<N, f32>;
 }
-use mount_real;
-
-mod double;
-pub mod single;
-
-pub use double::{Mpc, UVec};
 
 /// The former default size (`N = 10` horizon steps, `k_max = 10` GMRES iterations), used by
 /// the tests; the flight default is [`DefaultMpcF32`].
@@ -344,14 +320,10 @@ impl Default for MpcSettings {
         Self {
             n: DEFAULT_N,
             k_max: DEFAULT_K,
-            // Chosen by the seeded-ensemble sweep of docs/MPC_TUNING.md (scripts/mpc-sweep):
-            // Tf = 22 s, N = 20, R2 = 0.1, predicted field, updated U[0] applied, the full
-            // K = 10 (budget 13), computed in f32 with analytic Jacobians (the flight default
-            // precision, `flight.mpc.precision`) detumbled 8/8 (median 56.5 min) and 24/24
-            // (60.5 min) with no v <= 0 and ||F|| < 0.27 in every member. The previous default
-            // (f64, Tf = 30 s, previous U[0], budget 10: scenarios/mpc_f64.toml) took 88.6 and
-            // 94.5 min; the paper-like Tf = 25 s, N = 10, R2 = 1e-5, held field needed ~85
-            // recoveries per run.
+            // The horizon, R2, the field model, the applied U[0] and the budget below were chosen
+            // together, in f32 with analytic Jacobians, by the seeded-ensemble sweep of
+            // docs/MPC_TUNING.md (scripts/mpc-sweep; the fastest setting with no v <= 0 and a
+            // small ||F|| in every member; the former defaults and their figures are there).
             tf_s: 22.0,
             // Horizon reaches 99 % of Tf after ~9 s: fast, but slow enough
             // for the continuation to track the growing problem.
@@ -390,10 +362,9 @@ impl Default for MpcSettings {
             apply: ApplyInput::Updated,
             recovery: RecoveryMode::Resolve,
             // 13: the continuation with all K = 10 GMRES iterations (or one Newton iteration of
-            // a recovery), whatever the state. In f32 one F evaluation at N = 20 is ~7.8 k
-            // Cortex-M4F instructions, so an update stays near 0.1 M (~2 % of the period at
-            // 80 MHz, `scripts/mcu-cycles`); in f64 (software floating point on an M4F) 13 are
-            // ~4.96 M, over 50 % of the period at 80 MHz: an f64 build there wants 10.
+            // a recovery), whatever the state. In f32 that is ~2 % of the period of a Cortex-M4F
+            // at 80 MHz; in f64 (software floating point there) over 50 %, so an f64 build on
+            // such an MCU wants 10 (`scripts/mcu-cycles`, figures in docs/BENCHMARKS.md).
             max_residual_evals: 13,
             limits: MeasurementLimits::default(),
             // Exact, and what f32 needs (forward differences with h = 1e-6 are rounding noise

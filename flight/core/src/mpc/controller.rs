@@ -1,24 +1,26 @@
-//! The controller of one precision: [`Mpc`] (state, accessors, the update of
-//! [`Controller::update`]). Written once in the scalar `R` of the instantiation that mounts
-//! it (`mpc/double.rs`: R, `mpc/single.rs`: f32); settings, measurements and outputs stay
-//! R and are converted at the edges.
+//! The controller: [`Mpc`] (state, accessors, the update of [`Controller::update`]), in the
+//! scalar `R` ([`Real`]: f64 or f32); settings, measurements, times and outputs stay f64 and
+//! are converted at the edges.
 
 use super::problem::Problem;
 use super::tangent::Trajectory;
-use super::{norm, real, wide, R};
 use super::{recovery, ApplyInput, MpcSettings, RecoveryMode, RecoveryReason, SWITCH_GRACE};
+use crate::linalg::vector::norm;
+use crate::Real;
 use crate::{sanitize_dipole, Controller, Measurement, Output};
 
-/// Stored unknowns: one `[m_x, v, rho]` triple per horizon step.
-pub type UVec<const N: usize> = [[R; 3]; N];
+/// Stored unknowns: one `[m_x, v, rho]` triple per horizon step, in the scalar `R` (f64
+/// unless given).
+pub type UVec<const N: usize, R = f64> = [[R; 3]; N];
 
-/// C/GMRES detumbling MPC with `N` horizon steps and `K` GMRES iterations.
+/// C/GMRES detumbling MPC with `N` horizon steps and `K` GMRES iterations, computing in `R`
+/// (f64 unless given; [`super::single::Mpc`] is the f32 one).
 #[derive(Clone, Debug)]
-pub struct Mpc<const N: usize, const K: usize> {
+pub struct Mpc<const N: usize, const K: usize, R: Real = f64> {
     pub(super) settings: MpcSettings,
-    pub(super) u: UVec<N>,
-    pub(super) udot: UVec<N>,
-    pub(super) basis: [UVec<N>; K],
+    pub(super) u: UVec<N, R>,
+    pub(super) udot: UVec<N, R>,
+    pub(super) basis: [UVec<N, R>; K],
     pub(super) initialized: bool,
     /// Times stay f64 in both precisions (an f32 of the time since boot loses the period).
     t0: f64,
@@ -32,32 +34,32 @@ pub struct Mpc<const N: usize, const K: usize> {
     /// `F(U)` evaluations (sweeps weighted) of the update in progress / the latest one.
     pub(super) evals: usize,
     /// A recovery in progress (spread over updates), if any.
-    pub(super) resolve: Option<recovery::Resolve>,
+    pub(super) resolve: Option<recovery::Resolve<R>>,
     /// What triggered a recovery at the update in progress (reported once, in its output).
     pub(super) triggered_now: RecoveryReason,
     /// Updates since the latest weight switch.
     pub(super) since_switch: u32,
 }
 
-impl<const N: usize, const K: usize> Mpc<N, K> {
+impl<const N: usize, const K: usize, R: Real> Mpc<N, K, R> {
     /// New controller; `settings.n`/`k_max` are overwritten with `N`/`K`.
     pub fn new(mut settings: MpcSettings) -> Self {
         settings.n = N;
         settings.k_max = K;
         Self {
             settings,
-            u: [[0.0, real(settings.m_max), 0.0]; N],
-            udot: [[0.0; 3]; N],
-            basis: [[[0.0; 3]; N]; K],
+            u: [[R::ZERO, R::from_f64(settings.m_max), R::ZERO]; N],
+            udot: [[R::ZERO; 3]; N],
+            basis: [[[R::ZERO; 3]; N]; K],
             initialized: false,
             t0: 0.0,
             t_last: 0.0,
             phase: 1,
-            f_norm: 0.0,
+            f_norm: R::ZERO,
             recoveries: 0,
             triggers: 0,
             last_reason: RecoveryReason::None,
-            trigger_f_norm: 0.0,
+            trigger_f_norm: R::ZERO,
             evals: 0,
             resolve: None,
             triggered_now: RecoveryReason::None,
@@ -71,14 +73,14 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     }
 
     /// Current solution `U` (`[m_x, v, rho]` per step).
-    pub fn u(&self) -> &UVec<N> {
+    pub fn u(&self) -> &UVec<N, R> {
         &self.u
     }
 
     /// Overwrite `U` (tests, warm starts). `U'` is zeroed.
-    pub fn set_u(&mut self, u: &UVec<N>) {
+    pub fn set_u(&mut self, u: &UVec<N, R>) {
         self.u = *u;
-        self.udot = [[0.0; 3]; N];
+        self.udot = [[R::ZERO; 3]; N];
     }
 
     /// `||F||` reported by the latest update.
@@ -130,9 +132,9 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// Weights `[Qx, Qy, Qz]` of the current condition.
     pub fn q(&self) -> [R; 3] {
         if self.phase == 2 {
-            self.settings.q2.map(real)
+            self.settings.q2.map(R::from_f64)
         } else {
-            self.settings.q1.map(real)
+            self.settings.q1.map(R::from_f64)
         }
     }
 
@@ -141,7 +143,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         self.problem().horizon(t)
     }
 
-    pub(super) fn problem(&self) -> Problem {
+    pub(super) fn problem(&self) -> Problem<R> {
         Problem::new(&self.settings, self.q())
     }
 
@@ -150,38 +152,38 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     }
 
     /// Optimality residual `F(U, x, t)` (eq. 18) into `out`, current weights.
-    pub fn residual(&self, u: &UVec<N>, w: &[R; 3], b: &[R; 3], t: R, out: &mut UVec<N>) {
+    pub fn residual(&self, u: &UVec<N, R>, w: &[R; 3], b: &[R; 3], t: R, out: &mut UVec<N, R>) {
         self.problem().residual(u, &Self::state(w, b), t, out);
     }
 
     /// The exact directional derivative `F'(U, x, t) (dU, dx, dt)` into `out` (what
     /// [`Jacobian::Analytic`](super::Jacobian::Analytic) uses), `x = [w; B]`, `dir = (dU,
-    /// dx, dt)`, by the tangent-linear state/costate sweep (`mpc/real/tangent.rs`).
+    /// dx, dt)`, by the tangent-linear state/costate sweep (`mpc/tangent.rs`).
     pub fn residual_tangent(
         &self,
-        u: &UVec<N>,
+        u: &UVec<N, R>,
         x: &[R; 6],
         t: R,
-        dir: (&UVec<N>, &[R; 6], R),
-        out: &mut UVec<N>,
+        dir: (&UVec<N, R>, &[R; 6], R),
+        out: &mut UVec<N, R>,
     ) {
         let p = self.problem();
-        let mut traj = Trajectory::<N>::new();
-        let mut f = [[0.0; 3]; N];
+        let mut traj = Trajectory::<N, R>::new();
+        let mut f = [[R::ZERO; 3]; N];
         p.residual_keep(u, x, p.dtau::<N>(t), &mut f, &mut traj);
         let ddtau = p.dtau_rate::<N>(t) * dir.2;
         p.tangent(&traj, u, dir.0, dir.1, ddtau, out);
     }
 
     /// `||F(U, x, t)||` for the given `U`.
-    pub fn residual_norm(&self, u: &UVec<N>, w: &[R; 3], b: &[R; 3], t: R) -> R {
-        let mut f = [[0.0; 3]; N];
+    pub fn residual_norm(&self, u: &UVec<N, R>, w: &[R; 3], b: &[R; 3], t: R) -> R {
+        let mut f = [[R::ZERO; 3]; N];
         self.residual(u, w, b, t, &mut f);
         norm(f.as_flattened())
     }
 
     /// Discretised augmented cost; its gradient w.r.t. `U` is `dtau * F`.
-    pub fn cost(&self, u: &UVec<N>, w: &[R; 3], b: &[R; 3], t: R) -> R {
+    pub fn cost(&self, u: &UVec<N, R>, w: &[R; 3], b: &[R; 3], t: R) -> R {
         self.problem().cost(u, &Self::state(w, b), t)
     }
 
@@ -206,11 +208,19 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
 
     /// Output applying `u0` (`m_x = 0` while a recovery is in progress).
     fn output(&self, u0: [R; 3], switched: bool, recovered: bool, iters: usize) -> Output {
-        let m_x = if self.resolve.is_some() { 0.0 } else { u0[0] };
+        let m_x = if self.resolve.is_some() {
+            R::ZERO
+        } else {
+            u0[0]
+        };
         Output {
-            m_x_am2: sanitize_dipole(wide(m_x), self.settings.m_max),
-            v: if u0[1].is_finite() { wide(u0[1]) } else { 0.0 },
-            f_norm: wide(self.f_norm),
+            m_x_am2: sanitize_dipole(m_x.to_f64(), self.settings.m_max),
+            v: if u0[1].is_finite() {
+                u0[1].to_f64()
+            } else {
+                0.0
+            },
+            f_norm: self.f_norm.to_f64(),
             phase: self.phase,
             switched,
             recovered,
@@ -237,26 +247,29 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         // No F evaluation: `evals` was reset at the start of the update.
         Output {
             phase: if self.initialized { self.phase } else { 0 },
-            f_norm: wide(self.f_norm),
+            f_norm: self.f_norm.to_f64(),
             ..Output::REJECTED
         }
     }
 }
 
-impl<const N: usize, const K: usize> Default for Mpc<N, K> {
+impl<const N: usize, const K: usize, R: Real> Default for Mpc<N, K, R> {
     fn default() -> Self {
         Self::new(MpcSettings::default())
     }
 }
 
-impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
+impl<const N: usize, const K: usize, R: Real> Controller for Mpc<N, K, R> {
     fn update(&mut self, m: &Measurement) -> Output {
         self.evals = 0;
         self.triggered_now = RecoveryReason::None;
         if !self.settings.limits.accepts(m) {
             return self.rejected();
         }
-        let (w, b) = (&m.omega_rad_s.map(real), &m.b_body_t.map(real));
+        let (w, b) = (
+            &m.omega_rad_s.map(R::from_f64),
+            &m.b_body_t.map(R::from_f64),
+        );
         let wx_abs = m.omega_rad_s[0].abs();
         let budget = self.budget();
         if !self.initialized {
@@ -267,7 +280,7 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
             } else {
                 2
             };
-            self.u = [[0.0, real(self.settings.m_max), 0.0]; N];
+            self.u = [[R::ZERO, R::from_f64(self.settings.m_max), R::ZERO]; N];
             // T(0) = 0: one scalar solve is the exact solution (eq. 21).
             self.f_norm = self.initial_solve(w, b);
             self.initialized = true;
@@ -278,7 +291,7 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
             return self.rejected();
         }
         self.t_last = m.t_s;
-        let t = real(m.t_s - self.t0);
+        let t = R::from_f64(m.t_s - self.t0);
         let switched = self.update_phase(wx_abs);
         self.since_switch = if switched {
             0
@@ -300,11 +313,13 @@ impl<const N: usize, const K: usize> Controller for Mpc<N, K> {
             return self.output(self.u[0], switched, self.resolve.is_some(), 0);
         }
         let before = self.u[0];
-        let (fnorm, iters) = self.continuation_step(w, b, t, real(dt), false, budget - 3);
+        let (fnorm, iters) = self.continuation_step(w, b, t, R::from_f64(dt), false, budget - 3);
         self.f_norm = fnorm;
         let why = if !fnorm.is_finite() {
             Some(RecoveryReason::NonFinite)
-        } else if fnorm > real(self.settings.f_norm_bound) && self.since_switch > SWITCH_GRACE {
+        } else if fnorm > R::from_f64(self.settings.f_norm_bound)
+            && self.since_switch > SWITCH_GRACE
+        {
             // Not within SWITCH_GRACE updates of a weight switch: the new weights make F jump
             // there by design (paper Fig. 4) and the continuation (zeta dt = 1) removes the
             // jump in a few steps.

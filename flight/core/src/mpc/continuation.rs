@@ -3,11 +3,12 @@
 
 use super::problem::Problem;
 use super::tangent::Trajectory;
-use super::{axpy, gmres, gmres_from, norm};
-use super::{real, Jacobian, R};
-use super::{Mpc, UVec};
+use super::{Jacobian, Mpc, UVec};
+use crate::linalg::gmres::{gmres, gmres_from};
+use crate::linalg::vector::{axpy, norm};
+use crate::Real;
 
-impl<const N: usize, const K: usize> Mpc<N, K> {
+impl<const N: usize, const K: usize, R: Real> Mpc<N, K, R> {
     /// One continuation step (eq. 20-23) at state `(w, b)` and horizon time
     /// `t`, then `U += U' dt`. With `frozen` the state and time are treated
     /// as constant (drops the `F_x x'` and `F_t` terms), for analysis.
@@ -31,9 +32,9 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             return self.continuation_step_held(&p, w, b, t, dt, max_iters);
         }
         let s = &self.settings;
-        let (h, zeta) = (real(s.h), real(s.zeta));
+        let (h, zeta) = (R::from_f64(s.h), R::from_f64(s.zeta));
         let x = Self::state(w, b);
-        let mut f0 = [[0.0; 3]; N];
+        let mut f0 = [[R::ZERO; 3]; N];
         p.residual(&self.u, &x, t, &mut f0);
         let mut evals = 1;
         let fnorm = norm(f0.as_flattened());
@@ -45,14 +46,14 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             for k in 0..6 {
                 x1[k] += h * xd[k];
             }
-            let mut fxt = [[0.0; 3]; N];
+            let mut fxt = [[R::ZERO; 3]; N];
             p.residual(&self.u, &x1, t + h, &mut fxt);
             evals += 1;
             (x1, t + h, fxt)
         };
         // b = -zeta F - (F(U, x+h x', t+h) - F(U, x, t)) / h
-        let mut rhs = [[0.0; 3]; N];
-        for ((r, a), c) in rhs
+        let mut rhs = [[R::ZERO; 3]; N];
+        for ((r, &a), &c) in rhs
             .as_flattened_mut()
             .iter_mut()
             .zip(f0.as_flattened())
@@ -61,17 +62,17 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             *r = -zeta * a - (c - a) / h;
         }
         let u = self.u;
-        let apply = |v: &UVec<N>, out: &mut UVec<N>| {
+        let apply = |v: &UVec<N, R>, out: &mut UVec<N, R>| {
             evals += 1;
             let mut up = u;
             axpy(up.as_flattened_mut(), h, v.as_flattened());
             p.residual(&up, &x1, t1, out);
-            for (o, c) in out.as_flattened_mut().iter_mut().zip(fxt.as_flattened()) {
+            for (o, &c) in out.as_flattened_mut().iter_mut().zip(fxt.as_flattened()) {
                 *o = (*o - c) / h;
             }
         };
         let mut udot = self.udot;
-        let (it, _) = gmres::<N, K>(apply, &rhs, &mut udot, &mut self.basis, max_iters);
+        let (it, _) = gmres::<R, N, K>(apply, &rhs, &mut udot, &mut self.basis, max_iters);
         self.evals += evals;
         self.advance(udot, dt);
         (fnorm, it)
@@ -84,7 +85,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// GMRES's first product) run as lanes of one sweep.
     fn continuation_step_held(
         &mut self,
-        p: &Problem,
+        p: &Problem<R>,
         w: &[R; 3],
         b: &[R; 3],
         t: R,
@@ -92,7 +93,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         max_iters: usize,
     ) -> (R, usize) {
         let s = &self.settings;
-        let (h, zeta) = (real(s.h), real(s.zeta));
+        let (h, zeta) = (R::from_f64(s.h), R::from_f64(s.zeta));
         let c = p.held_gains(b);
         let (dt0, dt1) = p.dtau_pair::<N>(t, h);
         let xd = p.f_held(w, self.u[0][0], &c);
@@ -101,7 +102,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         let mut udot = self.udot;
         let mut up = u;
         axpy(up.as_flattened_mut(), h, udot.as_flattened());
-        let (mut f0, mut fxt, mut ax) = ([[0.0; 3]; N], [[0.0; 3]; N], [[0.0; 3]; N]);
+        let (mut f0, mut fxt, mut ax) = ([[R::ZERO; 3]; N], [[R::ZERO; 3]; N], [[R::ZERO; 3]; N]);
         p.residual_held::<N, 3>(
             [&u, &u, &up],
             [*w, w1, w1],
@@ -115,8 +116,8 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         // h b = -zeta h F - (F(U, x+h x', t+h) - F(U, x, t)); h A v = F(U + h v, x+h x', t+h)
         // - F(U, x+h x', t+h).
         let mzh = -zeta * h;
-        let mut rhs = [[0.0; 3]; N];
-        for (((r, a), c1), d) in rhs
+        let mut rhs = [[R::ZERO; 3]; N];
+        for (((r, &a), &c1), d) in rhs
             .as_flattened_mut()
             .iter_mut()
             .zip(f0.as_flattened())
@@ -126,16 +127,17 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
             *r = mzh * a - (c1 - a);
             *d -= c1;
         }
-        let apply = |v: &UVec<N>, out: &mut UVec<N>| {
+        let apply = |v: &UVec<N, R>, out: &mut UVec<N, R>| {
             evals += 1;
             let mut up = u;
             axpy(up.as_flattened_mut(), h, v.as_flattened());
             p.residual_held::<N, 1>([&up], [w1], [dt1], &c, [out]);
-            for (o, c) in out.as_flattened_mut().iter_mut().zip(fxt.as_flattened()) {
+            for (o, &c) in out.as_flattened_mut().iter_mut().zip(fxt.as_flattened()) {
                 *o -= c;
             }
         };
-        let (it, _) = gmres_from::<N, K>(apply, &rhs, &ax, &mut udot, &mut self.basis, max_iters);
+        let (it, _) =
+            gmres_from::<R, N, K>(apply, &rhs, &ax, &mut udot, &mut self.basis, max_iters);
         self.evals += evals;
         self.advance(udot, dt);
         (fnorm, it)
@@ -149,7 +151,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     #[allow(clippy::too_many_arguments)]
     fn continuation_step_analytic(
         &mut self,
-        p: &Problem,
+        p: &Problem<R>,
         w: &[R; 3],
         b: &[R; 3],
         t: R,
@@ -157,27 +159,27 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         frozen: bool,
         max_iters: usize,
     ) -> (R, usize) {
-        let zeta = real(self.settings.zeta);
+        let zeta = R::from_f64(self.settings.zeta);
         let x = Self::state(w, b);
-        let mut traj = Trajectory::<N>::new();
-        let mut f0 = [[0.0; 3]; N];
+        let mut traj = Trajectory::<N, R>::new();
+        let mut f0 = [[R::ZERO; 3]; N];
         p.residual_keep(&self.u, &x, p.dtau::<N>(t), &mut f0, &mut traj);
         let mut evals = 1;
         let fnorm = norm(f0.as_flattened());
         let u = self.u;
-        let zero = [[0.0; 3]; N];
-        let mut rhs = [[0.0; 3]; N];
+        let zero = [[R::ZERO; 3]; N];
+        let mut rhs = [[R::ZERO; 3]; N];
         if frozen {
-            for (r, a) in rhs.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
+            for (r, &a) in rhs.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
                 *r = -zeta * a;
             }
         } else {
             // F_x x' + F_t: the direction (dU, dx, ddtau) = (0, f(x, u_0), dtau'(t)).
             let xd = p.f(&x, &u[0]);
-            let mut fxt = [[0.0; 3]; N];
+            let mut fxt = [[R::ZERO; 3]; N];
             p.tangent(&traj, &u, &zero, &xd, p.dtau_rate::<N>(t), &mut fxt);
             evals += 1;
-            for ((r, a), c) in rhs
+            for ((r, &a), &c) in rhs
                 .as_flattened_mut()
                 .iter_mut()
                 .zip(f0.as_flattened())
@@ -186,12 +188,12 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                 *r = -zeta * a - c;
             }
         }
-        let apply = |v: &UVec<N>, out: &mut UVec<N>| {
+        let apply = |v: &UVec<N, R>, out: &mut UVec<N, R>| {
             evals += 1;
-            p.tangent(&traj, &u, v, &[0.0; 6], 0.0, out);
+            p.tangent(&traj, &u, v, &[R::ZERO; 6], R::ZERO, out);
         };
         let mut udot = self.udot;
-        let (it, _) = gmres::<N, K>(apply, &rhs, &mut udot, &mut self.basis, max_iters);
+        let (it, _) = gmres::<R, N, K>(apply, &rhs, &mut udot, &mut self.basis, max_iters);
         self.evals += evals;
         self.advance(udot, dt);
         (fnorm, it)
@@ -199,12 +201,12 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
 
     /// `U += dt U'` with the new `U'`, or `U'` reset to 0 (and `U` kept) if it is not finite.
     #[inline]
-    fn advance(&mut self, udot: UVec<N>, dt: R) {
+    fn advance(&mut self, udot: UVec<N, R>, dt: R) {
         if udot.as_flattened().iter().all(|v| v.is_finite()) {
             self.udot = udot;
             axpy(self.u.as_flattened_mut(), dt, self.udot.as_flattened());
         } else {
-            self.udot = [[0.0; 3]; N];
+            self.udot = [[R::ZERO; 3]; N];
         }
     }
 }

@@ -1,13 +1,13 @@
 //! The discretised optimal control problem: model `f`, costate recursion (`dH/dx`),
 //! optimality residual `F(U, x, t)` (eq. 18) and the augmented cost it is the gradient of.
 
-use super::cross;
-use super::{exp, real, R};
 use super::{FieldModel, MpcSettings, UVec};
+use crate::linalg::vector::cross;
+use crate::real::{lit, Real};
 
 /// Snapshot of everything `F` depends on besides `U`, `x`, `t`.
 #[derive(Clone, Copy, Debug)]
-pub(super) struct Problem {
+pub(super) struct Problem<R> {
     pub(super) j: [R; 3],
     pub(super) a: [R; 3],
     pub(super) q: [R; 3],
@@ -19,9 +19,9 @@ pub(super) struct Problem {
     pub(super) alpha: R,
 }
 
-impl Problem {
+impl<R: Real> Problem<R> {
     pub(super) fn new(s: &MpcSettings, q: [R; 3]) -> Self {
-        let j = s.inertia.map(real);
+        let j = s.inertia.map(R::from_f64);
         Self {
             j,
             a: [
@@ -30,12 +30,12 @@ impl Problem {
                 (j[0] - j[1]) / j[2],
             ],
             q,
-            r1: real(s.r1),
-            r2: real(s.r2),
-            m_max: real(s.m_max),
+            r1: R::from_f64(s.r1),
+            r2: R::from_f64(s.r2),
+            m_max: R::from_f64(s.m_max),
             predict: s.field_model == FieldModel::Predict,
-            tf: real(s.tf_s),
-            alpha: real(s.alpha),
+            tf: R::from_f64(s.tf_s),
+            alpha: R::from_f64(s.alpha),
         }
     }
 
@@ -45,12 +45,12 @@ impl Problem {
     }
 
     pub(super) fn horizon(&self, t: R) -> R {
-        self.tf * (1.0 - exp(-self.alpha * t.max(0.0)))
+        self.tf * (R::ONE - (-self.alpha * t.max(R::ZERO)).exp())
     }
 
     /// Horizon step `dtau = T(t) / N`.
     pub(super) fn dtau<const N: usize>(&self, t: R) -> R {
-        self.horizon(t) / N as R
+        self.horizon(t) / R::from_usize(N)
     }
 
     /// `(dtau(t), dtau(t + h))` with one `exp`: `exp(-alpha (t + h)) = exp(-alpha t)
@@ -58,13 +58,13 @@ impl Problem {
     /// (truncation below 5e-18, under the rounding of the product).
     pub(super) fn dtau_pair<const N: usize>(&self, t: R, h: R) -> (R, R) {
         let x = self.alpha * h;
-        if !(t >= 0.0 && (0.0..1e-4).contains(&x)) {
+        if !(t >= R::ZERO && (R::ZERO..lit!(1e-4)).contains(&x)) {
             return (self.dtau::<N>(t), self.dtau::<N>(t + h));
         }
-        let e = exp(-self.alpha * t);
-        let eh = 1.0 - x * (1.0 - x * (0.5 - x / 6.0));
-        let n = N as R;
-        (self.tf * (1.0 - e) / n, self.tf * (1.0 - e * eh) / n)
+        let e = (-self.alpha * t).exp();
+        let eh = R::ONE - x * (R::ONE - x * (lit!(0.5) - x / lit!(6.0)));
+        let n = R::from_usize(N);
+        (self.tf * (R::ONE - e) / n, self.tf * (R::ONE - e * eh) / n)
     }
 
     /// The held field's input gains `[B_z / J_y, B_y / J_z]` (constant over the horizon).
@@ -91,21 +91,21 @@ impl Problem {
     #[inline(always)]
     pub(super) fn residual_held<const N: usize, const L: usize>(
         &self,
-        u: [&UVec<N>; L],
+        u: [&UVec<N, R>; L],
         w0: [[R; 3]; L],
         dtau: [R; L],
         c: &[R; 2],
-        out: [&mut UVec<N>; L],
+        out: [&mut UVec<N, R>; L],
     ) {
         let (a, q) = (&self.a, &self.q);
         let (r1, r2, mm) = (self.r1, self.r2, self.m_max * self.m_max);
         // Lanes innermost (`x[component][lane]`): the same operation on adjacent lanes maps
         // to SIMD. Per lane: a dtau, q dtau, c dtau (the products by dtau taken out of the
         // chains).
-        let mut ad = [[0.0; L]; 3];
-        let mut qd = [[0.0; L]; 3];
-        let mut cd = [[0.0; L]; 2];
-        let mut x = [[0.0; L]; 3];
+        let mut ad = [[R::ZERO; L]; 3];
+        let mut qd = [[R::ZERO; L]; 3];
+        let mut cd = [[R::ZERO; L]; 2];
+        let mut x = [[R::ZERO; L]; 3];
         for k in 0..L {
             for j in 0..3 {
                 ad[j][k] = a[j] * dtau[k];
@@ -119,7 +119,7 @@ impl Problem {
         // Forward Euler w_{i+1} = w_i + f(w_i, m_x,i) dtau, arranged so that each component's
         // dependency on w_i is one multiply and one add deep:
         // w0 += (a0 dt) w1 w2, w1 = (w1 - (c0 dt) m_x) + (a1 dt) w2 w0, w2 likewise.
-        let mut xs = [[[0.0; L]; 3]; N];
+        let mut xs = [[[R::ZERO; L]; 3]; N];
         for i in 0..N {
             xs[i] = x;
             let mx: [R; L] = core::array::from_fn(|k| u[k][i][0]);
@@ -140,8 +140,8 @@ impl Problem {
                 let ui = u[k][i];
                 let (mx, v, rho) = (ui[0], ui[1], ui[2]);
                 out[k][i] = [
-                    (r1 * mx + 2.0 * rho * mx) + (l[2][k] * c[1] - l[1][k] * c[0]),
-                    -r2 + 2.0 * rho * v,
+                    (r1 * mx + lit!(2.0) * rho * mx) + (l[2][k] * c[1] - l[1][k] * c[0]),
+                    -r2 + lit!(2.0) * rho * v,
                     mx * mx + v * v - mm,
                 ];
             }
@@ -169,9 +169,9 @@ impl Problem {
             a[0] * w[1] * w[2],
             a[1] * w[2] * w[0] - b[2] * mx / self.j[1],
             a[2] * w[0] * w[1] + b[1] * mx / self.j[2],
-            0.0,
-            0.0,
-            0.0,
+            R::ZERO,
+            R::ZERO,
+            R::ZERO,
         ];
         if self.predict {
             let bd = cross(&b, &w); // -w x B
@@ -189,9 +189,9 @@ impl Problem {
             q[0] * w[0] + l[1] * a[1] * w[2] + l[2] * a[2] * w[1],
             q[1] * w[1] + l[0] * a[0] * w[2] + l[2] * a[2] * w[0],
             q[2] * w[2] + l[0] * a[0] * w[1] + l[1] * a[1] * w[0],
-            0.0,
-            0.0,
-            0.0,
+            R::ZERO,
+            R::ZERO,
+            R::ZERO,
         ];
         if self.predict {
             let b = [x[3], x[4], x[5]];
@@ -219,8 +219,8 @@ impl Problem {
     pub(super) fn hu_c(&self, x: &[R; 6], u: &[R; 3], l: &[R; 6]) -> [R; 3] {
         let (mx, v, rho) = (u[0], u[1], u[2]);
         [
-            self.r1 * mx + 2.0 * rho * mx + self.gain(x, l),
-            -self.r2 + 2.0 * rho * v,
+            self.r1 * mx + lit!(2.0) * rho * mx + self.gain(x, l),
+            -self.r2 + lit!(2.0) * rho * v,
             mx * mx + v * v - self.m_max * self.m_max,
         ]
     }
@@ -228,7 +228,7 @@ impl Problem {
     /// Forward Euler state prediction; returns `x_N`.
     pub(super) fn forward<const N: usize>(
         &self,
-        u: &UVec<N>,
+        u: &UVec<N, R>,
         x0: &[R; 6],
         dtau: R,
         xs: &mut [[R; 6]; N],
@@ -245,16 +245,16 @@ impl Problem {
     }
 
     pub(super) fn terminal_costate(x_n: &[R; 6]) -> [R; 6] {
-        [x_n[0], x_n[1], x_n[2], 0.0, 0.0, 0.0]
+        [x_n[0], x_n[1], x_n[2], R::ZERO, R::ZERO, R::ZERO]
     }
 
     /// Optimality residual F (eq. 18).
     pub(super) fn residual<const N: usize>(
         &self,
-        u: &UVec<N>,
+        u: &UVec<N, R>,
         x0: &[R; 6],
         t: R,
-        out: &mut UVec<N>,
+        out: &mut UVec<N, R>,
     ) {
         let dtau = self.dtau::<N>(t);
         if self.held() {
@@ -268,12 +268,12 @@ impl Problem {
     #[inline]
     pub(super) fn residual_predicted<const N: usize>(
         &self,
-        u: &UVec<N>,
+        u: &UVec<N, R>,
         x0: &[R; 6],
         dtau: R,
-        out: &mut UVec<N>,
+        out: &mut UVec<N, R>,
     ) {
-        let mut xs = [[0.0; 6]; N];
+        let mut xs = [[R::ZERO; 6]; N];
         let xn = self.forward(u, x0, dtau, &mut xs);
         let mut l = Self::terminal_costate(&xn);
         for i in (0..N).rev() {
@@ -286,16 +286,16 @@ impl Problem {
     }
 
     /// Discretised augmented cost `phi(x_N) + sum (L_i + rho_i C_i) dtau`.
-    pub(super) fn cost<const N: usize>(&self, u: &UVec<N>, x0: &[R; 6], t: R) -> R {
-        let dtau = self.horizon(t) / N as R;
-        let mut xs = [[0.0; 6]; N];
+    pub(super) fn cost<const N: usize>(&self, u: &UVec<N, R>, x0: &[R; 6], t: R) -> R {
+        let dtau = self.horizon(t) / R::from_usize(N);
+        let mut xs = [[R::ZERO; 6]; N];
         let xn = self.forward(u, x0, dtau, &mut xs);
-        let mut j = 0.5 * (xn[0] * xn[0] + xn[1] * xn[1] + xn[2] * xn[2]);
+        let mut j = lit!(0.5) * (xn[0] * xn[0] + xn[1] * xn[1] + xn[2] * xn[2]);
         for i in 0..N {
             let (x, ui) = (&xs[i], &u[i]);
-            let l = 0.5
+            let l = lit!(0.5)
                 * (self.q[0] * x[0] * x[0] + self.q[1] * x[1] * x[1] + self.q[2] * x[2] * x[2])
-                + 0.5 * self.r1 * ui[0] * ui[0]
+                + lit!(0.5) * self.r1 * ui[0] * ui[0]
                 - self.r2 * ui[1]
                 + ui[2] * (ui[0] * ui[0] + ui[1] * ui[1] - self.m_max * self.m_max);
             j += l * dtau;

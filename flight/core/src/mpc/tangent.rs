@@ -19,53 +19,55 @@
 //! [`FieldModel::Hold`]: super::FieldModel::Hold
 
 use super::problem::Problem;
-use super::{cross, UVec, R};
+use super::UVec;
+use crate::linalg::vector::cross;
+use crate::real::{lit, Real};
 
 /// The primal trajectory of one `F` evaluation: state `x_i` and costate `lambda_{i+1}` of
 /// every horizon step, and the step `dtau` (what the tangent sweep linearises around).
 #[derive(Clone, Copy, Debug)]
-pub(super) struct Trajectory<const N: usize> {
+pub(super) struct Trajectory<const N: usize, R> {
     xs: [[R; 6]; N],
     ls: [[R; 6]; N],
     dtau: R,
 }
 
-impl<const N: usize> Trajectory<N> {
+impl<const N: usize, R: Real> Trajectory<N, R> {
     /// An empty trajectory (to be filled by [`Problem::residual_keep`]).
     pub(super) fn new() -> Self {
         Self {
-            xs: [[0.0; 6]; N],
-            ls: [[0.0; 6]; N],
-            dtau: 0.0,
+            xs: [[R::ZERO; 6]; N],
+            ls: [[R::ZERO; 6]; N],
+            dtau: R::ZERO,
         }
     }
 }
 
 /// `a + b` for 3-vectors.
 #[inline(always)]
-fn add3(a: [R; 3], b: [R; 3]) -> [R; 3] {
+fn add3<R: Real>(a: [R; 3], b: [R; 3]) -> [R; 3] {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
-impl Problem {
+impl<R: Real> Problem<R> {
     /// `d(dtau)/dt` at `t`: `Tf alpha exp(-alpha t) / N` (0 before the start, where the
     /// horizon is clamped at 0).
     pub(super) fn dtau_rate<const N: usize>(&self, t: R) -> R {
-        if t < 0.0 {
-            return 0.0;
+        if t < R::ZERO {
+            return R::ZERO;
         }
-        self.tf * self.alpha * super::exp(-self.alpha * t) / N as R
+        self.tf * self.alpha * (-self.alpha * t).exp() / R::from_usize(N)
     }
 
     /// `F(U, x0, dtau)` into `out` (the same recursion as `residual_predicted`), keeping
     /// the trajectory for [`Problem::tangent`]. One `F` evaluation.
     pub(super) fn residual_keep<const N: usize>(
         &self,
-        u: &UVec<N>,
+        u: &UVec<N, R>,
         x0: &[R; 6],
         dtau: R,
-        out: &mut UVec<N>,
-        traj: &mut Trajectory<N>,
+        out: &mut UVec<N, R>,
+        traj: &mut Trajectory<N, R>,
     ) {
         traj.dtau = dtau;
         let xn = self.forward(u, x0, dtau, &mut traj.xs);
@@ -90,9 +92,9 @@ impl Problem {
             a[0] * (dw[1] * w[2] + w[1] * dw[2]),
             a[1] * (dw[2] * w[0] + w[2] * dw[0]) - (db[2] * mx + b[2] * dmx) / j[1],
             a[2] * (dw[0] * w[1] + w[0] * dw[1]) + (db[1] * mx + b[1] * dmx) / j[2],
-            0.0,
-            0.0,
-            0.0,
+            R::ZERO,
+            R::ZERO,
+            R::ZERO,
         ];
         if self.predict {
             // d(B x w) = dB x w + B x dw
@@ -124,9 +126,9 @@ impl Problem {
             q[2] * dw[2]
                 + a[0] * (dl[0] * w[1] + l[0] * dw[1])
                 + a[1] * (dl[1] * w[0] + l[1] * dw[0]),
-            0.0,
-            0.0,
-            0.0,
+            R::ZERO,
+            R::ZERO,
+            R::ZERO,
         ];
         if self.predict {
             let (b, db) = ([x[3], x[4], x[5]], [dx[3], dx[4], dx[5]]);
@@ -162,9 +164,9 @@ impl Problem {
         // gain = -l_y B_z / J_y + l_z B_y / J_z
         let dgain = -(dl[1] * x[5] + l[1] * dx[5]) / j[1] + (dl[2] * x[4] + l[2] * dx[4]) / j[2];
         [
-            self.r1 * dmx + 2.0 * (drho * mx + rho * dmx) + dgain,
-            2.0 * (drho * v + rho * dv),
-            2.0 * (mx * dmx + v * dv),
+            self.r1 * dmx + lit!(2.0) * (drho * mx + rho * dmx) + dgain,
+            lit!(2.0) * (drho * v + rho * dv),
+            lit!(2.0) * (mx * dmx + v * dv),
         ]
     }
 
@@ -173,22 +175,22 @@ impl Problem {
     /// forward, of the costate recursion backward. Exact up to rounding.
     pub(super) fn tangent<const N: usize>(
         &self,
-        traj: &Trajectory<N>,
-        u: &UVec<N>,
-        du: &UVec<N>,
+        traj: &Trajectory<N, R>,
+        u: &UVec<N, R>,
+        du: &UVec<N, R>,
         dx0: &[R; 6],
         ddtau: R,
-        out: &mut UVec<N>,
+        out: &mut UVec<N, R>,
     ) {
         let dtau = traj.dtau;
-        let mut dxs = [[0.0; 6]; N];
+        let mut dxs = [[R::ZERO; 6]; N];
         let mut dx = *dx0;
         // dx_{i+1} = dx_i + f'(x_i, u_i)(dx_i, du_i) dtau + f(x_i, u_i) ddtau
         for i in 0..N {
             dxs[i] = dx;
             let x = &traj.xs[i];
             let d = self.f_dot(x, &u[i], &dx, &du[i]);
-            if ddtau != 0.0 {
+            if ddtau != R::ZERO {
                 let f = self.f(x, &u[i]);
                 for k in 0..6 {
                     dx[k] += d[k] * dtau + f[k] * ddtau;
@@ -205,7 +207,7 @@ impl Problem {
             let (x, l) = (&traj.xs[i], &traj.ls[i]);
             out[i] = self.hu_c_dot(x, &u[i], l, &dxs[i], &du[i], &dl);
             let g = self.hx_dot(x, &u[i], l, &dxs[i], &du[i], &dl);
-            if ddtau != 0.0 {
+            if ddtau != R::ZERO {
                 let h = self.hx(x, &u[i], l);
                 for k in 0..6 {
                     dl[k] += g[k] * dtau + h[k] * ddtau;

@@ -11,11 +11,12 @@
 
 use super::problem::Problem;
 use super::tangent::Trajectory;
-use super::{axpy, gmres, norm};
-use super::{real, sqrt, Jacobian, R, V_MIN};
-use super::{Mpc, MpcSettings, RecoveryReason, UVec, SWEEP_EVALS};
+use super::{Jacobian, Mpc, MpcSettings, RecoveryReason, UVec, SWEEP_EVALS};
+use crate::linalg::gmres::gmres;
+use crate::linalg::vector::{axpy, norm};
+use crate::real::{lit, Real};
 
-impl Problem {
+impl<R: Real> Problem<R> {
     /// Exact per-step solve of `F_i = 0` for a given gain `g`, `v > 0`.
     ///
     /// With `v = sqrt(m_max^2 - m_x^2)` the constraint holds identically, `rho = R2/(2v)`
@@ -25,31 +26,31 @@ impl Problem {
     fn solve_step(&self, g: R) -> [R; 3] {
         let (mm, r1, r2) = (self.m_max, self.r1, self.r2);
         if !g.is_finite() {
-            return [0.0, mm, r2 / (2.0 * mm)];
+            return [R::ZERO, mm, r2 / (lit!(2.0) * mm)];
         }
         let (mut lo, mut hi) = (-mm, mm);
         for _ in 0..64 {
-            let mx = 0.5 * (lo + hi);
-            let v = sqrt(mm * mm - mx * mx);
-            if v <= 0.0 {
+            let mx = lit!(0.5) * (lo + hi);
+            let v = (mm * mm - mx * mx).sqrt();
+            if v <= R::ZERO {
                 break;
             }
-            if mx * (r1 + r2 / v) + g > 0.0 {
+            if mx * (r1 + r2 / v) + g > R::ZERO {
                 hi = mx;
             } else {
                 lo = mx;
             }
         }
-        let mx = 0.5 * (lo + hi);
-        let v = sqrt(mm * mm - mx * mx).max(V_MIN);
-        [mx, v, r2 / (2.0 * v)]
+        let mx = lit!(0.5) * (lo + hi);
+        let v = (mm * mm - mx * mx).sqrt().max(R::V_MIN);
+        [mx, v, r2 / (lit!(2.0) * v)]
     }
 
     /// Gauss-Seidel sweep: solve each step exactly with the costate frozen.
     /// At `T = 0` (all steps share `lambda = w`) this is the exact solution.
-    fn project_steps<const N: usize>(&self, u: &mut UVec<N>, x0: &[R; 6], t: R) {
-        let dtau = self.horizon(t) / N as R;
-        let mut xs = [[0.0; 6]; N];
+    fn project_steps<const N: usize>(&self, u: &mut UVec<N, R>, x0: &[R; 6], t: R) {
+        let dtau = self.horizon(t) / R::from_usize(N);
+        let mut xs = [[R::ZERO; 6]; N];
         let xn = self.forward(u, x0, dtau, &mut xs);
         let mut l = Self::terminal_costate(&xn);
         for i in (0..N).rev() {
@@ -64,20 +65,20 @@ impl Problem {
 
 /// One line-search trial `U + step d`: `None` if it leaves `v > 0` (no `F` evaluated), else
 /// the trial `U`, its `F` and `||F||` (one evaluation).
-fn trial_step<const N: usize>(
-    p: &Problem,
+fn trial_step<R: Real, const N: usize>(
+    p: &Problem<R>,
     x: &[R; 6],
     t: R,
-    u: &UVec<N>,
-    d: &UVec<N>,
+    u: &UVec<N, R>,
+    d: &UVec<N, R>,
     step: R,
-) -> Option<(UVec<N>, UVec<N>, R)> {
+) -> Option<(UVec<N, R>, UVec<N, R>, R)> {
     let mut ut = *u;
     axpy(ut.as_flattened_mut(), step, d.as_flattened());
-    if !ut.iter().all(|ui| ui[1] > 0.0) {
+    if !ut.iter().all(|ui| ui[1] > R::ZERO) {
         return None;
     }
-    let mut ft = [[0.0; 3]; N];
+    let mut ft = [[R::ZERO; 3]; N];
     p.residual(&ut, x, t, &mut ft);
     let n = norm(ft.as_flattened());
     Some((ut, ft, n))
@@ -85,7 +86,7 @@ fn trial_step<const N: usize>(
 
 /// Progress of a recovery spread over updates.
 #[derive(Clone, Copy, Debug)]
-pub(super) struct Resolve {
+pub(super) struct Resolve<R> {
     /// Projection sweeps still to do.
     sweeps_left: usize,
     /// Newton iterations still allowed.
@@ -97,7 +98,7 @@ pub(super) struct Resolve {
     step: R,
 }
 
-impl Resolve {
+impl<R: Real> Resolve<R> {
     pub(super) fn new(s: &MpcSettings) -> Self {
         Self {
             // A sweep that does not fit the budget is skipped (Newton from the sanitised U).
@@ -108,19 +109,25 @@ impl Resolve {
             },
             newton_left: s.recovery_newton_iters,
             started: false,
-            step: 1.0,
+            step: R::ONE,
         }
     }
 }
 
 /// A recovery ends once `||F||` is this small (or the Newton iterations are used up).
-const RESOLVE_DONE: R = 1e-6;
+#[inline(always)]
+fn resolve_done<R: Real>() -> R {
+    lit!(1e-6)
+}
 /// Line-search trials per Newton iteration and update (at most).
 const LINE_SEARCH: usize = 12;
 /// Smallest line-search step (12 halvings, as in [`Mpc::recover`]).
-const MIN_STEP: R = 1.0 / 4096.0;
+#[inline(always)]
+fn min_step<R: Real>() -> R {
+    R::lit(1.0 / 4096.0, 1.0 / 4096.0)
+}
 
-impl<const N: usize, const K: usize> Mpc<N, K> {
+impl<const N: usize, const K: usize, R: Real> Mpc<N, K, R> {
     /// `||F(U, x, t)||` of the current `U`, counted in the update's budget.
     pub(super) fn residual_norm_counted(&mut self, w: &[R; 3], b: &[R; 3], t: R) -> R {
         self.evals += 1;
@@ -137,8 +144,8 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         let u0 = p.solve_step(p.gain(&x, &Problem::terminal_costate(&x)));
         self.u = [u0; N];
         self.evals += 1;
-        self.udot = [[0.0; 3]; N];
-        self.residual_norm_counted(w, b, 0.0)
+        self.udot = [[R::ZERO; 3]; N];
+        self.residual_norm_counted(w, b, R::ZERO)
     }
 
     /// Advance the recovery in progress by at most `budget` `F` evaluations in total for
@@ -172,12 +179,12 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         let newton_cost = 1 + extra + restarts * (kr + 1) + 1;
         let mut done = false;
         if r.sweeps_left == 0 && self.evals + newton_cost <= budget {
-            let mut f = [[0.0; 3]; N];
+            let mut f = [[R::ZERO; 3]; N];
             p.residual(&self.u, &x, t, &mut f);
             self.evals += 1;
             fnorm = norm(f.as_flattened());
             loop {
-                if fnorm.is_nan() || fnorm <= RESOLVE_DONE || r.newton_left == 0 {
+                if fnorm.is_nan() || fnorm <= resolve_done() || r.newton_left == 0 {
                     done = true;
                     break;
                 }
@@ -191,7 +198,7 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                 let mut accepted = false;
                 let trials = LINE_SEARCH.min(budget - self.evals);
                 for _ in 0..trials {
-                    if step < MIN_STEP {
+                    if step < min_step() {
                         break;
                     }
                     if let Some((ut, ft, n)) = trial_step(&p, &x, t, &u, &d, step) {
@@ -201,12 +208,12 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                             break;
                         }
                     }
-                    step *= 0.5;
+                    step *= lit!(0.5);
                 }
                 if accepted {
                     r.newton_left -= 1;
-                    r.step = 1.0;
-                } else if step < MIN_STEP {
+                    r.step = R::ONE;
+                } else if step < min_step() {
                     // The whole line search failed: F cannot decrease along this direction.
                     done = true;
                     break;
@@ -217,9 +224,9 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                 }
             }
         }
-        if done && self.u.iter().all(|ui| ui[1] > 0.0) {
+        if done && self.u.iter().all(|ui| ui[1] > R::ZERO) {
             self.resolve = None;
-            self.udot = [[0.0; 3]; N];
+            self.udot = [[R::ZERO; 3]; N];
         } else if done {
             // Cannot happen (sweeps and line search keep v > 0); start over if it does.
             self.resolve = Some(Resolve::new(&s));
@@ -232,10 +239,13 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// Replace non-finite horizon steps by `[0, m_max, R2 / (2 m_max)]` and clip `m_x` into
     /// `[-m_max, m_max]`: the start of every re-solve.
     fn sanitise_u(&mut self) {
-        let (m_max, r2) = (real(self.settings.m_max), real(self.settings.r2));
+        let (m_max, r2) = (
+            R::from_f64(self.settings.m_max),
+            R::from_f64(self.settings.r2),
+        );
         for ui in self.u.iter_mut() {
             if !ui.iter().all(|v| v.is_finite()) {
-                *ui = [0.0, m_max, r2 / (2.0 * m_max)];
+                *ui = [R::ZERO, m_max, r2 / (lit!(2.0) * m_max)];
             }
             ui[0] = ui[0].max(-m_max).min(m_max);
         }
@@ -253,45 +263,45 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// Returns `d` and the `F` evaluations spent.
     fn newton_direction(
         &mut self,
-        p: &Problem,
+        p: &Problem<R>,
         x: &[R; 6],
         t: R,
-        f0: &UVec<N>,
+        f0: &UVec<N, R>,
         restarts: usize,
         kr: usize,
-    ) -> (UVec<N>, usize) {
-        let (u, h) = (self.u, real(self.settings.h));
+    ) -> (UVec<N, R>, usize) {
+        let (u, h) = (self.u, R::from_f64(self.settings.h));
         let mut rhs = *f0;
         for v in rhs.as_flattened_mut() {
             *v = -*v;
         }
-        let mut d = [[0.0; 3]; N];
+        let mut d = [[R::ZERO; 3]; N];
         if self.settings.jacobian == Jacobian::Analytic {
-            let mut traj = Trajectory::<N>::new();
-            let mut f = [[0.0; 3]; N];
+            let mut traj = Trajectory::<N, R>::new();
+            let mut f = [[R::ZERO; 3]; N];
             p.residual_keep(&u, x, p.dtau::<N>(t), &mut f, &mut traj);
             let mut evals = 1;
-            let mut apply = |v: &UVec<N>, out: &mut UVec<N>| {
+            let mut apply = |v: &UVec<N, R>, out: &mut UVec<N, R>| {
                 evals += 1;
-                p.tangent(&traj, &u, v, &[0.0; 6], 0.0, out);
+                p.tangent(&traj, &u, v, &[R::ZERO; 6], R::ZERO, out);
             };
             for _ in 0..restarts {
-                gmres::<N, K>(&mut apply, &rhs, &mut d, &mut self.basis, kr);
+                gmres::<R, N, K>(&mut apply, &rhs, &mut d, &mut self.basis, kr);
             }
             return (d, evals);
         }
         let mut evals = 0;
-        let mut apply = |v: &UVec<N>, out: &mut UVec<N>| {
+        let mut apply = |v: &UVec<N, R>, out: &mut UVec<N, R>| {
             evals += 1;
             let mut up = u;
             axpy(up.as_flattened_mut(), h, v.as_flattened());
             p.residual(&up, x, t, out);
-            for (o, c) in out.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
+            for (o, &c) in out.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
                 *o = (*o - c) / h;
             }
         };
         for _ in 0..restarts {
-            gmres::<N, K>(&mut apply, &rhs, &mut d, &mut self.basis, kr);
+            gmres::<R, N, K>(&mut apply, &rhs, &mut d, &mut self.basis, kr);
         }
         (d, evals)
     }
@@ -300,12 +310,12 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
     /// out of bounds).
     pub fn check_u(&self) -> Option<RecoveryReason> {
         let s = &self.settings;
-        let ub = real(s.u_bound_factor * s.m_max);
-        let rho_bound = real(s.rho_bound);
+        let ub = R::from_f64(s.u_bound_factor * s.m_max);
+        let rho_bound = R::from_f64(s.rho_bound);
         if !self.u.iter().flatten().all(|v| v.is_finite()) {
             return Some(RecoveryReason::NonFinite);
         }
-        if self.u.iter().any(|ui| ui[1] <= 0.0) {
+        if self.u.iter().any(|ui| ui[1] <= R::ZERO) {
             return Some(RecoveryReason::NegativeV);
         }
         if self
@@ -353,17 +363,17 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
         for _ in 0..s.recovery_sweeps.max(1) {
             p.project_steps(&mut self.u, &x, t);
         }
-        let mut f = [[0.0; 3]; N];
+        let mut f = [[R::ZERO; 3]; N];
         p.residual(&self.u, &x, t, &mut f);
         let mut fnorm = norm(f.as_flattened());
         for _ in 0..s.recovery_newton_iters {
-            if fnorm.is_nan() || fnorm <= 1e-10 {
+            if fnorm.is_nan() || fnorm <= lit!(1e-10) {
                 break;
             }
             let u = self.u;
             let restarts = s.recovery_gmres_restarts.max(1);
             let (d, _) = self.newton_direction(&p, &x, t, &f, restarts, K);
-            let mut step = 1.0;
+            let mut step = R::ONE;
             let mut accepted = false;
             for _ in 0..12 {
                 if let Some((ut, ft, n)) = trial_step(&p, &x, t, &u, &d, step) {
@@ -372,13 +382,13 @@ impl<const N: usize, const K: usize> Mpc<N, K> {
                         break;
                     }
                 }
-                step *= 0.5;
+                step *= lit!(0.5);
             }
             if !accepted {
                 break;
             }
         }
-        self.udot = [[0.0; 3]; N];
+        self.udot = [[R::ZERO; 3]; N];
         fnorm
     }
 }
