@@ -9,6 +9,9 @@
 //!   orbit (20-40 uT), sensors quantised to the protocol's LSBs. Every update is timed on its
 //!   own; continuation updates and recoveries (re-solves) are reported separately, plus the cost
 //!   of a commanded recovery (`Mpc::recover`) at 200 points of the trajectory.
+//! * The flight default (`DefaultMpcF32`: f32, analytic Jacobians) beside the same size and
+//!   settings in f64 with forward differences (`jacobian = "difference"`, the paper's C/GMRES),
+//!   on the same trajectory (labels `default.f32` and `n20.k10.f64diff`).
 //! * B-dot (`Bdot::default()`), timed in batches (one step is too short for the clock).
 //!
 //! A counting global allocator wraps the system one: the allocations made by all timed updates
@@ -17,8 +20,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use flight_core::bdot::Bdot;
-use flight_core::mpc::{Mpc, MpcSettings};
-use flight_core::{Controller, Measurement};
+use flight_core::mpc::{Jacobian, Mpc, MpcSettings};
+use flight_core::{Controller, Measurement, Real};
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -105,6 +108,16 @@ fn us(d: std::time::Duration) -> f64 {
 }
 
 fn bench_mpc<const N: usize, const K: usize>(traj: &[Measurement], reps: usize) -> MpcResult {
+    bench_mpc_in::<N, K, f64>(traj, reps, MpcSettings::default(), format!("n{N}.k{K}"))
+}
+
+/// [`bench_mpc`] in the scalar `R` with `settings`, reported as `label`.
+fn bench_mpc_in<const N: usize, const K: usize, R: Real>(
+    traj: &[Measurement],
+    reps: usize,
+    settings: MpcSettings,
+    label: String,
+) -> MpcResult {
     let n = traj.len() - 1;
     let points = 200.min(n);
     let stride = n / points;
@@ -116,7 +129,7 @@ fn bench_mpc<const N: usize, const K: usize>(traj: &[Measurement], reps: usize) 
     let mut cont_raw = Vec::with_capacity(n * reps);
     let mut rep_medians = Vec::with_capacity(reps);
     let mut alloc_total = 0;
-    let mut ctrl: Box<Mpc<N, K>> = Box::new(Mpc::new(MpcSettings::default()));
+    let mut ctrl: Box<Mpc<N, K, R>> = Box::new(Mpc::new(settings));
     for rep in 0..reps {
         // Replay: time every update on its own.
         ctrl.reset();
@@ -141,9 +154,10 @@ fn bench_mpc<const N: usize, const K: usize>(traj: &[Measurement], reps: usize) 
         for (i, m) in traj[1..].iter().enumerate() {
             black_box(ctrl.update(black_box(m)));
             if i % stride == 0 && i / stride < points {
-                let t = m.t_s - traj[0].t_s;
+                let t = R::from_f64(m.t_s - traj[0].t_s);
+                let (w, b) = (m.omega_rad_s.map(R::from_f64), m.b_body_t.map(R::from_f64));
                 let t0 = Instant::now();
-                black_box(ctrl.recover(&m.omega_rad_s, &m.b_body_t, t));
+                black_box(ctrl.recover(&w, &b, t));
                 cmd[i / stride] = us(t0.elapsed());
             }
         }
@@ -173,7 +187,7 @@ fn bench_mpc<const N: usize, const K: usize>(traj: &[Measurement], reps: usize) 
         )
     };
     MpcResult {
-        label: format!("n{N}.k{K}"),
+        label,
         steps: n,
         reps,
         cont_raw: sorted(cont_raw),
@@ -229,13 +243,23 @@ fn main() {
         bench_mpc::<20, 10>(&traj, reps),
         bench_mpc::<50, 5>(&traj, reps),
         bench_mpc::<50, 10>(&traj, reps),
+        bench_mpc_in::<20, 10, f32>(&traj, reps, MpcSettings::default(), "default.f32".into()),
+        bench_mpc_in::<20, 10, f64>(
+            &traj,
+            reps,
+            MpcSettings {
+                jacobian: Jacobian::Difference,
+                ..MpcSettings::default()
+            },
+            "n20.k10.f64diff".into(),
+        ),
     ];
     println!(
         "\nper update, us; continuation = no recovery, 'best' = fastest of the {reps} replays per \
          update, 'raw' = all replays pooled"
     );
     println!(
-        "{:<8} {:>6} {:>8} {:>8} {:>9} {:>9} {:>9} {:>13} {:>6} {:>8} {:>8} {:>8} {:>8} {:>6}",
+        "{:<16} {:>6} {:>8} {:>8} {:>9} {:>9} {:>9} {:>13} {:>6} {:>8} {:>8} {:>8} {:>8} {:>6}",
         "MPC",
         "steps",
         "median",
@@ -258,7 +282,7 @@ fn main() {
             r.rep_medians.iter().cloned().fold(0.0, f64::max)
         );
         println!(
-            "{:<8} {:>6} {:>8.2} {:>8.2} {:>9.2} {:>9.2} {:>9.1} {:>13} {:>6} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>6}",
+            "{:<16} {:>6} {:>8.2} {:>8.2} {:>9.2} {:>9.2} {:>9.1} {:>13} {:>6} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>6}",
             r.label,
             r.steps,
             pct(&r.cont, 0.5),
