@@ -126,6 +126,34 @@ impl SensorFaults {
     }
 }
 
+/// "starts at 400 s, at or after the run's end (sim.duration_s = 300 s): ..." if the
+/// window `w` of `key` opens only when the run is over.
+fn window_within(key: &str, w: Option<[f64; 2]>, duration_s: f64) -> Result<(), String> {
+    match w {
+        Some([from, _]) if from >= duration_s => Err(format!(
+            "{key}: starts at {from} s, at or after the run's end (sim.duration_s = {duration_s} s): the fault would never happen"
+        )),
+        _ => Ok(()),
+    }
+}
+
+impl SensorFaults {
+    /// Refuses a fault that the run of `duration_s` would never reach (a window or bias step
+    /// at or after its end, a spike period not shorter than the run): a fault scenario that
+    /// silently tests nothing.
+    fn validate_within(&self, key: &str, duration_s: f64) -> Result<(), String> {
+        window_within(&format!("faults.{key}.stuck_s"), self.stuck_s, duration_s)?;
+        window_within(&format!("faults.{key}.dead_s"), self.dead_s, duration_s)?;
+        if let Some(at) = self.bias_step_at_s.filter(|&at| at >= duration_s) {
+            return Err(format!("faults.{key}.bias_step_at_s: {at} s is at or after the run's end (sim.duration_s = {duration_s} s): the fault would never happen"));
+        }
+        if self.spike_every_s > 0.0 && self.spike_every_s >= duration_s {
+            return Err(format!("faults.{key}.spike_every_s: the first spike comes at {} s, at or after the run's end (sim.duration_s = {duration_s} s): it would never happen", self.spike_every_s));
+        }
+        Ok(())
+    }
+}
+
 impl ActuatorFaults {
     /// The dipole the coil really produces for a command `m` at `t`, given `m_max`.
     pub fn apply(&self, t: f64, m: f64, m_max: f64) -> f64 {
@@ -195,6 +223,15 @@ impl FaultSettings {
             }
         }
         Ok(())
+    }
+
+    /// Checks that every sensor and actuator fault set happens within a run of `duration_s`;
+    /// the message names the key.
+    pub fn validate_within(&self, duration_s: f64) -> Result<(), String> {
+        self.gyro.validate_within("gyro", duration_s)?;
+        self.magnetometer
+            .validate_within("magnetometer", duration_s)?;
+        window_within("faults.actuator.stuck_s", self.actuator.stuck_s, duration_s)
     }
 
     /// The bus fault spec for a node (`salt` separates the plant's and the flight's streams).

@@ -442,11 +442,18 @@ impl Default for SimSettings {
     }
 }
 
+/// The truth log's file name, the only value `log.truth_log` takes.
+pub const DEFAULT_TRUTH_LOG: &str = "truth.csv";
+
 /// `[log]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LogSettings {
-    /// Truth CSV path (relative paths are the caller's to resolve).
+    /// Truth CSV file name: must be [`DEFAULT_TRUTH_LOG`]. The key is kept so that scenario
+    /// files that spell it out still load, but any other name is refused rather than honoured:
+    /// `plant` and `hil` write it under this one name and the readers of a run folder (the
+    /// figures, the MCAP export) look for it there, and a name the run ignored would be
+    /// echoed in summary.json as if it had been used.
     pub truth_log: String,
     /// Interval between truth rows, s.
     pub interval_s: f64,
@@ -455,7 +462,7 @@ pub struct LogSettings {
 impl Default for LogSettings {
     fn default() -> Self {
         LogSettings {
-            truth_log: "truth.csv".to_string(),
+            truth_log: DEFAULT_TRUTH_LOG.to_string(),
             interval_s: 1.0,
         }
     }
@@ -510,6 +517,29 @@ fn non_negative(key: &str, v: f64) -> Result<f64, Error> {
 
 fn all(key: &str, v: &[f64], f: fn(&str, f64) -> Result<f64, Error>) -> Result<(), Error> {
     v.iter().try_for_each(|&x| f(key, x).map(|_| ()))
+}
+
+/// An interval of something that happens during the run: one longer than the run never
+/// happens a second time, so the setting cannot mean what it says.
+fn at_most_the_run(key: &str, v: f64, duration_s: f64) -> Result<(), Error> {
+    if v <= duration_s * (1.0 + MULTIPLE_TOL) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            key,
+            format!("must not be longer than the run (sim.duration_s = {duration_s} s), got {v} s"),
+        ))
+    }
+}
+
+/// A `faults` message "faults.KEY: what" as an [`Error::Invalid`] naming KEY.
+fn fault_error(message: String) -> Error {
+    let key = message.split(':').next().unwrap_or("faults").to_string();
+    let message = message
+        .split_once(": ")
+        .map(|x| x.1.to_string())
+        .unwrap_or(message);
+    Error::Invalid { key, message }
 }
 
 fn multiple_of_step(key: &str, v: f64, step: f64) -> Result<(), Error> {
@@ -721,12 +751,7 @@ impl Scenario {
         self.tle_orbit()?;
 
         if let Err(message) = self.faults.validate() {
-            let key = message.split(':').next().unwrap_or("faults").to_string();
-            let message = message
-                .split_once(": ")
-                .map(|x| x.1.to_string())
-                .unwrap_or(message);
-            return Err(Error::Invalid { key, message });
+            return Err(fault_error(message));
         }
 
         let sim = &self.sim;
@@ -740,6 +765,17 @@ impl Scenario {
                 "sim.integrator_step_s",
                 format!("must divide sim.control_period_s = {cp} into whole steps, got {h}"),
             ));
+        }
+        if dur < cp * (1.0 - MULTIPLE_TOL) {
+            // The step loop would run no step at all and still report a complete run.
+            return Err(Error::invalid(
+                "sim.duration_s",
+                format!("must be at least one control period (sim.control_period_s = {cp} s), got {dur} s"),
+            ));
+        }
+
+        if let Err(message) = self.faults.validate_within(dur) {
+            return Err(fault_error(message));
         }
 
         let t0 = self.epoch_unix_s()?;
@@ -773,6 +809,7 @@ impl Scenario {
         let g = &self.gyro;
         positive("gyro.sample_period_s", g.sample_period_s)?;
         multiple_of_step("gyro.sample_period_s", g.sample_period_s, h)?;
+        at_most_the_run("gyro.sample_period_s", g.sample_period_s, dur)?;
         non_negative("gyro.noise_sigma_rad_s", g.noise_sigma_rad_s)?;
         all("gyro.bias_rad_s", &g.bias_rad_s, finite)?;
         non_negative(
@@ -787,6 +824,7 @@ impl Scenario {
         let m = &self.magnetometer;
         positive("magnetometer.sample_period_s", m.sample_period_s)?;
         multiple_of_step("magnetometer.sample_period_s", m.sample_period_s, h)?;
+        at_most_the_run("magnetometer.sample_period_s", m.sample_period_s, dur)?;
         non_negative("magnetometer.noise_sigma_t", m.noise_sigma_t)?;
         all("magnetometer.bias_t", &m.bias_t, finite)?;
         finite(
@@ -823,10 +861,14 @@ impl Scenario {
             finite,
         )?;
 
-        if self.log.truth_log.is_empty() {
-            return Err(Error::invalid("log.truth_log", "must not be empty"));
+        if self.log.truth_log != DEFAULT_TRUTH_LOG {
+            return Err(Error::invalid(
+                "log.truth_log",
+                format!("the truth log is always {DEFAULT_TRUTH_LOG:?} in the run's output folder (the tools that read a run find it by that name), got {:?}: leave the key out", self.log.truth_log),
+            ));
         }
         positive("log.interval_s", self.log.interval_s)?;
+        at_most_the_run("log.interval_s", self.log.interval_s, dur)?;
         Ok(())
     }
 }

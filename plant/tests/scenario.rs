@@ -178,6 +178,74 @@ fn invalid_values_are_rejected_naming_the_key() {
     );
 }
 
+/// Settings that parse and pass their own range check but cannot mean what they say for the
+/// run they are in: refused, naming the key.
+#[test]
+fn settings_the_run_cannot_honour_are_rejected_naming_the_key() {
+    // No step at all (what `--minutes 1e-9` asked for), and less than one period.
+    rejects(
+        "[sim]\nduration_s = 6e-8",
+        "sim.duration_s: must be at least one control period (sim.control_period_s = 0.1 s), got 0.00000006 s",
+    );
+    rejects(
+        "[sim]\nduration_s = 0.09",
+        "sim.duration_s: must be at least one control period",
+    );
+    // Exactly one period is one step.
+    let one = Scenario::from_toml_str("[sim]\nduration_s = 0.1").unwrap();
+    assert_eq!(one.sim.duration_s, 0.1);
+    // Intervals longer than the run.
+    rejects(
+        "[sim]\nduration_s = 10.0\n[log]\ninterval_s = 20.0",
+        "log.interval_s: must not be longer than the run (sim.duration_s = 10 s), got 20 s",
+    );
+    rejects(
+        "[sim]\nduration_s = 10.0\n[gyro]\nsample_period_s = 12.0",
+        "gyro.sample_period_s: must not be longer than the run",
+    );
+    rejects(
+        "[sim]\nduration_s = 10.0\n[magnetometer]\nsample_period_s = 10.2",
+        "magnetometer.sample_period_s: must not be longer than the run",
+    );
+    Scenario::from_toml_str("[sim]\nduration_s = 10.0\n[log]\ninterval_s = 10.0").unwrap();
+    // Faults that the run never reaches.
+    rejects(
+        "[sim]\nduration_s = 300.0\n[faults.gyro]\ndead_s = [400.0, 500.0]",
+        "faults.gyro.dead_s: starts at 400 s, at or after the run's end (sim.duration_s = 300 s): the fault would never happen",
+    );
+    rejects(
+        "[sim]\nduration_s = 300.0\n[faults.magnetometer]\nstuck_s = [300.0, 310.0]",
+        "faults.magnetometer.stuck_s: starts at 300 s, at or after the run's end",
+    );
+    rejects(
+        "[sim]\nduration_s = 300.0\n[faults.actuator]\nstuck_s = [301.0, 302.0]",
+        "faults.actuator.stuck_s: starts at 301 s",
+    );
+    rejects(
+        "[sim]\nduration_s = 300.0\n[faults.gyro]\nbias_step_at_s = 300.0\nbias_step = [0.1, 0.0, 0.0]",
+        "faults.gyro.bias_step_at_s: 300 s is at or after the run's end",
+    );
+    rejects(
+        "[sim]\nduration_s = 300.0\n[faults.magnetometer]\nspike_every_s = 600.0\nspike = [1e-5, 0.0, 0.0]",
+        "faults.magnetometer.spike_every_s: the first spike comes at 600 s",
+    );
+    // A window that opens before the end and closes after it is fine: it is cut by the end.
+    Scenario::from_toml_str("[sim]\nduration_s = 300.0\n[faults.gyro]\ndead_s = [200.0, 900.0]")
+        .unwrap();
+}
+
+/// `log.truth_log` is only ever truth.csv: the default (or spelling it out) loads, any other
+/// name is refused instead of being ignored while summary.json echoes it.
+#[test]
+fn a_truth_log_name_other_than_truth_csv_is_refused() {
+    Scenario::from_toml_str("[log]\ntruth_log = \"truth.csv\"").unwrap();
+    rejects(
+        "[log]\ntruth_log = \"x.csv\"",
+        "log.truth_log: the truth log is always \"truth.csv\" in the run's output folder",
+    );
+    rejects("[log]\ntruth_log = \"\"", "got \"\": leave the key out");
+}
+
 #[test]
 fn toml_errors_keep_line_column_and_key() {
     // Unknown key: toml reports where and which.
