@@ -1,5 +1,5 @@
-//! How a run ends: to its planned end, stopped early on request (a signal), or because the
-//! simulated state stopped being a number.
+//! How a run ends: to its planned end, stopped early on request (a signal), because the
+//! simulated state stopped being a number, or because the board on the other side went silent.
 //!
 //! [`StopFlag`] is shared between whoever wants a run to stop (a signal handler, a harness whose
 //! other node failed) and the plant node, which checks it once per control step and then ends
@@ -14,6 +14,10 @@ use std::sync::Arc;
 pub const SIGINT: i32 = 2;
 /// SIGTERM.
 pub const SIGTERM: i32 = 15;
+
+/// Exit code of a run that ended because the board went silent ([`RunEnd::BoardLost`]): its
+/// own code, so that a script can tell a lost board from a diverged run (1) or a bad setting.
+pub const EXIT_BOARD_LOST: u8 = 4;
 
 /// Why a run ended (see [`RunEnd::status`] for the words written to the reports).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -34,16 +38,26 @@ pub enum RunEnd {
         /// Which quantity.
         quantity: &'static str,
     },
+    /// The flight side had sent frames, then none for longer than the plant's board-silence
+    /// limit (`--board-silence-s`): the board is gone, and waiting out every remaining step
+    /// would only add "no DipoleCommand" lines. Ended at simulated time `t_s`.
+    BoardLost {
+        /// Simulated time at which the run ended, s.
+        t_s: f64,
+        /// Wall time since the last frame from the flight side, s.
+        silent_s: f64,
+    },
 }
 
 impl RunEnd {
-    /// "complete", "interrupted" or "diverged" (the `status` of summary.json and
-    /// plant_report.json; the harness adds "failed" for a run that ended with an error).
+    /// "complete", "interrupted", "diverged" or "board_lost" (the `status` of summary.json
+    /// and plant_report.json; the harness adds "failed" for a run that ended with an error).
     pub fn status(&self) -> &'static str {
         match self {
             RunEnd::Complete => "complete",
             RunEnd::Interrupted { .. } => "interrupted",
             RunEnd::Diverged { .. } => "diverged",
+            RunEnd::BoardLost { .. } => "board_lost",
         }
     }
 
@@ -60,16 +74,21 @@ impl RunEnd {
             RunEnd::Diverged { t_s, quantity } => Some(format!(
                 "the simulation diverged: {quantity} not finite at t = {t_s} s"
             )),
+            RunEnd::BoardLost { t_s, silent_s } => Some(format!(
+                "no frame from the flight software for {silent_s:.1} s (wall): the board is gone; ending at t = {t_s} s"
+            )),
         }
     }
 
-    /// The conventional exit code: 0 complete, 128 + signal interrupted, 1 diverged.
+    /// The conventional exit code: 0 complete, 128 + signal interrupted, 1 diverged,
+    /// [`EXIT_BOARD_LOST`] when the board went silent.
     pub fn exit_code(&self) -> u8 {
         match self {
             RunEnd::Complete => 0,
             RunEnd::Interrupted { signal } if *signal > 0 => (128 + signal).min(255) as u8,
             RunEnd::Interrupted { .. } => 1,
             RunEnd::Diverged { .. } => 1,
+            RunEnd::BoardLost { .. } => EXIT_BOARD_LOST,
         }
     }
 }
@@ -184,6 +203,15 @@ mod tests {
         };
         assert_eq!((d.status(), d.exit_code()), ("diverged", 1));
         assert!(d.describe().unwrap().contains("t = 11 s"));
+        let b = RunEnd::BoardLost {
+            t_s: 12.3,
+            silent_s: 5.04,
+        };
+        assert_eq!((b.status(), b.exit_code()), ("board_lost", 4));
+        assert_eq!(
+            b.describe().unwrap(),
+            "no frame from the flight software for 5.0 s (wall): the board is gone; ending at t = 12.3 s"
+        );
     }
 
     #[test]

@@ -78,6 +78,7 @@ fn run(a: Args) -> Result<RunEnd, String> {
         sc.sim.duration_s = m * 60.0;
     }
     let timing = a.pacing.timing()?;
+    let board_silence = a.pacing.board_silence()?;
     if a.bus == "virtual" {
         return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
     }
@@ -117,7 +118,8 @@ fn run(a: Args) -> Result<RunEnd, String> {
         };
         let mut node = PlantNode::new(sim, timing, outputs)
             .quiet(a.quiet)
-            .with_stop(stop);
+            .with_stop(stop)
+            .with_board_silence(board_silence);
         node.run(&mut bus).await.map_err(|e| e.to_string())
     });
     let path = a.out.join("plant_report.json");

@@ -7,7 +7,15 @@ use std::time::Duration;
 /// one would look like a hang).
 pub const MAX_COMMAND_TIMEOUT_MS: u64 = 600_000;
 
-/// `--realtime`, `--speed`, `--command-timeout-ms`.
+/// Default of `--board-silence-s`, s of wall time: 2.5 default command timeouts, far above
+/// any answer time of a live board (milliseconds) and far below the minutes a dead one would
+/// cost.
+pub const DEFAULT_BOARD_SILENCE_S: f64 = 5.0;
+
+/// Largest `--board-silence-s` the flags accept, s (1 h: longer is "never", which is 0).
+pub const MAX_BOARD_SILENCE_S: f64 = 3600.0;
+
+/// `--realtime`, `--speed`, `--command-timeout-ms`, `--board-silence-s`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct PacingArgs {
     /// Pace on the wall clock instead of lockstep.
@@ -19,6 +27,10 @@ pub struct PacingArgs {
     /// Lockstep: longest wait for each step's command, ms.
     #[arg(long, default_value_t = 2000)]
     pub command_timeout_ms: u64,
+    /// End the run (status board_lost, exit code 4) once the flight side, having sent
+    /// frames, sends none for this many seconds of wall time; 0 = never.
+    #[arg(long, default_value_t = DEFAULT_BOARD_SILENCE_S)]
+    pub board_silence_s: f64,
 }
 
 impl PacingArgs {
@@ -33,6 +45,7 @@ impl PacingArgs {
                 self.command_timeout_ms
             ));
         }
+        self.board_silence()?;
         Ok(if self.realtime {
             Timing::Realtime { speed: self.speed }
         } else {
@@ -40,5 +53,56 @@ impl PacingArgs {
                 command_timeout: Duration::from_millis(self.command_timeout_ms),
             }
         })
+    }
+
+    /// The board-silence limit of `--board-silence-s` (`None`: never give up), or a message
+    /// naming the flag.
+    pub fn board_silence(&self) -> Result<Option<Duration>, String> {
+        let s = self.board_silence_s;
+        if !(s.is_finite() && (0.0..=MAX_BOARD_SILENCE_S).contains(&s)) {
+            return Err(format!(
+                "--board-silence-s must be in 0..={MAX_BOARD_SILENCE_S} (0 = never), got {s}"
+            ));
+        }
+        Ok((s > 0.0).then(|| Duration::from_secs_f64(s)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        pacing: PacingArgs,
+    }
+
+    fn parse(args: &[&str]) -> PacingArgs {
+        Cli::parse_from(std::iter::once("x").chain(args.iter().copied())).pacing
+    }
+
+    #[test]
+    fn board_silence_defaults_to_5_s_and_0_means_never() {
+        assert_eq!(parse(&[]).board_silence(), Ok(Some(Duration::from_secs(5))));
+        assert_eq!(parse(&["--board-silence-s", "0"]).board_silence(), Ok(None));
+        assert_eq!(
+            parse(&["--board-silence-s", "0.25"]).board_silence(),
+            Ok(Some(Duration::from_millis(250)))
+        );
+    }
+
+    #[test]
+    fn a_bad_board_silence_is_refused_naming_the_flag() {
+        for bad in ["-1", "NaN", "inf", "3601"] {
+            let p = parse(&["--board-silence-s", bad]);
+            let e = p.board_silence().unwrap_err();
+            assert!(
+                e.starts_with("--board-silence-s must be in 0..=3600"),
+                "{bad}: {e}"
+            );
+            assert_eq!(p.timing().unwrap_err(), e, "timing() checks it too");
+        }
     }
 }

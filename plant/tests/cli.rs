@@ -34,3 +34,29 @@ fn a_bus_that_does_not_open_leaves_the_folder_alone() {
     assert!(!dir.join(".hil.lock").exists() && !dir.join(".hil-run").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A run shorter than one control period would run no step and report a complete run: it is
+/// refused naming the key, before anything is opened or written.
+#[test]
+fn a_run_shorter_than_one_control_period_is_refused() {
+    let dir = std::env::temp_dir().join(format!("plant-cli-short-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (rc, err) = plant(&["--minutes", "1e-9", "--out", dir.to_str().unwrap()]);
+    assert_eq!(rc, 1, "{err}");
+    assert!(
+        err.contains("sim.duration_s: must be at least one control period"),
+        "{err}"
+    );
+    assert!(!dir.exists(), "nothing written");
+}
+
+/// A bad --board-silence-s is refused naming the flag.
+#[test]
+fn a_bad_board_silence_is_refused() {
+    let (rc, err) = plant(&["--board-silence-s=-1", "--out", "/nonexistent/x"]);
+    assert_ne!(rc, 0, "{err}");
+    assert!(
+        err.contains("--board-silence-s must be in 0..=3600"),
+        "{err}"
+    );
+}

@@ -16,6 +16,15 @@
 //! (`commands_foreign_tick`) and never applied: the CRC is public and the counter window is
 //! +-4, so a foreign node's random frames do pass the checker now and then (about 1 in 8000),
 //! and one that computes the CRC passes it often; only the tick echo ties a command to a step.
+//!
+//! In both modes, once the flight side has sent a frame, a silence longer than the
+//! board-silence limit ends the run ([`RunEnd::BoardLost`]): a board that has gone would
+//! otherwise cost a command timeout for every remaining step.
+//!
+//! Where each job is: the step loop and the frames in and out here; the timing modes as the
+//! wait for one step's command in `wait.rs`; the sensor samples and their faults in
+//! `publish.rs`; the report in `report.rs`; rejected commands in `rejected.rs`; the log of
+//! the gaps in the commands in `gaps.rs`.
 
 mod gaps;
 mod publish;
@@ -35,8 +44,8 @@ use protocol::checker::Checker;
 use protocol::{fault, Heartbeat, Message, NodeState, PlantHeartbeat};
 use rejected::{RejectedCommand, StepAnswers};
 use std::io::Write;
-use wait::CommandTick;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use wait::{BoardWatch, CommandTick};
 
 /// How the plant paces its steps.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -96,13 +105,22 @@ pub struct PlantNode {
     rejected_flag: bool,
     progress: Option<Progress>,
     quiet: bool,
-    stuck_gyro: Option<[f64; 3]>,
-    stuck_mag: Option<[f64; 3]>,
+    stuck_gyro: Option<publish::Reading>,
+    stuck_mag: Option<publish::Reading>,
     gaps: GapLog,
     answers: StepAnswers,
     log_sink: Option<LogSink>,
     stop: Option<StopFlag>,
+    board: BoardWatch,
 }
+
+/// The ids the plant sends itself; any other frame comes from the flight side.
+const OWN_IDS: [u16; 4] = [
+    protocol::id::SYNC,
+    protocol::id::GYRO,
+    protocol::id::MAG,
+    protocol::id::PLANT_HEARTBEAT,
+];
 
 /// Where the node's log lines go instead of stderr (see [`PlantNode::with_log`]).
 pub type LogSink = Box<dyn FnMut(&str) + Send>;
@@ -115,12 +133,7 @@ impl PlantNode {
             sim,
             timing,
             outputs,
-            checker: Checker::default().with_own_ids(&[
-                protocol::id::SYNC,
-                protocol::id::GYRO,
-                protocol::id::MAG,
-                protocol::id::PLANT_HEARTBEAT,
-            ]),
+            checker: Checker::default().with_own_ids(&OWN_IDS),
             epoch_unix_s,
             report: PlantReport {
                 detumble: DetumbleStats {
@@ -139,7 +152,19 @@ impl PlantNode {
             answers: StepAnswers::default(),
             log_sink: None,
             stop: None,
+            board: BoardWatch::new(Some(Duration::from_secs_f64(
+                crate::pacing::DEFAULT_BOARD_SILENCE_S,
+            ))),
         }
+    }
+
+    /// Ends the run ([`RunEnd::BoardLost`]) once the flight side, having sent frames, has
+    /// sent none for `limit` of wall time; `None`: never (default
+    /// [`crate::pacing::DEFAULT_BOARD_SILENCE_S`]). Checked when a step's wait ends without
+    /// its command, so a lockstep command timeout longer than `limit` is still waited out.
+    pub fn with_board_silence(mut self, limit: Option<Duration>) -> Self {
+        self.board = BoardWatch::new(limit);
+        self
     }
 
     /// Calls `p` about once per simulated minute.
@@ -228,6 +253,9 @@ impl PlantNode {
         k: u64,
     ) -> Result<Option<(u16, f64)>, PlantError> {
         self.report.frames_received += 1;
+        if !frame.standard_id().is_some_and(|id| OWN_IDS.contains(&id)) {
+            self.board.heard();
+        }
         let stamp = self.stamp();
         if let Some(w) = self.outputs.bus_log.as_mut() {
             w.write(stamp, frame)?;
@@ -389,11 +417,21 @@ impl PlantNode {
                     self.note_answer(answered, tick, None);
                 }
             }
+            // Judged before the step is finished, ended after: the last truth row is then a
+            // new one, as after a stop request.
+            let lost = self.board.lost().filter(|_| !last);
             if self.sim.actuator_timed_out() {
                 self.report.actuator_timeout_steps += 1;
             }
             self.sim.advance(dt)?;
             self.report.steps += 1;
+            if let Some(silent) = lost {
+                self.report.end = RunEnd::BoardLost {
+                    t_s: self.sim.time_s(),
+                    silent_s: silent.as_secs_f64(),
+                };
+                break;
+            }
         }
         self.finish(bus, wall).await
     }

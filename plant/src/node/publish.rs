@@ -2,28 +2,37 @@
 //! faults applied to what the sensors report, sent after the step's Sync.
 
 use super::{PlantError, PlantNode};
+use crate::quantise::quantise3;
 use bus::CanBus;
 use protocol::{Gyro, Mag, Message, Sync};
 
-/// Stuck (hold the value at the window's start), spikes and bias steps, re-quantised as the
-/// protocol would encode them.
+/// One sensor's reading as the faults see it: the values and their per-axis saturated flags.
+pub(super) type Reading = ([f64; 3], [bool; 3]);
+
+/// Stuck (hold the reading at the window's start, flags included), spikes and bias steps.
+/// What a spike or bias step drives past the sensor's `range` is clipped and flagged saturated
+/// exactly as the sensor model does ([`quantise3`]), so the flight software's invalid-sample
+/// path sees it; the result is quantised as the protocol encodes it.
 fn apply_sensor_fault(
     f: &crate::faults::SensorFaults,
-    t: f64,
-    dt: f64,
-    v: &mut [f64; 3],
-    stuck: &mut Option<[f64; 3]>,
-    lsb: f64,
+    (t, dt): (f64, f64),
+    reading: (&mut [f64; 3], &mut [bool; 3]),
+    stuck: &mut Option<Reading>,
+    (range, lsb): (f64, f64),
 ) {
+    let (v, sat) = reading;
     if f.stuck(t) {
-        *v = *stuck.get_or_insert(*v);
+        (*v, *sat) = *stuck.get_or_insert((*v, *sat));
     } else {
         *stuck = None;
     }
     let o = f.offset(t, dt);
     if o != [0.0; 3] {
-        for (x, d) in v.iter_mut().zip(o) {
-            *x = protocol::scale::roundtrip_i16(*x + d, lsb);
+        let (q, over) = quantise3([v[0] + o[0], v[1] + o[1], v[2] + o[2]], range, lsb);
+        *v = q;
+        for (s, o) in sat.iter_mut().zip(over) {
+            // A reading the sensor already flagged stays flagged.
+            *s |= o;
         }
     }
 }
@@ -42,23 +51,22 @@ impl PlantNode {
         let mut g = self.sim.sample_gyro();
         let mut m = self.sim.sample_mag();
         // Borrowed, not cloned: `self.sim` and the stuck values are separate fields.
-        let f = &self.sim.scenario().faults;
+        let sc = self.sim.scenario();
+        let f = &sc.faults;
         // Sensor faults act on what the sensor reports, before it is encoded.
         apply_sensor_fault(
             &f.gyro,
-            t,
-            dt,
-            &mut g.rate_rad_s,
+            (t, dt),
+            (&mut g.rate_rad_s, &mut g.saturated),
             &mut self.stuck_gyro,
-            protocol::scale::RATE_LSB_RAD_S,
+            (sc.gyro.range_rad_s, protocol::scale::RATE_LSB_RAD_S),
         );
         apply_sensor_fault(
             &f.magnetometer,
-            t,
-            dt,
-            &mut m.field_t,
+            (t, dt),
+            (&mut m.field_t, &mut m.saturated),
             &mut self.stuck_mag,
-            protocol::scale::FIELD_LSB_T,
+            (sc.magnetometer.range_t, protocol::scale::FIELD_LSB_T),
         );
         let (gyro_on, mag_on) = (!f.gyro.dead(t), !f.magnetometer.dead(t));
         let counter = (tick & 0x0F) as u8;

@@ -1,10 +1,42 @@
 //! The two timing modes, as the wait for one step's command: in lockstep until the command of
 //! this step's tick arrives (or the command timeout runs out), in real time until the period
-//! ends, with the newest fitting command applied.
+//! ends, with the newest fitting command applied. Both also watch how long the flight side
+//! has been silent ([`BoardWatch`]).
 
 use super::{PlantError, PlantNode};
 use bus::{CanBus, CanFrame};
 use std::time::{Duration, Instant};
+
+/// How long the flight side has been silent, against the limit after which the board counts
+/// as gone. Armed by the first frame from the flight side: a board that has not started yet
+/// is waited for as before (a person may start the plant first), one that stops is not.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct BoardWatch {
+    limit: Option<Duration>,
+    last_heard: Option<Instant>,
+}
+
+impl BoardWatch {
+    /// A watch giving up after `limit` of silence (`None`: never).
+    pub(super) fn new(limit: Option<Duration>) -> Self {
+        Self {
+            limit,
+            last_heard: None,
+        }
+    }
+
+    /// A frame from the flight side came now.
+    pub(super) fn heard(&mut self) {
+        self.last_heard = Some(Instant::now());
+    }
+
+    /// The silence so far, if it has lasted the limit.
+    pub(super) fn lost(&self) -> Option<Duration> {
+        let (limit, heard) = (self.limit?, self.last_heard?);
+        let silent = heard.elapsed();
+        (silent >= limit).then_some(silent)
+    }
+}
 
 /// Which step an accepted DipoleCommand's tick echo belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -42,7 +74,7 @@ impl PlantNode {
         command_timeout: Duration,
     ) -> Result<bool, PlantError> {
         let deadline = Instant::now() + command_timeout;
-        while let Some(f) = self.recv_until(bus, deadline).await? {
+        while let Some(f) = self.next_frame(bus, deadline).await? {
             if let Some((t, m)) = self.receive(&f, tick, k)? {
                 if self.command_tick(t, tick, k) == CommandTick::Current {
                     self.command(m);
@@ -68,7 +100,7 @@ impl PlantNode {
     ) -> Result<bool, PlantError> {
         *next_tick_at += period;
         let mut answered = false;
-        while let Some(f) = self.recv_until(bus, *next_tick_at).await? {
+        while let Some(f) = self.next_frame(bus, *next_tick_at).await? {
             if let Some((t, m)) = self.receive(&f, tick, k)? {
                 match self.command_tick(t, tick, k) {
                     CommandTick::Current => {
@@ -104,6 +136,32 @@ impl PlantNode {
             CommandTick::Foreign => self.report.commands_foreign_tick += 1,
         }
         class
+    }
+
+    /// The next frame before `deadline`, as [`PlantNode::recv_until`]; but when the wait ends
+    /// with the board silent past its limit, one more look at the bus: a plant that was held
+    /// up itself (a loaded machine, a debugger) past the deadline may find the answer queued,
+    /// and must not call that board gone.
+    async fn next_frame<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        deadline: Instant,
+    ) -> Result<Option<CanFrame>, PlantError> {
+        if let Some(f) = self.recv_until(bus, deadline).await? {
+            return Ok(Some(f));
+        }
+        if self.board.lost().is_none() {
+            return Ok(None);
+        }
+        match bus.recv_timeout(Duration::ZERO).await {
+            Ok(f) => Ok(f),
+            Err(e) if e.is_transient() => {
+                self.report.bus_errors += 1;
+                self.log(&format!("{e} (continuing)"));
+                Ok(None)
+            }
+            Err(e) => Err(e.into()),
+        }
     }
 
     /// The next frame before `deadline`, if one comes; transient bus errors are counted,
