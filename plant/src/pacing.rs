@@ -96,7 +96,8 @@ mod tests {
     #[test]
     fn a_bad_board_silence_is_refused_naming_the_flag() {
         for bad in ["-1", "NaN", "inf", "3601"] {
-            let p = parse(&["--board-silence-s", bad]);
+            let flag = format!("--board-silence-s={bad}");
+            let p = parse(&[&flag]);
             let e = p.board_silence().unwrap_err();
             assert!(
                 e.starts_with("--board-silence-s must be in 0..=3600"),
