@@ -191,8 +191,8 @@ fn settings_the_run_cannot_honour_are_rejected_naming_the_key() {
         "[sim]\nduration_s = 0.09",
         "sim.duration_s: must be at least one control period",
     );
-    // Exactly one period is one step.
-    let one = Scenario::from_toml_str("[sim]\nduration_s = 0.1").unwrap();
+    // Exactly one period is one step (with a truth-log interval that fits in it).
+    let one = Scenario::from_toml_str("[sim]\nduration_s = 0.1\n[log]\ninterval_s = 0.1").unwrap();
     assert_eq!(one.sim.duration_s, 0.1);
     // Intervals longer than the run.
     rejects(
