@@ -90,6 +90,7 @@ fn scenario(a: &Args) -> Result<Scenario, String> {
 fn run(a: Args) -> Result<RunEnd, String> {
     let sc = scenario(&a)?;
     let timing = a.pacing.timing()?;
+    let board_silence = a.pacing.board_silence()?;
     let Some(iface) = a.bus.interface() else {
         return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
     };
@@ -97,7 +98,12 @@ fn run(a: Args) -> Result<RunEnd, String> {
     if let Some(p) = &a.scenario {
         plan.input(p);
     }
-    plan.dir(&a.out, &OWN_FILES).check()?;
+    // Its own files, not the folder: under `hil run --bus` the scenario it reads is the run
+    // folder's scenario.toml (the folder is checked and claimed by the parent).
+    for f in OWN_FILES {
+        plan.file(a.out.join(f));
+    }
+    plan.check()?;
     let sim = Simulation::new(&sc).map_err(|e| e.to_string())?;
     let stop = StopFlag::on_signals().map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -136,7 +142,8 @@ fn run(a: Args) -> Result<RunEnd, String> {
         };
         let mut node = PlantNode::new(sim, timing, outputs)
             .quiet(a.quiet)
-            .with_stop(stop);
+            .with_stop(stop)
+            .with_board_silence(board_silence);
         node.run(&mut bus).await.map_err(|e| e.to_string())
     });
     finish(&a, report)
