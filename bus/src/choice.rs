@@ -49,9 +49,15 @@ impl FromStr for BusChoice {
             return bad("is empty");
         }
         if s.len() > IFNAME_MAX {
-            return bad(&format!("is longer than {IFNAME_MAX} bytes (Linux's limit)"));
+            return bad(&format!(
+                "is longer than {IFNAME_MAX} bytes (Linux's limit)"
+            ));
         }
-        if s == "." || s == ".." || s.chars().any(|c| c == '/' || c == ':' || c.is_whitespace() || c.is_control()) {
+        if s == "."
+            || s == ".."
+            || s.chars()
+                .any(|c| c == '/' || c == ':' || c.is_whitespace() || c.is_control())
+        {
             return bad("cannot be an interface name");
         }
         Ok(BusChoice::SocketCan(s.to_string()))
@@ -83,6 +89,9 @@ mod tests {
             assert!(e.contains("virtual") && e.contains("vcan0"), "{bad}: {e}");
         }
         assert_eq!(BusChoice::Virtual.interface(), None);
-        assert_eq!(BusChoice::SocketCan("can0".into()).interface(), Some("can0"));
+        assert_eq!(
+            BusChoice::SocketCan("can0".into()).interface(),
+            Some("can0")
+        );
     }
 }

@@ -5,6 +5,7 @@
 //!
 //! The binary `flight` is a thin CLI over this library; the closed-loop harness runs the same
 //! [`node::FlightNode`] in-process on the virtual bus.
+#![deny(missing_docs)]
 
 pub mod config;
 pub mod node;

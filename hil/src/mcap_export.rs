@@ -337,9 +337,19 @@ fn schema_of(title: &str, sample: &Map<String, Value>) -> Vec<u8> {
 /// `flight_status.csv`, whichever exist) to `out`. On an error no file is left at `out`
 /// (rather than one cut short).
 pub fn export(dir: &Path, out: &Path) -> Result<ExportReport, String> {
-    let r = write_file(dir, out);
-    if r.is_err() && out.is_file() {
-        let _ = std::fs::remove_file(out);
+    // Written under a temporary name beside `out` and renamed into place when whole, so an
+    // interrupted or failed export never leaves a half file under the real name.
+    let name = out
+        .file_name()
+        .map_or("run.mcap".into(), |n| n.to_string_lossy().into_owned());
+    let tmp = out.with_file_name(format!(".{name}.partial-{}", std::process::id()));
+    let r = write_file(dir, &tmp).and_then(|rep| {
+        std::fs::rename(&tmp, out)
+            .map(|()| rep)
+            .map_err(|e| format!("cannot rename {} to {}: {e}", tmp.display(), out.display()))
+    });
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
     }
     r
 }

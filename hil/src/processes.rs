@@ -4,7 +4,6 @@
 use crate::run::RunOptions;
 use flight::ControllerChoice;
 use plant::end::{RunEnd, StopFlag};
-use plant::output;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -35,8 +34,9 @@ pub(crate) struct TwoProcesses<'a> {
     pub bus: &'a str,
     /// Start our `flight` process too (else an outside node answers).
     pub with_flight: bool,
-    /// `--force` for the output folder.
-    pub force: bool,
+    /// Claims the output folder; called once the bus is known to open, so that a bus that
+    /// does not open leaves the folder as it was.
+    pub claim: &'a dyn Fn() -> Result<outputs::OutDir, String>,
 }
 
 /// Two processes on SocketCAN: the `plant` and `flight` binaries, started from beside this one.
@@ -53,10 +53,9 @@ pub(crate) fn run_two_processes(t: &TwoProcesses) -> Result<RunEnd, String> {
         .map_err(|e| e.to_string())?;
     // Only now, with the bus known to open, touch the folder. The plant child sees the lock
     // held by its parent and writes into the folder as it is.
-    let _dir = output::claim(t.out, t.force, "hil run")?;
+    let _dir = (t.claim)()?;
     let scenario_file = t.out.join("scenario.toml");
-    std::fs::write(&scenario_file, t.opts.scenario.to_toml_string())
-        .map_err(|e| e.to_string())?;
+    std::fs::write(&scenario_file, t.opts.scenario.to_toml_string()).map_err(|e| e.to_string())?;
     let flight_child = match t.with_flight {
         true => Some(start_flight(t)?),
         false => None,
@@ -79,6 +78,10 @@ pub(crate) fn run_two_processes(t: &TwoProcesses) -> Result<RunEnd, String> {
     let end = match status.code() {
         Some(0) => Ok(RunEnd::Complete),
         Some(c @ (130 | 143)) => Ok(RunEnd::Interrupted { signal: c - 128 }),
+        Some(c) if c == i32::from(plant::end::EXIT_BOARD_LOST) => Ok(RunEnd::BoardLost {
+            t_s: f64::NAN,
+            silent_s: t.opts.board_silence.map_or(0.0, |d| d.as_secs_f64()),
+        }),
         _ => Err(format!(
             "plant exited with {status}{}",
             match std::fs::read_to_string(t.out.join("plant_report.json")) {
@@ -168,6 +171,11 @@ fn plant_command(t: &TwoProcesses, scenario_file: &Path) -> std::process::Comman
         .arg(t.out);
     p.arg("--command-timeout-ms")
         .arg(opts.command_timeout.as_millis().to_string());
+    p.arg("--board-silence-s").arg(
+        opts.board_silence
+            .map_or(0.0, |d| d.as_secs_f64())
+            .to_string(),
+    );
     if let Some(s) = opts.realtime_speed {
         p.arg("--realtime").arg("--speed").arg(s.to_string());
     }

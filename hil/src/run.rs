@@ -42,6 +42,9 @@ pub struct RunOptions {
     pub csp_addrs: CspAddrs,
     /// Show the live terminal dashboard (`crate::monitor`) instead of the progress bar.
     pub monitor: bool,
+    /// End the run (`board_lost`) after this much wall time without a frame from the flight
+    /// side; `None`: never.
+    pub board_silence: Option<Duration>,
 }
 
 impl RunOptions {
@@ -64,6 +67,9 @@ impl RunOptions {
             transport: Transport::Native,
             csp_addrs: CspAddrs::default(),
             monitor: false,
+            board_silence: Some(Duration::from_secs_f64(
+                plant::pacing::DEFAULT_BOARD_SILENCE_S,
+            )),
         }
     }
 }
@@ -545,7 +551,9 @@ fn make_nodes(
             command_timeout: opts.command_timeout,
         },
     };
-    let mut plant = PlantNode::new(sim, timing, outputs).quiet(quiet_nodes);
+    let mut plant = PlantNode::new(sim, timing, outputs)
+        .quiet(quiet_nodes)
+        .with_board_silence(opts.board_silence);
     let mut bar = None;
     if let Some((p, b)) = progress_bar(opts) {
         plant = plant.with_progress(p);
@@ -632,7 +640,10 @@ async fn both_nodes<B: bus::CanBus>(
     pb: &mut B,
     fb: &mut B,
     stop: &StopFlag,
-) -> (Result<PlantReport, plant::node::PlantError>, Result<FlightReport, String>) {
+) -> (
+    Result<PlantReport, plant::node::PlantError>,
+    Result<FlightReport, String>,
+) {
     let pf = plant.run(pb);
     let ff = flight.run(fb);
     tokio::pin!(pf, ff);

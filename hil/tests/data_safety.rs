@@ -34,7 +34,15 @@ fn s(p: &Path) -> &str {
 
 /// A short B-dot run into `out` (12 s simulated).
 fn short_run(out: &Path, extra: &[&str]) -> (i32, String) {
-    let mut a = vec!["run", "--controller", "bdot", "--minutes", "0.2", "--no-plots", "-q"];
+    let mut a = vec![
+        "run",
+        "--controller",
+        "bdot",
+        "--minutes",
+        "0.2",
+        "--no-plots",
+        "-q",
+    ];
     a.extend_from_slice(&["--out", s(out)]);
     a.extend_from_slice(extra);
     hil(&a)
@@ -52,11 +60,23 @@ fn force_never_deletes_what_a_run_did_not_write() {
     std::fs::create_dir_all(home.join("user")).unwrap();
     std::fs::write(home.join("thesis.tex"), "mine").unwrap();
     let (code, text) = hil_in(
-        &["run", "--minutes", "0.2", "--no-plots", "-q", "--out", s(&home), "--force"],
+        &[
+            "run",
+            "--minutes",
+            "0.2",
+            "--no-plots",
+            "-q",
+            "--out",
+            s(&home),
+            "--force",
+        ],
         &[("HOME", &home.join("user"))],
     );
     assert_ne!(code, 0, "{text}");
-    assert!(home.join("thesis.tex").exists(), "the user's file is kept: {text}");
+    assert!(
+        home.join("thesis.tex").exists(),
+        "the user's file is kept: {text}"
+    );
     assert!(home.join("user").exists());
     // A git repository with 500 files.
     let repo = tmp("git");
@@ -66,7 +86,10 @@ fn force_never_deletes_what_a_run_did_not_write() {
     }
     let (code, text) = short_run(&repo, &["--force"]);
     assert_ne!(code, 0);
-    assert!(text.contains(".git") || text.contains("not written by"), "{text}");
+    assert!(
+        text.contains(".git") || text.contains("not written by"),
+        "{text}"
+    );
     assert_eq!(files_in(&repo), 501, "nothing deleted");
     // The scenario given is inside the folder.
     let d = tmp("scenario-inside");
@@ -78,7 +101,11 @@ fn force_never_deletes_what_a_run_did_not_write() {
     // Another run's live lock below the folder.
     let nest = tmp("nest");
     std::fs::create_dir_all(nest.join("a")).unwrap();
-    std::fs::write(nest.join("a/.hil.lock"), format!("{} hil run\n", std::process::id())).unwrap();
+    std::fs::write(
+        nest.join("a/.hil.lock"),
+        format!("{} hil run\n", std::process::id()),
+    )
+    .unwrap();
     std::fs::write(nest.join("a/truth.csv"), "t_s\n").unwrap();
     let (code, text) = short_run(&nest, &["--force"]);
     assert_ne!(code, 0, "{text}");
@@ -94,7 +121,10 @@ fn force_deletes_exactly_the_earlier_runs_files() {
     let (code, text) = short_run(&d, &[]);
     assert_eq!(code, 0, "{text}");
     let marker = std::fs::read_to_string(d.join(".hil-run")).unwrap();
-    assert!(marker.lines().any(|l| l == "truth.csv"), "manifest: {marker}");
+    assert!(
+        marker.lines().any(|l| l == "truth.csv"),
+        "manifest: {marker}"
+    );
     // Refused without --force; with a foreign file in it, refused with --force too.
     let (code, _) = short_run(&d, &[]);
     assert_ne!(code, 0);
@@ -131,9 +161,22 @@ fn no_output_lands_on_an_input_or_another_output() {
     assert!(text.contains("bus.log"), "{text}");
     // hil replay: --record, --json, --steps-csv onto the log replayed.
     for flag in ["--record", "--json", "--steps-csv"] {
-        let (code, text) = hil(&["replay", s(&log), "--bus", "none", "-q", flag, s(&log), "--force"]);
+        let (code, text) = hil(&[
+            "replay",
+            s(&log),
+            "--bus",
+            "none",
+            "-q",
+            flag,
+            s(&log),
+            "--force",
+        ]);
         assert_ne!(code, 0, "{flag}: {text}");
-        assert_eq!(std::fs::read(&log).unwrap(), before, "{flag} left the log as it was");
+        assert_eq!(
+            std::fs::read(&log).unwrap(),
+            before,
+            "{flag} left the log as it was"
+        );
     }
     // hil replay --json onto an existing file: only with --force.
     let json = d.join("report.json");
@@ -141,13 +184,27 @@ fn no_output_lands_on_an_input_or_another_output() {
     let (code, text) = hil(&["replay", s(&log), "--bus", "none", "-q", "--json", s(&json)]);
     assert_ne!(code, 0, "{text}");
     assert_eq!(std::fs::read_to_string(&json).unwrap(), "mine");
-    let (code, text) =
-        hil(&["replay", s(&log), "--bus", "none", "-q", "--json", s(&json), "--force"]);
+    let (code, text) = hil(&[
+        "replay",
+        s(&log),
+        "--bus",
+        "none",
+        "-q",
+        "--json",
+        s(&json),
+        "--force",
+    ]);
     assert_eq!(code, 0, "{text}");
     assert!(std::fs::read_to_string(&json).unwrap().contains("\"pass\""));
     // hil mcap onto one of the files it reads.
     let truth = std::fs::read(run.join("truth.csv")).unwrap();
-    let (code, text) = hil(&["mcap", s(&run), "--out", s(&run.join("truth.csv")), "--force"]);
+    let (code, text) = hil(&[
+        "mcap",
+        s(&run),
+        "--out",
+        s(&run.join("truth.csv")),
+        "--force",
+    ]);
     assert_ne!(code, 0, "{text}");
     assert_eq!(std::fs::read(run.join("truth.csv")).unwrap(), truth);
     // ... but its default, beside the files it reads, is fine.
@@ -165,7 +222,10 @@ fn impossible_requests_are_refused_before_anything_runs() {
         (vec!["ensemble", "--runs", "0"], "--runs"),
         (vec!["ensemble", "--runs", "2", "--jobs", "0"], "--jobs"),
         (vec!["ensemble", "--runs", "2", "--shard", "0/3"], "shard"),
-        (vec!["run", "--minutes", "1e-9", "--out", s(&out)], "duration"),
+        (
+            vec!["run", "--minutes", "1e-9", "--out", s(&out)],
+            "duration",
+        ),
     ] {
         let (code, text) = hil(&args);
         assert_ne!(code, 0, "{args:?}: {text}");
@@ -175,7 +235,14 @@ fn impossible_requests_are_refused_before_anything_runs() {
     assert!(!out.exists(), "nothing written");
     // merge: a record whose detumble time is not a time of the run.
     let (code, text) = hil(&[
-        "ensemble", "--controller", "bdot", "--runs", "1", "--minutes", "0.2", "--out",
+        "ensemble",
+        "--controller",
+        "bdot",
+        "--runs",
+        "1",
+        "--minutes",
+        "0.2",
+        "--out",
         s(&d.join("e.jsonl")),
     ]);
     assert_eq!(code, 0, "{text}");
@@ -191,7 +258,13 @@ fn impossible_requests_are_refused_before_anything_runs() {
     v["ensemble"]["duration_s"] = serde_json::json!(600.0);
     std::fs::write(d.join("edited.jsonl"), format!("{v}\n")).unwrap();
     let (code, text) = hil(&[
-        "run", "--member", s(&d.join("edited.jsonl")), "0", "--no-plots", "-q", "--out",
+        "run",
+        "--member",
+        s(&d.join("edited.jsonl")),
+        "0",
+        "--no-plots",
+        "-q",
+        "--out",
         s(&d.join("m")),
     ]);
     assert_ne!(code, 0, "{text}");
@@ -201,7 +274,18 @@ fn impossible_requests_are_refused_before_anything_runs() {
 
 #[test]
 fn a_reader_has_a_line_limit() {
-    let (code, text) = hil(&["replay", "/dev/zero", "--bus", "none", "-q", "--on-error", "stop"]);
+    let (code, text) = hil(&[
+        "replay",
+        "/dev/zero",
+        "--bus",
+        "none",
+        "-q",
+        "--on-error",
+        "stop",
+    ]);
     assert_ne!(code, 0, "{text}");
-    assert!(text.contains("longer than") || text.contains("larger than"), "{text}");
+    assert!(
+        text.contains("longer than") || text.contains("larger than"),
+        "{text}"
+    );
 }

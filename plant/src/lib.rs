@@ -12,7 +12,7 @@
 //! - [`scenario`]: settings; [`truth_log`]: truth CSV; [`simulation`]: the whole plant;
 //! - [`end`]: how a run ends (stop requests, divergence); [`output`]: output folders and files.
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod actuator;
 pub mod attitude;

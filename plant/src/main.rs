@@ -14,8 +14,9 @@ use std::process::ExitCode;
 /// receives from whatever node answers (our `flight`, or a real OBC). Writes the truth log,
 /// the bus log (candump -l format) and a JSON report into --out.
 ///
-/// --out must be new or empty; a folder an earlier run wrote, or any other non-empty one, is
-/// refused unless --force (which deletes its contents first) or --shared-out. A lock file
+/// --out must be new or empty; a folder an earlier run wrote is refused unless --force (which
+/// deletes exactly the files that run recorded in DIR/.hil-run) or --shared-out; any other
+/// non-empty folder is refused. A lock file
 /// (DIR/.hil.lock) stops two runs writing one folder at once. Ctrl-C or SIGTERM ends the run at
 /// the step reached, like its normal end (logs flushed, plant_report.json with
 /// "status": "interrupted"; exit status 130 or 143); a state that goes non-finite ends it with
@@ -32,7 +33,8 @@ struct Args {
     /// Output folder for truth.csv, bus.log and plant_report.json.
     #[arg(long, default_value = "out/plant")]
     out: PathBuf,
-    /// Use --out even if it is not empty: its contents are deleted first.
+    /// Reuse --out although an earlier run wrote it: the files that run recorded in its
+    /// marker (.hil-run) are deleted first; a folder holding anything else is refused.
     #[arg(long)]
     force: bool,
     /// --out also holds other processes' files (a flight status log, captured stderr): keep
@@ -124,7 +126,12 @@ fn run(a: Args) -> Result<RunEnd, String> {
     let _dir = if a.shared_out {
         output::claim_shared(&a.out, &OWN_FILES, a.force, "plant")?
     } else {
-        output::claim(&a.out, a.force, "plant")?
+        let dir = output::claim(&a.out, a.force, "plant")?;
+        // The manifest: what a later --force may delete.
+        for f in OWN_FILES {
+            dir.record(f)?;
+        }
+        dir
     };
     let report = rt.block_on(async {
         let outputs = Outputs {

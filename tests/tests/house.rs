@@ -92,7 +92,14 @@ fn code_only(line: &str) -> String {
 fn fn_name(line: &str) -> Option<&str> {
     let t = line.trim_start();
     let mut rest = t;
-    for prefix in ["pub(crate) ", "pub(super) ", "pub ", "const ", "async ", "unsafe "] {
+    for prefix in [
+        "pub(crate) ",
+        "pub(super) ",
+        "pub ",
+        "const ",
+        "async ",
+        "unsafe ",
+    ] {
         rest = rest.strip_prefix(prefix).unwrap_or(rest);
     }
     let rest = rest.strip_prefix("fn ")?;
@@ -153,7 +160,10 @@ fn long_functions(text: &str) -> Vec<(String, usize, usize)> {
 fn the_length_check_sees_a_long_function_and_its_reason() {
     let body = "    x += 1;\n".repeat(MAX_LINES);
     let long = format!("fn big() {{\n{body}}}\nfn small() {{ let s = \"}}\"; }}\n");
-    assert_eq!(long_functions(&long), vec![("big".into(), 1, MAX_LINES + 2)]);
+    assert_eq!(
+        long_functions(&long),
+        vec![("big".into(), 1, MAX_LINES + 2)]
+    );
     let reasoned = format!("// Long: a table, row by row.\n{long}");
     assert!(long_functions(&reasoned).is_empty());
 }
@@ -235,7 +245,12 @@ fn comments_do_not_point_to_tracker_issues() {
             let comment = line[c..].to_lowercase();
             let mut words = comment.split(|ch: char| !ch.is_alphanumeric());
             while let Some(w) = words.next() {
-                if w == "issue" && words.clone().next().is_some_and(|n| n.parse::<u32>().is_ok()) {
+                if w == "issue"
+                    && words
+                        .clone()
+                        .next()
+                        .is_some_and(|n| n.parse::<u32>().is_ok())
+                {
                     bad.push(format!("{}:{}", rel(&f), k + 1));
                 }
             }
@@ -258,5 +273,8 @@ fn the_readme_names_every_script() {
         }
     }
     missing.sort();
-    assert!(missing.is_empty(), "scripts/ entries the README does not name: {missing:?}");
+    assert!(
+        missing.is_empty(),
+        "scripts/ entries the README does not name: {missing:?}"
+    );
 }

@@ -49,7 +49,10 @@ pub(crate) struct Common {
 impl Common {
     /// The files these flags name (inputs of the command).
     pub(crate) fn inputs(&self) -> impl Iterator<Item = &Path> {
-        self.scenario.iter().chain(&self.flight_settings).map(PathBuf::as_path)
+        self.scenario
+            .iter()
+            .chain(&self.flight_settings)
+            .map(PathBuf::as_path)
     }
 
     /// The flags given, by name (a member rerun takes all of them from its record).

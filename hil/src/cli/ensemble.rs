@@ -96,8 +96,13 @@ impl Command for EnsembleArgs {
         let jobs = self.jobs(indices.len());
         let stop =
             StopFlag::on_signals().map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
-        let records = run_into(&e, &indices, jobs, &stop, self.out.as_deref())?;
-        report(&records, indices.len(), self.out.is_some(), stop.requested())
+        let records = run_into(&e, &indices, jobs, &stop, self.out.as_deref(), self.force)?;
+        report(
+            &records,
+            indices.len(),
+            self.out.is_some(),
+            stop.requested(),
+        )
     }
 }
 
@@ -152,23 +157,28 @@ impl EnsembleArgs {
 }
 
 /// Runs the members, writing each line to `out` (or stdout) as it ends, with a progress bar.
+/// `out` is written under a temporary name and renamed into place at the end (an interrupted
+/// ensemble's file too: it holds the whole lines of the members that ran).
 fn run_into(
     e: &Ensemble,
     indices: &[usize],
     jobs: usize,
     stop: &StopFlag,
     out: Option<&Path>,
+    force: bool,
 ) -> Result<Vec<Record>, String> {
-    let mut sink: Box<dyn Write + Send> = match out {
-        Some(path) => Box::new(
-            std::fs::File::create(path)
-                .map_err(|e| format!("cannot create {}: {e}", path.display()))?,
-        ),
-        None => Box::new(std::io::stdout()),
+    let mut file = match out {
+        Some(path) => Some(outputs::AtomicFile::create(path, force)?),
+        None => None,
     };
+    let mut stdout = std::io::stdout();
     let bar = member_progress(indices.len());
     let mut write_error = None;
     let records = ensemble::run_ensemble_until(e, indices, jobs, Some(stop), |r| {
+        let sink: &mut dyn Write = match file.as_mut() {
+            Some(f) => f,
+            None => &mut stdout,
+        };
         let line = r.to_line().and_then(|line| {
             writeln!(sink, "{line}")
                 .and_then(|()| sink.flush())
@@ -180,10 +190,13 @@ fn run_into(
         bar.inc(1);
     })?;
     bar.finish_and_clear();
-    match write_error {
-        Some(err) => Err(format!("cannot write the results: {err}")),
-        None => Ok(records),
+    if let Some(err) = write_error {
+        return Err(format!("cannot write the results: {err}"));
     }
+    if let Some(f) = file {
+        f.commit()?;
+    }
+    Ok(records)
 }
 
 /// The statistics of the members done, what failed, and an interruption.

@@ -112,4 +112,3 @@ fn cdf_curves(all: Vec<records::Located>) -> Result<Vec<plot::CdfCurve>, String>
     }
     Ok(curves)
 }
-

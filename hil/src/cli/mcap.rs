@@ -22,7 +22,9 @@ pub(crate) struct McapArgs {
 
 impl McapArgs {
     fn out(&self) -> PathBuf {
-        self.out.clone().unwrap_or_else(|| self.run_dir.join("run.mcap"))
+        self.out
+            .clone()
+            .unwrap_or_else(|| self.run_dir.join("run.mcap"))
     }
 }
 

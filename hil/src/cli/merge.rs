@@ -34,8 +34,7 @@ impl Command for MergeArgs {
         let m = records::merge(records::read_files(&self.files)?)?;
         println!(
             "{}",
-            serde_json::to_string_pretty(&ensemble::stats(&m.results))
-                .map_err(|e| e.to_string())?
+            serde_json::to_string_pretty(&ensemble::stats(&m.results)).map_err(|e| e.to_string())?
         );
         match m.incomplete() {
             Some(why) if self.allow_incomplete => {

@@ -44,8 +44,7 @@ impl Command for MonitorArgs {
             .map_err(|e| e.to_string())?;
         let s = rt.block_on(async {
             let mut b = bus::AnyBus::open_socketcan(iface, &[]).map_err(|e| e.to_string())?;
-            crate::monitor::watch(&mut b, iface, None, std::time::Duration::from_secs(1), csp)
-                .await
+            crate::monitor::watch(&mut b, iface, None, std::time::Duration::from_secs(1), csp).await
         })?;
         let c = s.checker.counts();
         println!(

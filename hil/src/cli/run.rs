@@ -158,7 +158,10 @@ impl Command for RunArgs {
 
     fn execute(self) -> Result<Exit, String> {
         let rerun = match &self.member {
-            Some(v) => Some(ensemble::rerun::member_from_record(Path::new(&v[0]), &v[1])?),
+            Some(v) => Some(ensemble::rerun::member_from_record(
+                Path::new(&v[0]),
+                &v[1],
+            )?),
             None => None,
         };
         let mut opts = match &rerun {
@@ -169,7 +172,7 @@ impl Command for RunArgs {
         // The folder's lock is held until the figures are drawn.
         let (end, code, reached, rerun_error, _dir) = match (self.flight, &self.bus) {
             (FlightWhere::Mcu, _) => {
-                let dir = output::claim(&self.out, self.force, "hil run")?;
+                let dir = self.claim()?;
                 let (s, m) = crate::mcu::run_mcu(&crate::mcu::McuOptions {
                     run: opts.clone(),
                     build_firmware: true,
@@ -177,25 +180,37 @@ impl Command for RunArgs {
                 if !self.quiet {
                     print!("{}{}", s.table(), m.table());
                 }
-                (s.end.clone(), s.exit_code(), Some(s.duration_s), None, Some(dir))
+                (
+                    s.end.clone(),
+                    s.exit_code(),
+                    Some(s.duration_s),
+                    None,
+                    Some(dir),
+                )
             }
             (_, BusChoice::Virtual) => {
-                let dir = output::claim(&self.out, self.force, "hil run")?;
+                let dir = self.claim()?;
                 let s = run_in_process(&opts)?;
                 if !self.quiet {
                     print!("{}", s.table());
                 }
                 // Checked now, reported after the figures are drawn (the outputs are kept).
-                let rerun_error = rerun
-                    .as_ref()
-                    .and_then(|(o, rec)| match ensemble::rerun::check_rerun(o, rec, &s) {
+                let rerun_error = rerun.as_ref().and_then(|(o, rec)| {
+                    match ensemble::rerun::check_rerun(o, rec, &s) {
                         Ok(note) => {
                             eprintln!("hil: {note}");
                             None
                         }
                         Err(e) => Some(e),
-                    });
-                (s.end.clone(), s.exit_code(), Some(s.duration_s), rerun_error, Some(dir))
+                    }
+                });
+                (
+                    s.end.clone(),
+                    s.exit_code(),
+                    Some(s.duration_s),
+                    rerun_error,
+                    Some(dir),
+                )
             }
             (flight, BusChoice::SocketCan(iface)) => {
                 let end = run_two_processes(&TwoProcesses {
@@ -204,7 +219,7 @@ impl Command for RunArgs {
                     out: &self.out,
                     bus: iface,
                     with_flight: flight == FlightWhere::Internal,
-                    force: self.force,
+                    claim: &|| self.claim(),
                 })?;
                 let code = end.exit_code();
                 (end, code, None, None, None)
@@ -223,6 +238,25 @@ impl Command for RunArgs {
 }
 
 impl RunArgs {
+    /// Claims the output folder (the rule in docs/OUTPUTS.md) and records in its manifest
+    /// every file a run may write there, so that a later `--force` deletes those and nothing
+    /// else (an MCAP file inside the folder included).
+    fn claim(&self) -> Result<outputs::OutDir, String> {
+        let dir = outputs::claim_for(&self.out, self.force, "hil run", &self.plan()?)?;
+        for f in RUN_FILES {
+            dir.record(f)?;
+        }
+        if let Some(m) = &self.mcap {
+            let (inside, name) = (m.parent().map(outputs::Plan::resolve), m.file_name());
+            if let (Some(parent), Some(name)) = (inside, name) {
+                if parent == outputs::Plan::resolve(&self.out) {
+                    dir.record(&name.to_string_lossy())?;
+                }
+            }
+        }
+        Ok(dir)
+    }
+
     /// The transport, output, pacing and display flags on top of the loaded settings.
     fn apply_flags(&self, opts: &mut RunOptions) -> Result<(), String> {
         opts.transport = self.transport;
@@ -235,6 +269,7 @@ impl RunArgs {
                 opts.command_timeout = command_timeout;
             }
         }
+        opts.board_silence = self.pacing.board_silence()?;
         opts.quiet = self.quiet;
         opts.progress = !self.quiet;
         opts.flight_bus_log = self.flight_bus_log;
@@ -255,7 +290,9 @@ impl RunArgs {
             (_, Some(m)) => {
                 eprintln!(
                     "hil: {m}{}; the outputs in {} go up to there",
-                    reached.map(|t| format!(" at t = {t} s")).unwrap_or_default(),
+                    reached
+                        .map(|t| format!(" at t = {t} s"))
+                        .unwrap_or_default(),
                     self.out.display()
                 );
                 Ok(())

@@ -12,8 +12,8 @@ pub mod records;
 pub mod rerun;
 
 use crate::run::{run_in_process, RunOptions, Summary};
-use plant::end::StopFlag;
 use dispersion::{fnv64, Dispersions};
+use plant::end::StopFlag;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};

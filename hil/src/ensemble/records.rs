@@ -49,7 +49,9 @@ fn check_result(m: &MemberResult) -> Result<(), String> {
     ] {
         if let Some(t) = t {
             if !(t.is_finite() && (0.0..=horizon).contains(&t)) {
-                return Err(format!("{name} = {t} is not a time within the run (0..={horizon} s)"));
+                return Err(format!(
+                    "{name} = {t} is not a time within the run (0..={horizon} s)"
+                ));
             }
         }
     }

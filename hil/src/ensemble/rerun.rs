@@ -34,8 +34,12 @@ pub fn member_from_record(file: &std::path::Path, k: &str) -> Result<(RunOptions
     };
     flight.controller = <ControllerChoice as ValueEnum>::from_str(&info.controller, true)
         .map_err(|_| format!("member {index}: unknown controller {:?}", info.controller))?;
-    check_record(&rec, &scenario)
-        .map_err(|e| format!("{}: member {index}'s record is not consistent: {e}", file.display()))?;
+    check_record(&rec, &scenario).map_err(|e| {
+        format!(
+            "{}: member {index}'s record is not consistent: {e}",
+            file.display()
+        )
+    })?;
     let opts = RunOptions {
         scenario,
         flight,
@@ -54,7 +58,9 @@ fn check_record(rec: &Record, scenario: &Scenario) -> Result<(), String> {
     let mut bad = Vec::new();
     let mut same = |name: &str, recorded: String, member: String| {
         if recorded != member {
-            bad.push(format!("{name}: recorded {recorded}, the member's scenario has {member}"));
+            bad.push(format!(
+                "{name}: recorded {recorded}, the member's scenario has {member}"
+            ));
         }
     };
     same(
@@ -92,7 +98,11 @@ fn check_record(rec: &Record, scenario: &Scenario) -> Result<(), String> {
         same("controller", m.controller.clone(), info.controller.clone());
     }
     if info.runs <= rec.index() {
-        bad.push(format!("index {} is not below the ensemble's runs {}", rec.index(), info.runs));
+        bad.push(format!(
+            "index {} is not below the ensemble's runs {}",
+            rec.index(),
+            info.runs
+        ));
     }
     if bad.is_empty() {
         Ok(())

@@ -125,7 +125,10 @@ impl ReplayArgs {
         for f in self.flight_settings.iter().chain(&self.scenario) {
             p.input(f);
         }
-        for f in [&self.json, &self.steps_csv, &self.record].into_iter().flatten() {
+        for f in [&self.json, &self.steps_csv, &self.record]
+            .into_iter()
+            .flatten()
+        {
             plant::output::check_new_file(f, self.force)?;
             p.file(f);
         }
