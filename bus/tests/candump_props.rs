@@ -1,4 +1,4 @@
-//! Property tests of the candump log parser (issue 8; the fuzz targets `candump_line` and
+//! Property tests of the candump log parser (the fuzz targets `candump_line` and
 //! `candump_reader` in fuzz/ check the same properties over arbitrary bytes):
 //!
 //! * any record formats to a line that parses back to the same record, and formatting is

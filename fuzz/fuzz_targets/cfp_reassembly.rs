@@ -1,4 +1,4 @@
-//! `protocol::csp::Reassembler` (CFP v1 and v2 reassembly, issue 19) over an arbitrary
+//! `protocol::csp::Reassembler` (CFP v1 and v2 reassembly) over an arbitrary
 //! sequence of frames, mixed with whole packets from `Transmitter`.
 //!
 //! Input: `[ctl0]` then 14-byte records `[ctl, id0..id3, dt, d0..d7]`.

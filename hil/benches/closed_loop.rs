@@ -119,6 +119,8 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+// Long: the bench's cases side by side in print order (each with its baseline), a table, not
+// logic.
 fn main() {
     let bench = std::env::args().any(|a| a == "--bench");
     let full = std::env::var("BENCH_MODE").is_ok_and(|m| m == "full");

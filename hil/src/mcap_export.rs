@@ -354,6 +354,8 @@ pub fn export(dir: &Path, out: &Path) -> Result<ExportReport, String> {
     r
 }
 
+// Long: the MCAP file's schema, channel and message writes in file order (a merge of three
+// sorted sources).
 fn write_file(dir: &Path, out: &Path) -> Result<ExportReport, String> {
     let bus_path = dir.join("bus.log");
     let offset = clock_offset_s(&bus_path)?;

@@ -424,6 +424,8 @@ pub struct McuOptions {
 
 /// Runs the plant against the firmware in QEMU and writes the output folder (truth.csv,
 /// bus.log, mcu_steps.csv, summary.json with an `mcu` section).
+// Long: the firmware run's set-up, bridge, plant and report in sequence; each step needs the
+// previous one's handles.
 pub fn run_mcu(opts: &McuOptions) -> Result<(Summary, McuTiming), String> {
     let build = opts.build_firmware;
     let opts = &opts.run;

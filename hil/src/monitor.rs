@@ -142,6 +142,7 @@ impl Stats {
     }
 
     /// The dashboard's lines, panel by panel (title, lines).
+    // Long: the dashboard's layout, panel by panel, in screen order.
     pub fn panels(&self) -> Vec<(String, Vec<String>)> {
         let fault_names = [
             (fault::GYRO_STALE, "gyro stale"),

@@ -1,4 +1,4 @@
-//! The `hil` binary's command line (issue 8): bad configuration or CLI input gives one clear
+//! The `hil` binary's command line: bad configuration or CLI input gives one clear
 //! message and a non-zero exit code, never a panic. Here, not in the workspace's tests/,
 //! because only the package's own tests see the binary (`CARGO_BIN_EXE_hil`).
 

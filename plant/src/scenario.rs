@@ -692,6 +692,8 @@ impl Scenario {
     }
 
     /// Check every value; the first problem is returned, naming its key.
+    // Long: a flat list of independent checks, one per key, in the order of the file's tables;
+    // splitting it would scatter the keys' bounds.
     pub fn validate(&self) -> Result<(), Error> {
         let sc = &self.spacecraft;
         let j = sc.inertia_kg_m2;

@@ -1,4 +1,4 @@
-//! The `plant` binary's output folder (issue 14): a bus that does not open leaves --out as it
+//! The `plant` binary's output folder: a bus that does not open leaves --out as it
 //! was; a folder of an earlier run is refused without --force.
 
 fn plant(args: &[&str]) -> (i32, String) {

@@ -159,6 +159,7 @@ fn de<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
+// Long: one panel's drawing calls (axes, grid, ticks, series, legend) in paint order.
 fn draw_panel<DB, Y>(
     area: &DrawingArea<DB, Shift>,
     p: &Panel,

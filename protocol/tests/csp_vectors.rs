@@ -1,4 +1,4 @@
-//! `protocol::csp` against libcsp's own output (issue 19): every vector of
+//! `protocol::csp` against libcsp's own output: every vector of
 //! `tests/data/csp/cfp_v1.json` and `cfp_v2.json` (libcsp commit 19b7394f, see
 //! `tests/data/csp/PROVENANCE.md`).
 //!

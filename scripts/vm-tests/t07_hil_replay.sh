@@ -1,4 +1,4 @@
-# Issue 7 over real SocketCAN: `hil replay` plays the plant-side frames of the recorded MPC run
+# Over real SocketCAN, `hil replay` plays the plant-side frames of the recorded MPC run
 # (the plant's own bus.log from t01) in lockstep onto vcan1, where a `flight` process answers;
 # the comparison report must pass (every dipole command equal to the recorded one).
 source "$ROOT/scripts/vm-tests/lib.sh"

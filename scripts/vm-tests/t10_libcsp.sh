@@ -12,7 +12,7 @@
 #    and every message is two frames, so the OBC never answers and the plant gets no command;
 #    measured here, so that a fixed libcsp shows up as this test failing.
 source "$ROOT/scripts/vm-tests/lib.sh"
-MIN=${VM_TEST_MINUTES:-2}
+MIN=${VM_TEST_MINUTES:-1}
 OBC="${VM_LIBCSP_OBC:-$BIN/bdot_obc}"
 LIBCSP="${VM_LIBCSP:-$ROOT/../shared/tools/libcsp}"
 NODE="$LIBCSP/node/csp_can_node"

@@ -101,3 +101,63 @@ mod toml_members {
         )
     }
 }
+
+/// The workspace crates a manifest depends on (`[dependencies]` only), by package name.
+fn workspace_deps(manifest: &str, crates: &[String]) -> Vec<String> {
+    let mut in_deps = false;
+    let mut out = Vec::new();
+    for line in manifest.lines() {
+        let t = line.trim();
+        if t.starts_with('[') {
+            in_deps = t == "[dependencies]";
+            continue;
+        }
+        if !in_deps || t.starts_with('#') {
+            continue;
+        }
+        let name = t.split(['=', '.', ' ']).next().unwrap_or("").trim();
+        if crates.iter().any(|c| c == name) {
+            out.push(name.to_string());
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn the_drawn_edges_are_the_manifests_dependencies() {
+    let doc = doc();
+    let manifest = std::fs::read_to_string(root().join("Cargo.toml")).expect("Cargo.toml");
+    let members = toml_members::parse(&manifest).0;
+    let mut names = Vec::new();
+    for m in &members {
+        let text = std::fs::read_to_string(root().join(m).join("Cargo.toml")).unwrap();
+        let name = text
+            .lines()
+            .find_map(|l| l.strip_prefix("name = "))
+            .map(|n| n.trim_matches('"').to_string())
+            .unwrap();
+        names.push((m.clone(), name, text));
+    }
+    let crates: Vec<String> = names.iter().map(|(_, n, _)| n.clone()).collect();
+    let mut checked = 0;
+    for (_, name, text) in &names {
+        let prefix = format!("- `{name}` uses: ");
+        let Some(line) = doc.lines().find(|l| l.starts_with(&prefix)) else {
+            assert_eq!(
+                name, "integration-tests",
+                "docs/ARCHITECTURE.md has no `{prefix}` line"
+            );
+            continue;
+        };
+        let mut drawn: Vec<String> = code_spans(&line[prefix.len()..]);
+        drawn.sort();
+        assert_eq!(
+            drawn,
+            workspace_deps(text, &crates),
+            "docs/ARCHITECTURE.md's edges of `{name}` differ from its Cargo.toml"
+        );
+        checked += 1;
+    }
+    assert!(checked >= 10, "only {checked} crates' edges drawn");
+}

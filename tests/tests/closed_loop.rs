@@ -121,7 +121,7 @@ fn flight_bus_log_sees_the_frames_the_plant_logged() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// What triggers a recovery is logged (issue 13): the old default regime (Tf 25 s, N 10,
+/// What triggers a recovery is logged: the old default regime (Tf 25 s, N 10,
 /// R2 1e-5) leaves the v > 0 branch in the saturated start-up; every trigger appears in
 /// flight_status.csv with its reason and in summary.json's counts, and no update spends more
 /// than the budget of F evaluations.

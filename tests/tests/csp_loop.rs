@@ -1,5 +1,5 @@
-//! The closed loop with the messages carried as CSP packets over CAN (issue 19,
-//! `bus::csp::CspBus`, `--transport csp1|csp2`): the physics must not notice the transport.
+//! The closed loop with the messages carried as CSP packets over CAN
+//! (`bus::csp::CspBus`, `--transport csp1|csp2`): the physics must not notice the transport.
 
 use bus::csp::Transport;
 use flight::ControllerChoice;

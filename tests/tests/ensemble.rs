@@ -11,7 +11,7 @@ fn jobs() -> usize {
 }
 
 /// Paper Fig. 2: MPC detumbles all three axes within 250 min. Required of the default MPC
-/// (f32, Tf 22 s, updated U[0], budget 13), as the README and issue 13's goal say: all 8
+/// (f32, Tf 22 s, updated U[0], budget 13), as the README says: all 8
 /// perturbed members (sigma 1e-3 rad/s per axis), median within 60 min, v > 0 throughout, no
 /// recovery or trigger, and ||F|| < 1.5 away from weight switches from the first update on.
 #[test]

@@ -1,4 +1,4 @@
-//! Issue 18: ensemble records carry each member's exact inputs, so member K reruns alone bit
+//! Ensemble records carry each member's exact inputs, so member K reruns alone bit
 //! for bit with every output of a run; dispersions beyond the initial rates; merging shards
 //! refuses mixed ensembles and duplicates and names what is missing. Short members (5 min).
 

@@ -1,4 +1,4 @@
-//! Faults, bad input and recovery (issue 8): each required behaviour, shown on the closed loop.
+//! Faults, bad input and recovery: each required behaviour, shown on the closed loop.
 //! (Bad input on the `hil` command line: hil/tests/cli.rs, where the binary is visible.)
 mod common;
 use bus::virtual_bus::VirtualBus;

@@ -1,4 +1,4 @@
-//! Issue 14, outputs: a write error (a full disk) ends the run with the file and the error
+//! Outputs: a write error (a full disk) ends the run with the file and the error
 //! named, never a hang, and leaves whole lines; a stop request ends a run like its normal end;
 //! ensembles count diverged members.
 

@@ -1,4 +1,4 @@
-//! Record and replay (issue 7): a closed-loop run recorded to bus.log, replayed into the flight
+//! Record and replay: a closed-loop run recorded to bus.log, replayed into the flight
 //! software, must give the same commands bit for bit; edited logs must have their faults
 //! reported with line numbers; the exit status must gate (a changed flight software fails).
 use clap::Parser;

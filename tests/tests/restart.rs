@@ -1,4 +1,4 @@
-//! Restarts and silence (issue 14): the flight node follows a plant that restarts mid-run, a
+//! Restarts and silence: the flight node follows a plant that restarts mid-run, a
 //! fresh flight node joins a running plant, and a plant gone quiet ends the flight node with an
 //! error instead of a hang.
 mod common;

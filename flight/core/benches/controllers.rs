@@ -112,6 +112,8 @@ fn bench_mpc<const N: usize, const K: usize>(traj: &[Measurement], reps: usize) 
 }
 
 /// [`bench_mpc`] in the scalar `R` with `settings`, reported as `label`.
+// Long: one MPC configuration's timing loop and its printed row; the rows must be measured the
+// same way.
 fn bench_mpc_in<const N: usize, const K: usize, R: Real>(
     traj: &[Measurement],
     reps: usize,
@@ -216,6 +218,7 @@ fn bench_bdot(traj: &[Measurement], reps: usize) -> (f64, u64) {
     (pct(&sorted(batch_ns), 0.5), a)
 }
 
+// Long: the bench's list of cases in print order, each one call; a table, not logic.
 fn main() {
     let bench = std::env::args().any(|a| a == "--bench");
     let full = std::env::var("BENCH_MODE").is_ok_and(|m| m == "full");

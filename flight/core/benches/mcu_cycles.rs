@@ -151,6 +151,8 @@ fn mpc_f32() -> DefaultMpcF32 {
 /// 1000 `nop`s, `mark(p, true)` / `mark(p, false)` is called (outside the timed region) before
 /// and after each update but the first of the f64 (`p = 64`) and the f32 (`p = 32`) MPC,
 /// `emit` gets each NUL-terminated line.
+// Long: the bench image's closed loop in the order the QEMU run reports it; the host replays
+// the same sequence.
 fn drive(
     steps: usize,
     now: impl Fn() -> u32,

@@ -14,7 +14,7 @@ const B: [f64; 3] = [2.0e-5, -1.5e-5, 3.0e-5];
 /// Horizon fully grown: exp(-0.5 * 100) ~ 0.
 const T_FULL: f64 = 100.0;
 
-/// The settings the solver tests below were written against (the f64 default until issue 13's
+/// The settings the solver tests below were written against (the f64 default until the
 /// change: forward differences, Tf 30 s, the previous U[0], budget 10), with field model `fm`.
 /// Their single closed-loop runs are chaotic; the new default is judged on ensembles
 /// (tests/tests/ensemble.rs) and by `default_never_triggers_a_recovery`.

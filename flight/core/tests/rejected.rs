@@ -1,6 +1,6 @@
 //! `Output::rejected`: both controllers flag a sample they refuse (screened out, or time not
 //! advancing), and never the priming first sample, so the bus glue can tell "no command" from
-//! "the law says 0" (issue 14).
+//! "the law says 0".
 
 use flight_core::bdot::Bdot;
 use flight_core::mpc::PaperMpc;

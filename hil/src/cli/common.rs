@@ -108,11 +108,13 @@ impl CspAddrArgs {
     }
 }
 
+/// Largest scenario or flight settings file, bytes (a real one is a few kB).
+const MAX_SETTINGS_BYTES: u64 = 1 << 20;
+
 /// A scenario file and its `[ensemble]` table (read by `hil ensemble` only; the plant does
 /// not know it, so it is taken out before the scenario is parsed).
 pub(crate) fn read_scenario(p: &Path) -> Result<(Scenario, Option<toml::Value>), String> {
-    let text =
-        std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+    let text = outputs::read_to_string_limited(p, MAX_SETTINGS_BYTES)?;
     let mut table: toml::Table =
         toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
     let Some(ens) = table.remove("ensemble") else {
@@ -149,9 +151,7 @@ pub(crate) fn load_all(common: &Common) -> Result<Loaded, String> {
         None => (Scenario::default(), None),
     };
     let flight_settings_toml = match &common.flight_settings {
-        Some(p) => Some(
-            std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?,
-        ),
+        Some(p) => Some(outputs::read_to_string_limited(p, MAX_SETTINGS_BYTES)?),
         None => None,
     };
     let mut flight = match (&common.flight_settings, &scenario.flight) {

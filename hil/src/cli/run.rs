@@ -11,26 +11,15 @@ use plant::end::{RunEnd, StopFlag};
 use plant::output;
 use std::path::{Path, PathBuf};
 
-/// The files a run writes into its folder (what `--force` may delete of an earlier run).
-pub(crate) const RUN_FILES: &[&str] = &[
-    "truth.csv",
-    "bus.log",
-    "flight_status.csv",
-    "flight_bus.log",
-    "summary.json",
-    "plant_report.json",
-    "scenario.toml",
-    "flight.ready",
-    "mcu_steps.csv",
-    "rates.png",
-    "rates.svg",
-    "rates_log.png",
-    "rates_log.svg",
-    "inputs.png",
-    "inputs.svg",
-    "residual.png",
-    "residual.svg",
-];
+/// The files a run writes into its folder (what a later `--force` may delete): the outputs
+/// crate's list of run files, less `run.mcap` (an MCAP file is `--mcap`'s, wherever it goes).
+fn run_files() -> Vec<&'static str> {
+    outputs::KNOWN_RUN_FILES
+        .iter()
+        .copied()
+        .filter(|f| *f != "run.mcap")
+        .collect()
+}
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum FlightWhere {
@@ -149,7 +138,7 @@ impl Command for RunArgs {
         if let Some(m) = &self.member {
             p.input(&m[0]);
         }
-        p.dir(&self.out, RUN_FILES);
+        p.dir(&self.out, &run_files());
         if let Some(m) = &self.mcap {
             p.file(m);
         }
@@ -243,7 +232,7 @@ impl RunArgs {
     /// else (an MCAP file inside the folder included).
     fn claim(&self) -> Result<outputs::OutDir, String> {
         let dir = outputs::claim_for(&self.out, self.force, "hil run", &self.plan()?)?;
-        for f in RUN_FILES {
+        for f in run_files() {
             dir.record(f)?;
         }
         if let Some(m) = &self.mcap {

@@ -3,7 +3,6 @@
 
 use super::{EnsembleInfo, FailedMember, MemberResult, Record};
 use std::collections::BTreeMap;
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
 /// A record and where it was read (`file:line`).
@@ -15,13 +14,18 @@ pub struct Located {
     pub at: String,
 }
 
+/// Longest line of a results file, bytes.
+const MAX_RECORD_LINE: usize = 1 << 20;
+
 /// Reads every record of `files`; a line that is not a record is an error naming it.
 pub fn read_files(files: &[PathBuf]) -> Result<Vec<Located>, String> {
     let mut out = Vec::new();
     for f in files {
         let file =
             std::fs::File::open(f).map_err(|e| format!("cannot open {}: {e}", f.display()))?;
-        for (k, line) in std::io::BufReader::new(file).lines().enumerate() {
+        // A record is a few kB (its scenario as TOML): a longer line is not one of ours.
+        let lines = outputs::LimitedLines::new(std::io::BufReader::new(file), MAX_RECORD_LINE);
+        for (k, line) in lines.enumerate() {
             let at = format!("{}:{}", f.display(), k + 1);
             let line = line.map_err(|e| format!("{at}: {e}"))?;
             if line.trim().is_empty() {

@@ -69,6 +69,7 @@ fn wall_now() -> Duration {
 }
 
 impl Core {
+    // Long: the replay's state with its outputs opened, field by field.
     pub(super) fn new(o: ReplayOptions, log: String) -> Result<Self, ReplayError> {
         let steps_csv = match &o.steps_csv {
             Some(p) => {

@@ -108,6 +108,7 @@ impl fmt::Display for ReplayError {
 
 impl std::error::Error for ReplayError {}
 /// Replays a log read through `open` (called once per iteration).
+// Long: the three targets' session loops side by side, so that they stay the same loop.
 pub fn replay_with<F>(
     opts: &ReplayOptions,
     name: &str,

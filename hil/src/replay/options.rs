@@ -265,6 +265,7 @@ impl ReplayOptions {
     }
 
     /// Checks and resolves the command line.
+    // Long: one check per flag, in the order of ReplayArgs, each with its own message.
     pub fn from_args(a: &ReplayArgs) -> Result<Self, String> {
         let map_bus = a.map.first().map(|m| m.1.clone());
         if let Some(m) = a.map.iter().find(|m| Some(&m.1) != map_bus.as_ref()) {

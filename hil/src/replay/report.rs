@@ -201,6 +201,7 @@ pub struct ReplayReport {
 
 impl ReplayReport {
     /// The short table printed at the end of a replay.
+    // Long: the report's table, row by row; each row is one line of output.
     pub fn table(&self) -> String {
         let mut s = String::new();
         let ctl = self

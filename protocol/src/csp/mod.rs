@@ -1,4 +1,4 @@
-//! CubeSat Space Protocol (CSP) over CAN, bit-exact with libcsp (issue 19).
+//! CubeSat Space Protocol (CSP) over CAN, bit-exact with libcsp.
 //!
 //! CSP packets travel on 29-bit CAN identifiers, cut into frames by libcsp's CAN
 //! Fragmentation Protocol (CFP), version 1 or 2. `no_std`, no allocation: every buffer has a

@@ -21,6 +21,8 @@ fn reference() -> Vec<String> {
     lines
 }
 
+// Long: the report of the QEMU run, section by section in print order (per-update counts, the
+// CPI model, the whole-run worst case, the budget bound); later sections use earlier totals.
 fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
     let Cpi {
         lo: cpi_lo,
@@ -295,7 +297,7 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
     }
     let goal = pct(&cont32, 0.5) * cpi32.hi / 168e3;
     println!(
-        "goal (issue 12): f32 normal update <= 2 ms at 168 MHz: median {goal:.3} ms at the high \
+        "goal: f32 normal update <= 2 ms at 168 MHz: median {goal:.3} ms at the high \
          CPI: {}",
         if goal <= 2.0 { "met" } else { "NOT met" }
     );

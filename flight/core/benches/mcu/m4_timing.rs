@@ -133,6 +133,8 @@ fn classify(mnemonic: &str, ops: &str) -> Class {
 
 /// Reads QEMU's `-d in_asm,exec,nochain` log (a file or a FIFO) of a `profile` run and counts,
 /// between the markers, the instructions per class and the cycles of the low and high model.
+// Long: one pass over QEMU's instruction trace, classifying each instruction for the timing
+// model.
 pub fn profile(path: &str, begin: u32, end: u32) -> Result<(), String> {
     use std::collections::HashMap;
     use std::io::BufRead;

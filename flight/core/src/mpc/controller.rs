@@ -260,6 +260,8 @@ impl<const N: usize, const K: usize, R: Real> Default for Mpc<N, K, R> {
 }
 
 impl<const N: usize, const K: usize, R: Real> Controller for Mpc<N, K, R> {
+    // Long: the update's steps 1-5 of the module documentation in order, with the budget
+    // accounted across them.
     fn update(&mut self, m: &Measurement) -> Output {
         self.evals = 0;
         self.triggered_now = RecoveryReason::None;

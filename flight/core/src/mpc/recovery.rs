@@ -151,6 +151,8 @@ impl<const N: usize, const K: usize, R: Real> Mpc<N, K, R> {
     /// Advance the recovery in progress by at most `budget` `F` evaluations in total for
     /// this update (those already spent included). Returns the latest `||F||` computed (or
     /// `self.f_norm` if none). Ends the recovery when done.
+    // Long: one bounded step of the re-solve (projection sweeps, then Newton-GMRES with its
+    // line search), whose budget accounting must stay in one place.
     pub(super) fn resolve_step(&mut self, w: &[R; 3], b: &[R; 3], t: R, budget: usize) -> R {
         let Some(mut r) = self.resolve else {
             return self.f_norm;
