@@ -1,5 +1,5 @@
 //! Rust side of the side-by-side benchmark against the C++ C/GMRES peer
-//! (`/work/shared/baselines/cgmres`, `cgmres_cmp`); `scripts/bench-cgmres` drives both.
+//! (`../shared/baselines/cgmres`, `cgmres_cmp`); `scripts/bench-cgmres` drives both.
 //!
 //! * `cgmres_side dump TRAJ [STEPS]`: runs the closed loop (the shared test plant of
 //!   `flight/core/tests/common`, `Mpc<10, 10>` with [`baseline_settings`]) and writes the
