@@ -178,6 +178,13 @@ fn plant_command(t: &TwoProcesses, scenario_file: &Path) -> std::process::Comman
     );
     if let Some(s) = opts.realtime_speed {
         p.arg("--realtime").arg("--speed").arg(s.to_string());
+        // The plant paces the steps: its thread is the one to prioritise.
+        if let Some(prio) = opts.os_realtime.priority {
+            p.arg("--rt-priority").arg(prio.to_string());
+        }
+        if opts.os_realtime.lock_memory {
+            p.arg("--lock-memory");
+        }
     }
     if opts.quiet {
         p.arg("--quiet");

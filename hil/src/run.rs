@@ -26,6 +26,8 @@ pub struct RunOptions {
     pub out_dir: Option<PathBuf>,
     /// Real-time pacing with this speed factor; `None` = lockstep.
     pub realtime_speed: Option<f64>,
+    /// SCHED_FIFO priority and locked memory for the stepping thread (real time).
+    pub os_realtime: plant::pacing::OsRealtime,
     /// Lockstep: longest wall-clock wait for a command.
     pub command_timeout: Duration,
     /// Print nothing.
@@ -59,6 +61,7 @@ impl RunOptions {
             flight,
             out_dir: None,
             realtime_speed: None,
+            os_realtime: Default::default(),
             command_timeout: Duration::from_secs(2),
             quiet: true,
             progress: false,
@@ -250,6 +253,11 @@ pub struct Summary {
     pub wall_time_s: f64,
     /// Simulated seconds per wall second.
     pub realtime_factor: f64,
+    /// Real time (`--realtime`): how late each Sync left against its wall-clock schedule, us
+    /// (`n`, `median_us`, `p99_us`, `max_us`; null in lockstep).
+    pub sync_lateness_us: Option<plant::node::Percentiles>,
+    /// From each Sync to the first accepted command of its tick, us (null when none came).
+    pub answer_latency_us: Option<plant::node::Percentiles>,
     /// The scenario in full.
     pub scenario: serde_json::Value,
     /// The flight settings in force (`FlightConfig`: controller, node timing, the B-dot and
@@ -353,6 +361,8 @@ impl Summary {
             } else {
                 0.0
             },
+            sync_lateness_us: p.timing.sync_lateness(),
+            answer_latency_us: p.timing.answer_latency(),
             scenario: serde_json::to_value(&opts.scenario).unwrap_or(serde_json::Value::Null),
             settings: serde_json::to_value(&opts.flight).unwrap_or(serde_json::Value::Null),
         }
@@ -424,6 +434,15 @@ impl Summary {
             "wall time            {:.2} s ({:.0}x real time)\n",
             self.wall_time_s, self.realtime_factor
         );
+        let us = |p: &plant::node::Percentiles| {
+            format!("{} / {} / {} us", p.median_us, p.p99_us, p.max_us)
+        };
+        if let Some(p) = &self.sync_lateness_us {
+            s += &format!("sync lateness        {} (median / p99 / max)\n", us(p));
+        }
+        if let Some(p) = &self.answer_latency_us {
+            s += &format!("answer latency       {} (median / p99 / max)\n", us(p));
+        }
         s
     }
 }
@@ -499,6 +518,8 @@ fn run_nodes(opts: &RunOptions) -> Result<Summary, String> {
     // without answers.
     let stop = opts.stop.clone().unwrap_or_default();
     plant = plant.with_stop(stop.clone());
+    // Both nodes run on this thread (the runtime below is current-thread).
+    opts.os_realtime.apply()?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

@@ -387,3 +387,45 @@ fn hil_run_with_every_frame_lost_ends() {
     assert!(took < std::time::Duration::from_secs(30), "{took:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The steps' wall-clock timing is measured and reported: in real time the lateness of every
+/// Sync against its schedule and the answer latency of every step, in lockstep the answer
+/// latency only (lockstep has no schedule). Values are not judged here (that is the bench's
+/// job, `scripts/bench-realtime`): that each step is counted once and the figures are ordered.
+#[test]
+fn step_timing_is_in_the_summary() {
+    for realtime in [true, false] {
+        let dir = tmp(&format!("timing{realtime}"));
+        let mut args = vec!["run", "--minutes", "0.05", "--no-plots", "--quiet", "--out"];
+        args.push(dir.to_str().unwrap());
+        if realtime {
+            args.extend(["--realtime", "--speed", "5"]);
+        }
+        let (code, text) = hil(&args);
+        assert_eq!(code, 0, "{text}");
+        let s = summary(&dir);
+        let steps = 30;
+        let answer = &s["answer_latency_us"];
+        assert_eq!(answer["n"], steps, "{s}");
+        let (m, p, x) = (&answer["median_us"], &answer["p99_us"], &answer["max_us"]);
+        assert!(
+            m.as_u64() <= p.as_u64() && p.as_u64() <= x.as_u64(),
+            "{answer}"
+        );
+        let late = &s["sync_lateness_us"];
+        if realtime {
+            assert_eq!(late["n"], steps, "{s}");
+            assert!(
+                late["median_us"].as_u64() <= late["max_us"].as_u64(),
+                "{late}"
+            );
+        } else {
+            assert!(late.is_null(), "lockstep has no schedule: {late}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    // The OS options belong to real time.
+    let (code, text) = hil(&["run", "--rt-priority", "10", "--out", "/nonexistent/x"]);
+    assert_eq!(code, 2, "{text}");
+    assert!(text.contains("--realtime"), "{text}");
+}

@@ -93,6 +93,7 @@ fn run(a: Args) -> Result<RunEnd, String> {
     let sc = scenario(&a)?;
     let timing = a.pacing.timing()?;
     let board_silence = a.pacing.board_silence()?;
+    let os_realtime = a.pacing.os_realtime();
     let Some(iface) = a.bus.interface() else {
         return Err("the in-process virtual bus exists only inside one process: run `hil run` for a single-process loop, or give a CAN interface (--bus vcan0)".into());
     };
@@ -108,6 +109,9 @@ fn run(a: Args) -> Result<RunEnd, String> {
     plan.check()?;
     let sim = Simulation::new(&sc).map_err(|e| e.to_string())?;
     let stop = StopFlag::on_signals().map_err(|e| format!("cannot handle SIGINT/SIGTERM: {e}"))?;
+    // Before anything is opened or written: a refused priority leaves --out as it was. The
+    // runtime below runs the steps on this thread.
+    os_realtime.apply()?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

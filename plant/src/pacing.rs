@@ -15,7 +15,8 @@ pub const DEFAULT_BOARD_SILENCE_S: f64 = 5.0;
 /// Largest `--board-silence-s` the flags accept, s (1 h: longer is "never", which is 0).
 pub const MAX_BOARD_SILENCE_S: f64 = 3600.0;
 
-/// `--realtime`, `--speed`, `--command-timeout-ms`, `--board-silence-s`.
+/// `--realtime`, `--speed`, `--command-timeout-ms`, `--board-silence-s`, `--rt-priority`,
+/// `--lock-memory`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct PacingArgs {
     /// Pace on the wall clock instead of lockstep.
@@ -31,6 +32,80 @@ pub struct PacingArgs {
     /// frames, sends none for this many seconds of wall time; 0 = never.
     #[arg(long, default_value_t = DEFAULT_BOARD_SILENCE_S)]
     pub board_silence_s: f64,
+    /// With --realtime: run the stepping thread under SCHED_FIFO at this priority (1-99) so
+    /// other processes cannot delay a Sync (Linux; needs root, CAP_SYS_NICE or an
+    /// RLIMIT_RTPRIO of at least this: the run refuses to start otherwise).
+    #[arg(long, requires = "realtime", value_parser = clap::value_parser!(u8).range(1..=99))]
+    pub rt_priority: Option<u8>,
+    /// With --realtime: lock the process's memory (mlockall) so no page fault stalls a step
+    /// (Linux; needs root, CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK).
+    #[arg(long, requires = "realtime")]
+    pub lock_memory: bool,
+}
+
+/// Operating-system help for real time: a SCHED_FIFO priority and locked memory.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct OsRealtime {
+    /// SCHED_FIFO priority of the calling thread (`None`: the default scheduler).
+    pub priority: Option<u8>,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+    pub lock_memory: bool,
+}
+
+impl OsRealtime {
+    /// Applies what is asked to the calling thread and process, or says why it could not
+    /// (naming the permission to grant). Nothing asked: nothing done.
+    pub fn apply(&self) -> Result<(), String> {
+        if let Some(p) = self.priority {
+            set_fifo(p)?;
+        }
+        if self.lock_memory {
+            lock_memory()?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(target_os = "linux")]
+fn set_fifo(priority: u8) -> Result<(), String> {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param for the call.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        let e = std::io::Error::last_os_error();
+        return Err(format!(
+            "--rt-priority {priority}: SCHED_FIFO not permitted ({e}): run as root, grant \
+             CAP_SYS_NICE (setcap cap_sys_nice+ep on the binary) or raise RLIMIT_RTPRIO \
+             (ulimit -r {priority})"
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(target_os = "linux")]
+fn lock_memory() -> Result<(), String> {
+    // SAFETY: plain flags; the call has no memory arguments.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        let e = std::io::Error::last_os_error();
+        return Err(format!(
+            "--lock-memory: mlockall not permitted ({e}): run as root, grant CAP_IPC_LOCK or \
+             raise RLIMIT_MEMLOCK (ulimit -l unlimited)"
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(not(target_os = "linux"))]
+fn set_fifo(priority: u8) -> Result<(), String> {
+    Err(format!(
+        "--rt-priority {priority}: SCHED_FIFO is set on Linux only"
+    ))
+}
+
+#[cfg(not(target_os = "linux"))]
+fn lock_memory() -> Result<(), String> {
+    Err("--lock-memory: mlockall is used on Linux only".into())
 }
 
 impl PacingArgs {
@@ -53,6 +128,14 @@ impl PacingArgs {
                 command_timeout: Duration::from_millis(self.command_timeout_ms),
             }
         })
+    }
+
+    /// What `--rt-priority` and `--lock-memory` ask of the operating system.
+    pub fn os_realtime(&self) -> OsRealtime {
+        OsRealtime {
+            priority: self.rt_priority,
+            lock_memory: self.lock_memory,
+        }
     }
 
     /// The board-silence limit of `--board-silence-s` (`None`: never give up), or a message

@@ -158,6 +158,11 @@ impl Command for RunArgs {
             None => load(&self.common)?,
         };
         self.apply_flags(&mut opts)?;
+        if self.bus.is_virtual() {
+            // This thread runs both nodes; a refused priority leaves --out as it was (over a
+            // real bus the plant process applies it, before it writes).
+            opts.os_realtime.apply()?;
+        }
         // The folder's lock is held until the figures are drawn.
         let (end, code, reached, rerun_error, _dir) = match (self.flight, &self.bus) {
             (FlightWhere::Mcu, _) => {
@@ -259,6 +264,7 @@ impl RunArgs {
             }
         }
         opts.board_silence = self.pacing.board_silence()?;
+        opts.os_realtime = self.pacing.os_realtime();
         opts.quiet = self.quiet;
         opts.progress = !self.quiet;
         opts.flight_bus_log = self.flight_bus_log;

@@ -23,16 +23,19 @@
 //!
 //! Where each job is: the step loop and the frames in and out here; the timing modes as the
 //! wait for one step's command in `wait.rs`; the sensor samples and their faults in
-//! `publish.rs`; the report in `report.rs`; rejected commands in `rejected.rs`; the log of
+//! `publish.rs`; the report in `report.rs` (the wall-clock timing of the steps in
+//! `step_timing.rs`); rejected commands in `rejected.rs`; the log of
 //! the gaps in the commands in `gaps.rs`.
 
 mod gaps;
 mod publish;
 mod rejected;
 mod report;
+mod step_timing;
 mod wait;
 
 pub use report::{DetumbleStats, PlantReport};
+pub use step_timing::{Percentiles, StepTiming};
 
 use crate::end::{RunEnd, StopFlag};
 use crate::simulation::Simulation;
@@ -401,7 +404,8 @@ impl PlantNode {
                     p(row.t_s, row.w_rad_s);
                 }
             }
-            self.publish(bus, tick, last).await?;
+            let scheduled = matches!(self.timing, Timing::Realtime { .. }).then_some(next_tick_at);
+            self.publish(bus, tick, last, scheduled).await?;
             if k % hb_every == 0 && k > 0 {
                 self.heartbeat(bus, NodeState::Running, tick).await?;
             }

@@ -39,12 +39,14 @@ fn apply_sensor_fault(
 
 impl PlantNode {
     /// Samples the sensors for step `tick` (`last`: the run's last step), applies the sensor
-    /// faults and sends Sync, then the samples of the sensors that are alive.
+    /// faults and sends Sync, then the samples of the sensors that are alive. `scheduled`:
+    /// when the Sync was due (real time), for its lateness.
     pub(super) async fn publish<B: CanBus>(
         &mut self,
         bus: &mut B,
         tick: u16,
         last: bool,
+        scheduled: Option<std::time::Instant>,
     ) -> Result<(), PlantError> {
         let t = self.sim.time_s();
         let dt = self.sim.scenario().sim.control_period_s;
@@ -88,6 +90,7 @@ impl PlantNode {
             fresh: m.fresh,
         });
         // Sync first, then the step's samples of the sensors that are alive.
+        self.report.timing.sync_sent(scheduled);
         for (msg, on) in [(Message::Sync(sync), true), (gyro, gyro_on), (mag, mag_on)] {
             if on {
                 self.send(bus, &msg, counter).await?;

@@ -71,6 +71,8 @@ pub struct PlantReport {
     pub detumble: DetumbleStats,
     /// Wall time of the run, s.
     pub wall_time_s: f64,
+    /// The steps' wall-clock timing: Sync lateness (real time) and answer latency.
+    pub timing: super::StepTiming,
     /// How the run ended (complete, interrupted, diverged).
     pub end: RunEnd,
 }
@@ -101,6 +103,10 @@ struct ReportJson {
     detumble_x_s: Option<f64>,
     detumble_all_s: Option<f64>,
     wall_time_s: f64,
+    /// Real time: how late each Sync left against its schedule (null in lockstep).
+    sync_lateness_us: Option<super::Percentiles>,
+    /// From each Sync to its step's command (null when none was answered).
+    answer_latency_us: Option<super::Percentiles>,
 }
 
 impl PlantReport {
@@ -132,6 +138,8 @@ impl PlantReport {
             detumble_x_s: self.detumble.x_below_since_s,
             detumble_all_s: self.detumble.all_below_since_s,
             wall_time_s: self.wall_time_s,
+            sync_lateness_us: self.timing.sync_lateness(),
+            answer_latency_us: self.timing.answer_latency(),
         };
         // Serialising plain numbers and options cannot fail.
         serde_json::to_string(&r).unwrap_or_default() + "\n"

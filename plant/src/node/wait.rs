@@ -5,7 +5,31 @@
 
 use super::{PlantError, PlantNode};
 use bus::{CanBus, CanFrame};
+use std::future::Future;
+use std::task::{Context, Poll, Waker};
 use std::time::{Duration, Instant};
+
+/// How long before a real-time deadline the wait leaves the runtime's timers (which fire up to
+/// a couple of milliseconds late) for [`PlantNode::wait_fine`].
+pub(super) const FINE_WAIT: Duration = Duration::from_millis(3);
+
+/// The longest thread sleep of the fine wait: the bus is looked at this often.
+const FINE_SLICE: Duration = Duration::from_micros(100);
+
+/// The last stretch before a deadline the fine wait spins instead of sleeping (a sleep
+/// overshoots by the kernel's timer slack, 50 us by default).
+const SPIN: Duration = Duration::from_micros(60);
+
+/// `fut`'s output if it is ready at its first poll; `None` (and `fut` dropped) otherwise.
+/// For receives, which are cancel-safe: a dropped receive loses no frame (as with
+/// `tokio::time::timeout` around them).
+fn poll_once<F: Future>(fut: F) -> Option<F::Output> {
+    let mut fut = std::pin::pin!(fut);
+    match fut.as_mut().poll(&mut Context::from_waker(Waker::noop())) {
+        Poll::Ready(v) => Some(v),
+        Poll::Pending => None,
+    }
+}
 
 /// How long the flight side has been silent, against the limit after which the board counts
 /// as gone. Armed by the first frame from the flight side: a board that has not started yet
@@ -77,6 +101,7 @@ impl PlantNode {
         while let Some(f) = self.next_frame(bus, deadline).await? {
             if let Some((t, m)) = self.receive(&f, tick, k)? {
                 if self.command_tick(t, tick, k) == CommandTick::Current {
+                    self.report.timing.answered();
                     self.command(m);
                     self.report.commands_on_time += 1;
                     return Ok(true);
@@ -90,6 +115,10 @@ impl PlantNode {
     /// last call, and returns whether step `k`'s own command came. The newest command of this
     /// step is applied, or the previous step's answer arriving late while this step's has not
     /// come yet; anything else (counted in `command_tick`) is not.
+    ///
+    /// The runtime's timers fire on a whole-millisecond wheel, up to a millisecond or two
+    /// late; waiting on them alone made every Sync 1-2 ms late. So they wait only until
+    /// [`FINE_WAIT`] before the deadline, and the rest is [`PlantNode::wait_fine`].
     pub(super) async fn wait_realtime<B: CanBus>(
         &mut self,
         bus: &mut B,
@@ -100,20 +129,12 @@ impl PlantNode {
     ) -> Result<bool, PlantError> {
         *next_tick_at += period;
         let mut answered = false;
-        while let Some(f) = self.next_frame(bus, *next_tick_at).await? {
-            if let Some((t, m)) = self.receive(&f, tick, k)? {
-                match self.command_tick(t, tick, k) {
-                    CommandTick::Current => {
-                        self.command(m);
-                        if !answered {
-                            self.report.commands_on_time += 1;
-                        }
-                        answered = true;
-                    }
-                    CommandTick::Previous if !answered => self.command(m),
-                    CommandTick::Previous | CommandTick::Foreign => {}
-                }
-            }
+        let coarse = next_tick_at.checked_sub(FINE_WAIT).unwrap_or(*next_tick_at);
+        while let Some(f) = self.next_frame(bus, coarse).await? {
+            self.realtime_frame(&f, tick, k, &mut answered)?;
+        }
+        while let Some(f) = self.wait_fine(bus, *next_tick_at).await? {
+            self.realtime_frame(&f, tick, k, &mut answered)?;
         }
         if Instant::now() > *next_tick_at + period {
             // Fell more than a period behind (machine too slow for this speed): do not try to
@@ -121,6 +142,64 @@ impl PlantNode {
             *next_tick_at = Instant::now();
         }
         Ok(answered)
+    }
+
+    /// One frame received in a real-time period: a command of this step is applied (the
+    /// newest wins), the previous step's only while this step's has not come.
+    fn realtime_frame(
+        &mut self,
+        f: &CanFrame,
+        tick: u16,
+        k: u64,
+        answered: &mut bool,
+    ) -> Result<(), PlantError> {
+        if let Some((t, m)) = self.receive(f, tick, k)? {
+            match self.command_tick(t, tick, k) {
+                CommandTick::Current => {
+                    self.command(m);
+                    if !*answered {
+                        self.report.commands_on_time += 1;
+                        self.report.timing.answered();
+                    }
+                    *answered = true;
+                }
+                CommandTick::Previous if !*answered => self.command(m),
+                CommandTick::Previous | CommandTick::Foreign => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// The next frame before `deadline` (at most [`FINE_WAIT`] away) without the runtime's
+    /// timers: looks at the bus, lets the other tasks run, and sleeps the thread in short
+    /// slices, spinning the last [`SPIN`]. Bounded: it returns by `deadline` plus one slice.
+    async fn wait_fine<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        deadline: Instant,
+    ) -> Result<Option<CanFrame>, PlantError> {
+        loop {
+            match poll_once(bus.recv()) {
+                Some(Ok(f)) => return Ok(Some(f)),
+                Some(Err(e)) if e.is_transient() => {
+                    self.report.bus_errors += 1;
+                    self.log(&format!("{e} (continuing)"));
+                }
+                Some(Err(e)) => return Err(e.into()),
+                None => {}
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            // The flight node may share this thread (in-process runs): it answers here.
+            tokio::task::yield_now().await;
+            if left > SPIN {
+                std::thread::sleep((left - SPIN).min(FINE_SLICE));
+            } else {
+                std::hint::spin_loop();
+            }
+        }
     }
 
     /// Classifies the tick echo `t` of an accepted command received in step `k` (tick `tick`)

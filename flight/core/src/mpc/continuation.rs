@@ -167,17 +167,29 @@ impl<const N: usize, const K: usize, R: Real> Mpc<N, K, R> {
         let mut evals = 1;
         let fnorm = norm(f0.as_flattened());
         let u = self.u;
-        let zero = [[R::ZERO; 3]; N];
+        let mut udot = self.udot;
         let mut rhs = [[R::ZERO; 3]; N];
+        // GMRES's first product A U' (warm start) is independent of the right-hand side's
+        // F_x x' + F_t: both run as lanes of one tangent sweep (the same values as two sweeps).
+        let mut ax = [[R::ZERO; 3]; N];
         if frozen {
+            p.tangent(&traj, &u, &udot, &[R::ZERO; 6], R::ZERO, &mut ax);
             for (r, &a) in rhs.as_flattened_mut().iter_mut().zip(f0.as_flattened()) {
                 *r = -zeta * a;
             }
         } else {
             // F_x x' + F_t: the direction (dU, dx, ddtau) = (0, f(x, u_0), dtau'(t)).
             let xd = p.f(&x, &u[0]);
+            let zero = [[R::ZERO; 3]; N];
             let mut fxt = [[R::ZERO; 3]; N];
-            p.tangent(&traj, &u, &zero, &xd, p.dtau_rate::<N>(t), &mut fxt);
+            p.tangents::<N, 2>(
+                &traj,
+                &u,
+                [&zero, &udot],
+                [xd, [R::ZERO; 6]],
+                [p.dtau_rate::<N>(t), R::ZERO],
+                [&mut fxt, &mut ax],
+            );
             evals += 1;
             for ((r, &a), &c) in rhs
                 .as_flattened_mut()
@@ -188,12 +200,13 @@ impl<const N: usize, const K: usize, R: Real> Mpc<N, K, R> {
                 *r = -zeta * a - c;
             }
         }
+        evals += 1;
         let apply = |v: &UVec<N, R>, out: &mut UVec<N, R>| {
             evals += 1;
             p.tangent(&traj, &u, v, &[R::ZERO; 6], R::ZERO, out);
         };
-        let mut udot = self.udot;
-        let (it, _) = gmres::<R, N, K>(apply, &rhs, &mut udot, &mut self.basis, max_iters);
+        let (it, _) =
+            gmres_from::<R, N, K>(apply, &rhs, &ax, &mut udot, &mut self.basis, max_iters);
         self.evals += evals;
         self.advance(udot, dt);
         (fnorm, it)

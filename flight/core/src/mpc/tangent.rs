@@ -182,39 +182,60 @@ impl<R: Real> Problem<R> {
         ddtau: R,
         out: &mut UVec<N, R>,
     ) {
+        self.tangents::<N, 1>(traj, u, [du], [*dx0], [ddtau], [out]);
+    }
+
+    /// [`Problem::tangent`] along `L` directions at once (lanes), one forward and one backward
+    /// sweep for all: the lanes are independent chains, so their latencies overlap. Every lane
+    /// computes exactly what `L = 1` computes (the same operations in the same order).
+    #[inline(always)]
+    pub(super) fn tangents<const N: usize, const L: usize>(
+        &self,
+        traj: &Trajectory<N, R>,
+        u: &UVec<N, R>,
+        du: [&UVec<N, R>; L],
+        dx0: [[R; 6]; L],
+        ddtau: [R; L],
+        out: [&mut UVec<N, R>; L],
+    ) {
         let dtau = traj.dtau;
-        let mut dxs = [[R::ZERO; 6]; N];
-        let mut dx = *dx0;
+        let mut dxs = [[[R::ZERO; 6]; L]; N];
+        let mut dx = dx0;
         // dx_{i+1} = dx_i + f'(x_i, u_i)(dx_i, du_i) dtau + f(x_i, u_i) ddtau
         for i in 0..N {
             dxs[i] = dx;
             let x = &traj.xs[i];
-            let d = self.f_dot(x, &u[i], &dx, &du[i]);
-            if ddtau != R::ZERO {
-                let f = self.f(x, &u[i]);
-                for k in 0..6 {
-                    dx[k] += d[k] * dtau + f[k] * ddtau;
-                }
-            } else {
-                for k in 0..6 {
-                    dx[k] += d[k] * dtau;
+            for k in 0..L {
+                let d = self.f_dot(x, &u[i], &dx[k], &du[k][i]);
+                if ddtau[k] != R::ZERO {
+                    let f = self.f(x, &u[i]);
+                    for c in 0..6 {
+                        dx[k][c] += d[c] * dtau + f[c] * ddtau[k];
+                    }
+                } else {
+                    for c in 0..6 {
+                        dx[k][c] += d[c] * dtau;
+                    }
                 }
             }
         }
         // dl_N = [dw_N; 0]; dl_i = dl_{i+1} + H_x'(..)(dx_i, du_i, dl_{i+1}) dtau + H_x ddtau
-        let mut dl = Self::terminal_costate(&dx);
+        let mut dl = dx.map(|d| Self::terminal_costate(&d));
         for i in (0..N).rev() {
             let (x, l) = (&traj.xs[i], &traj.ls[i]);
-            out[i] = self.hu_c_dot(x, &u[i], l, &dxs[i], &du[i], &dl);
-            let g = self.hx_dot(x, &u[i], l, &dxs[i], &du[i], &dl);
-            if ddtau != R::ZERO {
-                let h = self.hx(x, &u[i], l);
-                for k in 0..6 {
-                    dl[k] += g[k] * dtau + h[k] * ddtau;
-                }
-            } else {
-                for k in 0..6 {
-                    dl[k] += g[k] * dtau;
+            for k in 0..L {
+                let (dxi, dui) = (&dxs[i][k], &du[k][i]);
+                out[k][i] = self.hu_c_dot(x, &u[i], l, dxi, dui, &dl[k]);
+                let g = self.hx_dot(x, &u[i], l, dxi, dui, &dl[k]);
+                if ddtau[k] != R::ZERO {
+                    let h = self.hx(x, &u[i], l);
+                    for c in 0..6 {
+                        dl[k][c] += g[c] * dtau + h[c] * ddtau[k];
+                    }
+                } else {
+                    for c in 0..6 {
+                        dl[k][c] += g[c] * dtau;
+                    }
                 }
             }
         }

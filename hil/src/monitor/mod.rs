@@ -4,8 +4,11 @@
 //! would do without it (same frames, same logs). From the frames it shows the measured rates
 //! (Gyro), the commanded m_x (DipoleCommand), the flight mode and faults (FlightStatus), ||F||
 //! (MpcStatus), frames per id per simulated second, its own E2E checker's counters, the
-//! commands missing or late at the next Sync, and the bus load. `q` (or Esc) asks the run to
-//! stop, as Ctrl-C does; the dashboard redraws at most every [`REDRAW`] of wall time.
+//! commands missing or late at the next Sync, and the bus load; charts of the rates and m_x over
+//! the last [`HISTORY_S`] simulated seconds; and the wall-clock timing a receiver sees (the
+//! Sync period and its jitter, the flight answer's latency, in [`step_timing`]). `q` (or Esc)
+//! asks the run to stop, as Ctrl-C does; the dashboard redraws at most every [`REDRAW`] of
+//! wall time.
 
 use bus::{CanBus, CanFrame};
 use plant::end::StopFlag;
@@ -13,8 +16,8 @@ use protocol::checker::Checker;
 use protocol::{fault, Message};
 use ratatui::layout::{Constraint, Layout};
 use ratatui::text::Line;
-use ratatui::widgets::{Block, Paragraph};
-use std::collections::BTreeMap;
+use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph};
+use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
 /// The longest wall time between two redraws (and key reads).
@@ -26,6 +29,19 @@ pub const BITS_PER_FRAME: f64 = 111.0;
 
 /// The bitrate the load is given against, bit/s (the protocol's recommended 1 Mbit/s).
 pub const BITRATE: f64 = 1e6;
+
+mod step_timing;
+pub use step_timing::WallTiming;
+
+/// Simulated seconds of rates and m_x the charts show.
+pub const HISTORY_S: f64 = 600.0;
+
+/// One chart point per this many simulated seconds (at most `HISTORY_S / HISTORY_STEP_S`
+/// points are kept).
+pub const HISTORY_STEP_S: f64 = 1.0;
+
+/// One chart point: simulated time s, gyro rates deg/s, m_x A m^2.
+pub type ChartPoint = (f64, [f64; 3], f64);
 
 /// Per-id frame counts.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -74,11 +90,21 @@ pub struct Stats {
     frames_this_s: u64,
     second: i64,
     answered: bool,
+    /// (simulated time s, gyro rates deg/s, m_x A m^2), one per [`HISTORY_STEP_S`], the last
+    /// [`HISTORY_S`].
+    pub history: VecDeque<ChartPoint>,
+    /// Wall-clock timing of the Syncs and answers as they arrive here.
+    pub timing: WallTiming,
 }
 
 impl Stats {
-    /// Counts `frame` and takes what it says.
+    /// Counts `frame`, arrived now, and takes what it says.
     pub fn on_frame(&mut self, frame: &CanFrame) {
+        self.on_frame_at(frame, Instant::now());
+    }
+
+    /// [`Stats::on_frame`] for a frame that arrived at `at` (wall clock).
+    pub fn on_frame_at(&mut self, frame: &CanFrame, at: Instant) {
         let checked = self.checker.check(frame);
         let decoded = checked.accepted().copied();
         // A Sync opens the next simulated second before it is counted in it.
@@ -109,12 +135,20 @@ impl Stats {
                 self.answered = false;
                 self.tick = Some(s.tick);
                 self.t_s = s.time_s;
+                self.timing.sync(at);
             }
-            Message::Gyro(g) => self.rates_deg_s = g.rate_rad_s.map(f64::to_degrees),
+            Message::Gyro(g) => {
+                self.rates_deg_s = g.rate_rad_s.map(f64::to_degrees);
+                // At the step's own rates (its Gyro follows its Sync).
+                self.remember(self.t_s);
+            }
             Message::DipoleCommand(c) => {
                 self.m_x_am2 = c.m_x_am2;
                 self.enabled = c.enable;
                 if Some(c.tick) == self.tick {
+                    if !self.answered {
+                        self.timing.answer(at);
+                    }
                     self.answered = true;
                 } else {
                     self.commands_late += 1;
@@ -132,6 +166,30 @@ impl Stats {
                 self.finished = h.state == protocol::NodeState::Finished;
             }
             Message::Mag(_) | Message::FlightHeartbeat(_) => {}
+        }
+    }
+
+    /// A chart point at simulated time `t` (at most one per [`HISTORY_STEP_S`]); points older
+    /// than [`HISTORY_S`] go.
+    fn remember(&mut self, t: f64) {
+        if self
+            .history
+            .back()
+            .is_some_and(|(last, ..)| t >= *last && t - last < HISTORY_STEP_S)
+        {
+            return;
+        }
+        if self.history.back().is_some_and(|(last, ..)| t < *last) {
+            // Time went back (a restarted plant): a new history.
+            self.history.clear();
+        }
+        self.history.push_back((t, self.rates_deg_s, self.m_x_am2));
+        while self
+            .history
+            .front()
+            .is_some_and(|(first, ..)| t - first > HISTORY_S)
+        {
+            self.history.pop_front();
         }
     }
 
@@ -222,10 +280,12 @@ impl Stats {
                 self.commands_missing, self.commands_late
             ),
         ];
+        let timing = self.timing.lines();
         vec![
             ("Control".into(), control),
             ("Frames per simulated second".into(), frames),
             ("E2E checker (monitor's) and commands".into(), checks),
+            ("Wall-clock timing, as received here".into(), timing),
         ]
     }
 
@@ -239,16 +299,17 @@ impl Stats {
     }
 }
 
-/// Draws the dashboard of `stats` into `frame`.
+/// Draws the dashboard of `stats` into `frame`: the panels, then the charts in what is left.
 pub fn draw(frame: &mut ratatui::Frame, stats: &Stats, source: &str) {
     let panels = stats.panels();
     let outer = Block::bordered().title(stats.title(source));
     let inner = outer.inner(frame.area());
     frame.render_widget(outer, frame.area());
-    let heights: Vec<Constraint> = panels
+    let mut heights: Vec<Constraint> = panels
         .iter()
         .map(|(_, l)| Constraint::Length(l.len() as u16 + 2))
         .collect();
+    heights.push(Constraint::Min(0));
     let areas = Layout::vertical(heights).split(inner);
     for ((title, lines), area) in panels.into_iter().zip(areas.iter()) {
         let text: Vec<Line> = lines.into_iter().map(Line::from).collect();
@@ -257,6 +318,85 @@ pub fn draw(frame: &mut ratatui::Frame, stats: &Stats, source: &str) {
             *area,
         );
     }
+    if let Some(area) = areas.last().filter(|a| a.height >= 6) {
+        let halves = Layout::horizontal([Constraint::Percentage(60), Constraint::Percentage(40)])
+            .split(*area);
+        draw_charts(frame, stats, halves[0], halves[1]);
+    }
+}
+
+/// The rates chart (three axes) and the m_x chart over the history.
+fn draw_charts(
+    frame: &mut ratatui::Frame,
+    stats: &Stats,
+    rates_area: ratatui::layout::Rect,
+    mx_area: ratatui::layout::Rect,
+) {
+    use ratatui::style::Color;
+    let h = &stats.history;
+    let series = |f: &dyn Fn(&ChartPoint) -> f64| -> Vec<(f64, f64)> {
+        h.iter().map(|p| (p.0 / 60.0, f(p))).collect()
+    };
+    let (x, y, z) = (
+        series(&|p| p.1[0]),
+        series(&|p| p.1[1]),
+        series(&|p| p.1[2]),
+    );
+    let mx = series(&|p| p.2);
+    let t0 = h.front().map_or(0.0, |p| p.0 / 60.0);
+    let t1 = h.back().map_or(1.0, |p| p.0 / 60.0).max(t0 + 1e-3);
+    let span = |v: &[&[(f64, f64)]]| {
+        let m = v
+            .iter()
+            .flat_map(|s| s.iter().map(|p| p.1.abs()))
+            .fold(0.0f64, f64::max);
+        if m > 0.0 && m.is_finite() {
+            m * 1.05
+        } else {
+            1.0
+        }
+    };
+    let time_axis = || {
+        Axis::default()
+            .bounds([t0, t1])
+            .labels([format!("{t0:.1}"), format!("{t1:.1} min")])
+    };
+    let value_axis = |m: f64, unit: &str| {
+        Axis::default().bounds([-m, m]).labels([
+            format!("{:+.3}", -m),
+            "0".into(),
+            format!("{m:+.3} {unit}"),
+        ])
+    };
+    let m = span(&[&x, &y, &z]);
+    let rates = Chart::new(vec![
+        line_ref("w_x", &x, Color::Red),
+        line_ref("w_y", &y, Color::Green),
+        line_ref("w_z", &z, Color::Blue),
+    ])
+    .block(Block::bordered().title("Rates (gyro), deg/s"))
+    .x_axis(time_axis())
+    .y_axis(value_axis(m, "deg/s"));
+    frame.render_widget(rates, rates_area);
+    let mm = span(&[&mx]);
+    let mx_chart = Chart::new(vec![line_ref("m_x", &mx, Color::Yellow)])
+        .block(Block::bordered().title("m_x, A m^2"))
+        .x_axis(time_axis())
+        .y_axis(value_axis(mm, "A m^2"));
+    frame.render_widget(mx_chart, mx_area);
+}
+
+/// A line dataset over `data`.
+fn line_ref<'a>(
+    name: &'static str,
+    data: &'a [(f64, f64)],
+    c: ratatui::style::Color,
+) -> Dataset<'a> {
+    Dataset::default()
+        .name(name)
+        .graph_type(GraphType::Line)
+        .style(ratatui::style::Style::default().fg(c))
+        .data(data)
 }
 
 /// Whether a key asking to stop (q, Esc, Ctrl-C in raw mode) is waiting.
@@ -443,7 +583,11 @@ mod tests {
             s.load_percent()
         );
         assert_eq!(s.checker.counts().ok, 25 * 4 + 24);
-        let mut t = ratatui::Terminal::new(ratatui::backend::TestBackend::new(90, 30)).unwrap();
+        // One chart point per simulated second: ticks 0, 10, 20 (t = 0, 1, 2 s).
+        let times: Vec<f64> = s.history.iter().map(|p| p.0).collect();
+        assert_eq!(times, [0.0, 1.0, 2.0]);
+        assert_eq!(s.timing.latency().map(|l| l.0 < 1_000_000), Some(true));
+        let mut t = ratatui::Terminal::new(ratatui::backend::TestBackend::new(90, 48)).unwrap();
         t.draw(|f| draw(f, &s, "test")).unwrap();
         let screen: String = t
             .backend()
@@ -461,6 +605,9 @@ mod tests {
             "0x020 Sync",
             "missing at the next Sync 2  late 1",
             "t = 0.0 min (tick 24)",
+            "Sync period",
+            "Rates (gyro), deg/s",
+            "m_x, A m^2",
         ] {
             assert!(
                 screen.contains(want),
