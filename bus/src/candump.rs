@@ -38,28 +38,66 @@ pub enum ParseError {
 
 /// Formats one record as a candump log line (no newline).
 pub fn format_record(time: Duration, interface: &str, frame: &CanFrame) -> String {
-    let mut s = format!(
-        "({}.{:06}) {} ",
-        time.as_secs(),
-        time.subsec_micros(),
-        interface
-    );
-    if frame.is_extended() {
-        s.push_str(&format!("{:08X}#", frame.raw_id()));
-    } else {
-        s.push_str(&format!("{:03X}#", frame.raw_id()));
-    }
-    if frame.is_remote_frame() {
-        s.push('R');
-        if frame.dlc() > 0 {
-            s.push_str(&format!("{}", frame.dlc()));
-        }
-    } else {
-        for b in frame.data() {
-            s.push_str(&format!("{b:02X}"));
-        }
-    }
+    let mut s = String::with_capacity(48 + interface.len());
+    push_record(&mut s, time, interface, frame);
     s
+}
+
+/// Appends [`format_record`]'s line to `out`, without allocating (once `out` has grown): the
+/// bus log writes every frame of a run through it, and `format!` per field made it a quarter
+/// of a B-dot run's time.
+pub fn push_record(out: &mut String, time: Duration, interface: &str, frame: &CanFrame) {
+    out.push('(');
+    push_decimal(out, time.as_secs(), 1);
+    out.push('.');
+    push_decimal(out, u64::from(time.subsec_micros()), 6);
+    out.push_str(") ");
+    out.push_str(interface);
+    out.push(' ');
+    let width = if frame.is_extended() { 8 } else { 3 };
+    push_hex(out, u64::from(frame.raw_id()), width);
+    out.push('#');
+    if frame.is_remote_frame() {
+        out.push('R');
+        if frame.dlc() > 0 {
+            push_decimal(out, frame.dlc() as u64, 1);
+        }
+    } else {
+        for &b in frame.data() {
+            push_hex(out, u64::from(b), 2);
+        }
+    }
+}
+
+/// `v` in decimal, zero-padded to `width` digits (as `{:0width$}`).
+fn push_decimal(out: &mut String, mut v: u64, width: usize) {
+    let mut buf = [b'0'; 20];
+    let mut n = 0;
+    while v > 0 || n < width {
+        buf[19 - n] = b'0' + (v % 10) as u8;
+        v /= 10;
+        n += 1;
+    }
+    push_ascii(out, &buf[20 - n..]);
+}
+
+/// `v` in upper-case hex, zero-padded to `width` digits (as `{:0width$X}`).
+fn push_hex(out: &mut String, mut v: u64, width: usize) {
+    const DIGITS: &[u8; 16] = b"0123456789ABCDEF";
+    let mut buf = [b'0'; 16];
+    let mut n = 0;
+    while v > 0 || n < width {
+        buf[15 - n] = DIGITS[(v & 0xF) as usize];
+        v >>= 4;
+        n += 1;
+    }
+    push_ascii(out, &buf[16 - n..]);
+}
+
+fn push_ascii(out: &mut String, digits: &[u8]) {
+    for &d in digits {
+        out.push(d as char);
+    }
 }
 
 /// Parses one candump log line (`line_no` only for the error message).
@@ -260,6 +298,8 @@ pub struct Writer<W: Write> {
     out: W,
     interface: String,
     written: u64,
+    /// The line being written, kept between records so that writing allocates nothing.
+    line: String,
 }
 
 impl<W: Write> Writer<W> {
@@ -269,13 +309,17 @@ impl<W: Write> Writer<W> {
             out,
             interface: interface.to_string(),
             written: 0,
+            line: String::with_capacity(64),
         }
     }
 
     /// Appends one record.
     pub fn write(&mut self, time: Duration, frame: &CanFrame) -> io::Result<()> {
         self.written += 1;
-        writeln!(self.out, "{}", format_record(time, &self.interface, frame))
+        self.line.clear();
+        push_record(&mut self.line, time, &self.interface, frame);
+        self.line.push('\n');
+        self.out.write_all(self.line.as_bytes())
     }
 
     /// Records written so far.
@@ -292,6 +336,63 @@ impl<W: Write> Writer<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The formatting `format_record` had before it wrote digits itself: the oracle.
+    fn with_format(time: Duration, interface: &str, frame: &CanFrame) -> String {
+        let mut s = format!(
+            "({}.{:06}) {} ",
+            time.as_secs(),
+            time.subsec_micros(),
+            interface
+        );
+        if frame.is_extended() {
+            s.push_str(&format!("{:08X}#", frame.raw_id()));
+        } else {
+            s.push_str(&format!("{:03X}#", frame.raw_id()));
+        }
+        if frame.is_remote_frame() {
+            s.push('R');
+            if frame.dlc() > 0 {
+                s.push_str(&format!("{}", frame.dlc()));
+            }
+        } else {
+            for b in frame.data() {
+                s.push_str(&format!("{b:02X}"));
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn formats_as_format_did() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for i in 0..20_000u32 {
+            let len = rng.gen_range(0..=8);
+            let data: Vec<u8> = (0..len).map(|_| rng.gen()).collect();
+            let f = match i % 4 {
+                0 => CanFrame::standard(rng.gen_range(0..=0x7FF), &data),
+                1 => CanFrame::extended(rng.gen_range(0..=0x1FFF_FFFF), &data),
+                2 => embedded_can::StandardId::new(rng.gen_range(0..=0x7FF))
+                    .and_then(|id| CanFrame::new_remote(id, len)),
+                _ => CanFrame::standard([0, 1, 0x7FF][i as usize % 3], &data),
+            }
+            .unwrap();
+            let t = match i % 5 {
+                0 => Duration::ZERO,
+                1 => Duration::new(u64::MAX, 999_999_999),
+                _ => Duration::new(
+                    rng.gen_range(0..4_000_000_000),
+                    rng.gen_range(0..1_000_000_000),
+                ),
+            };
+            assert_eq!(
+                format_record(t, "vcan0", &f),
+                with_format(t, "vcan0", &f),
+                "{f:?} at {t:?}"
+            );
+        }
+    }
 
     #[test]
     fn formats_like_candump() {
