@@ -278,3 +278,77 @@ fn the_readme_names_every_script() {
         "scripts/ entries the README does not name: {missing:?}"
     );
 }
+
+/// Whether `text` names something that produces figures: a script, a cargo command, a `hil`
+/// command or a test or bench file.
+fn names_a_source(text: &str) -> bool {
+    ["scripts/", "cargo ", "`hil ", "hil run", "tests/", "benches/", ".rs`", ".py`"]
+        .iter()
+        .any(|s| text.contains(s))
+}
+
+/// Whether a table cell holds a measured figure: a number with a unit or a ratio.
+fn holds_a_figure(cell: &str) -> bool {
+    const UNITS: [&str; 12] = [
+        "x", "%", "us", "ms", "ns", "min", "s", "k", "M", "nT", "deg/s", "B",
+    ];
+    let words: Vec<&str> = cell.split_whitespace().collect();
+    words.windows(2).any(|w| {
+        let number = w[0].trim_start_matches(['+', '-', '~', '<', '>', '=']);
+        !number.is_empty()
+            && number.chars().all(|c| c.is_ascii_digit() || c == '.')
+            && number.chars().any(|c| c.is_ascii_digit())
+            && UNITS.contains(&w[1].trim_end_matches([',', ';', ')', '.']))
+    }) || words.iter().any(|w| {
+        // "9284x", "3.5x", "80.7%"
+        let w = w.trim_end_matches([',', ';', ')']);
+        let body = w.strip_suffix('x').or_else(|| w.strip_suffix('%'));
+        body.is_some_and(|b| !b.is_empty() && b.chars().all(|c| c.is_ascii_digit() || c == '.'))
+    })
+}
+
+/// README figures come from somewhere a reader can rerun: every table row holding a measured
+/// figure names its command, script or test, in the row or in the lines just above its table
+/// (the heading and the sentence that introduce it). Tables of chosen settings (a `chosen`
+/// column) state choices, not measurements.
+#[test]
+fn every_readme_figure_names_its_source() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let lines: Vec<&str> = readme.lines().collect();
+    let mut bad = Vec::new();
+    let mut i = 0;
+    while i < lines.len() {
+        if !lines[i].starts_with('|') {
+            i += 1;
+            continue;
+        }
+        let end = (i..lines.len())
+            .find(|&j| !lines[j].starts_with('|'))
+            .unwrap_or(lines.len());
+        let context = lines[i.saturating_sub(8)..i].join("\n");
+        let settings = lines[i].contains("| chosen |");
+        for (k, row) in lines.iter().enumerate().take(end).skip(i + 2) {
+            let figure = row.split('|').any(holds_a_figure);
+            if figure && !settings && !names_a_source(row) && !names_a_source(&context) {
+                bad.push(format!("README.md:{}: {}", k + 1, row));
+            }
+        }
+        i = end;
+    }
+    assert!(
+        bad.is_empty(),
+        "README table rows with figures but no command, script or test that produces them:\n{}",
+        bad.join("\n")
+    );
+}
+
+#[test]
+fn the_figure_check_sees_figures() {
+    assert!(holds_a_figure(" 9284x "));
+    assert!(holds_a_figure("34.7 min"));
+    assert!(holds_a_figure("1.00-1.03 ms at 168 MHz") || holds_a_figure("2.5 ms"));
+    assert!(!holds_a_figure("not reached"));
+    assert!(!holds_a_figure("`apply = \"updated\"`"));
+    assert!(names_a_source("(`scripts/mcu-cycles`, one run)"));
+    assert!(!names_a_source("a common ADCS rate"));
+}

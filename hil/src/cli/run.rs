@@ -158,11 +158,6 @@ impl Command for RunArgs {
             None => load(&self.common)?,
         };
         self.apply_flags(&mut opts)?;
-        if self.bus.is_virtual() {
-            // This thread runs both nodes; a refused priority leaves --out as it was (over a
-            // real bus the plant process applies it, before it writes).
-            opts.os_realtime.apply()?;
-        }
         // The folder's lock is held until the figures are drawn.
         let (end, code, reached, rerun_error, _dir) = match (self.flight, &self.bus) {
             (FlightWhere::Mcu, _) => {
@@ -265,6 +260,11 @@ impl RunArgs {
         }
         opts.board_silence = self.pacing.board_silence()?;
         opts.os_realtime = self.pacing.os_realtime();
+        if self.bus.is_virtual() {
+            // This thread runs both nodes: asked for now, a refused priority leaves --out as
+            // it was (over a real bus the plant process applies it, before it writes).
+            opts.os_realtime.apply()?;
+        }
         opts.quiet = self.quiet;
         opts.progress = !self.quiet;
         opts.flight_bus_log = self.flight_bus_log;
