@@ -21,6 +21,7 @@ pub mod candump;
 mod choice;
 pub mod csp;
 pub mod faults;
+pub mod formats;
 mod send;
 pub mod slcan;
 #[cfg(target_os = "linux")]

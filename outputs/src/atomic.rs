@@ -131,6 +131,16 @@ impl Write for AtomicFile {
     }
 }
 
+// Seek within the temporary file (BLF fills in its header at the end).
+impl io::Seek for AtomicFile {
+    fn seek(&mut self, pos: io::SeekFrom) -> io::Result<u64> {
+        match &mut self.out {
+            Some(o) => o.seek(pos),
+            None => Err(io::Error::other("already committed")),
+        }
+    }
+}
+
 impl Drop for AtomicFile {
     fn drop(&mut self) {
         // Not committed (or the commit failed): the temporary file goes, `dest` stays as it

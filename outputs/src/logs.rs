@@ -41,6 +41,13 @@ impl<W> Named<W> {
     }
 }
 
+// Seek: BLF writes its file header last, over the placeholder at the start.
+impl<W: io::Seek> io::Seek for Named<W> {
+    fn seek(&mut self, pos: io::SeekFrom) -> io::Result<u64> {
+        self.inner.seek(pos).map_err(|e| self.name(e))
+    }
+}
+
 impl<W: Write> Write for Named<W> {
     fn write(&mut self, b: &[u8]) -> io::Result<usize> {
         self.inner.write(b).map_err(|e| self.name(e))

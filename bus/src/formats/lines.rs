@@ -1,0 +1,110 @@
+//! Line-limited reading shared by the text formats: as candump's reader, a line longer than
+//! the limit ends the stream at once (at most the limit + 1 bytes are read), a line that is
+//! not UTF-8 is an error of its own and reading goes on.
+
+use super::{ParseError, ReadError, MAX_LINE};
+use std::io::{BufRead, Read};
+
+/// Lines of a text log with their numbers.
+pub(crate) struct Lines<R> {
+    input: R,
+    line_no: u64,
+    buf: Vec<u8>,
+    max_line: usize,
+    done: bool,
+    what: &'static str,
+}
+
+/// One line: its text (trimmed) and whether it ended with a newline.
+pub(crate) struct Line<'a> {
+    pub(crate) text: &'a str,
+    pub(crate) complete: bool,
+    pub(crate) no: u64,
+}
+
+impl<'a> Line<'a> {
+    /// A malformed-line error for this line.
+    pub(crate) fn bad(&self, what: &'static str) -> ReadError {
+        if !self.complete {
+            return ReadError::Truncated { line: self.no };
+        }
+        ReadError::Parse(ParseError::Malformed {
+            line: self.no,
+            what,
+            text: self.text.chars().take(120).collect(),
+        })
+    }
+}
+
+impl<R: BufRead> Lines<R> {
+    /// Lines of `input`; `what` names the format in the too-long message.
+    pub(crate) fn new(input: R, what: &'static str) -> Self {
+        Self {
+            input,
+            line_no: 0,
+            buf: Vec::new(),
+            max_line: MAX_LINE,
+            done: false,
+            what,
+        }
+    }
+
+    /// The number of the last line read.
+    pub(crate) fn line_no(&self) -> u64 {
+        self.line_no
+    }
+
+    /// The next non-empty line, `None` at the end.
+    pub(crate) fn next_line(&mut self) -> Option<Result<Line<'_>, ReadError>> {
+        loop {
+            if self.done {
+                return None;
+            }
+            self.buf.clear();
+            let limit = self.max_line as u64 + 1;
+            let n = match (&mut self.input)
+                .take(limit)
+                .read_until(b'\n', &mut self.buf)
+            {
+                Ok(0) => return None,
+                Ok(n) => n,
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(ReadError::Io {
+                        line: self.line_no + 1,
+                        message: e.to_string(),
+                    }));
+                }
+            };
+            let complete = self.buf.last() == Some(&b'\n');
+            if !complete && n as u64 == limit {
+                self.done = true;
+                return Some(Err(ReadError::Io {
+                    line: self.line_no + 1,
+                    message: format!(
+                        "longer than {} bytes (a {} line is far shorter: is this a {} log?)",
+                        self.max_line, self.what, self.what
+                    ),
+                }));
+            }
+            if std::str::from_utf8(&self.buf).is_err() {
+                return Some(Err(ReadError::Io {
+                    line: self.line_no + 1,
+                    message: "stream did not contain valid UTF-8".into(),
+                }));
+            }
+            self.line_no += 1;
+            let text = std::str::from_utf8(&self.buf).unwrap_or_default().trim();
+            if text.is_empty() {
+                continue;
+            }
+            // Borrow again for the returned line (the checks above held no borrow).
+            let text = std::str::from_utf8(&self.buf).unwrap_or_default().trim();
+            return Some(Ok(Line {
+                text,
+                complete,
+                no: self.line_no,
+            }));
+        }
+    }
+}
