@@ -3,8 +3,9 @@
 //! `t08_csp.sh` checks that a two-process CSP run on vcan0 decodes into the frames the plant
 //! logged.
 
-use bus::candump::{Reader, Writer};
+use bus::candump::Writer;
 use bus::csp::{CspAddrs, CspSniffer};
+use bus::formats::{Format, Reader, Skipped};
 use protocol::csp::Version;
 use std::io::{BufRead, Write};
 
@@ -20,6 +21,9 @@ pub struct DecodeCounts {
     /// Frames the reassembly refused (out of sequence, no BEGIN, ...), each counted once
     /// (never more than `frames`).
     pub frames_refused: u64,
+    /// Frames that are no classic data frame of the chosen channel (CAN FD, remote, error,
+    /// other channel): not CFP, counted here.
+    pub skipped: Skipped,
 }
 
 impl std::fmt::Display for DecodeCounts {
@@ -28,7 +32,11 @@ impl std::fmt::Display for DecodeCounts {
             f,
             "csp-decode: {} frames, {} packets decoded, {} packets rejected, {} frames refused by the reassembly",
             self.frames, self.packets, self.packets_rejected, self.frames_refused
-        )
+        )?;
+        if self.skipped.total() > 0 {
+            write!(f, "; not CFP frames: {}", self.skipped.describe())?;
+        }
+        Ok(())
     }
 }
 
@@ -36,6 +44,18 @@ impl std::fmt::Display for DecodeCounts {
 /// (interface `csp`). A malformed or truncated line is an error naming its line.
 pub fn decode(
     input: impl BufRead,
+    out: impl Write,
+    version: Version,
+    addrs: CspAddrs,
+) -> Result<DecodeCounts, String> {
+    decode_log(input, Format::Candump, None, out, version, addrs)
+}
+
+/// As [`decode`], for a log of any `format`, only its `channel` if named.
+pub fn decode_log(
+    input: impl BufRead,
+    format: Format,
+    channel: Option<&str>,
     out: impl Write,
     version: Version,
     addrs: CspAddrs,
@@ -48,8 +68,17 @@ pub fn decode(
         let (p, f) = s.counters();
         refused(p) + refused(f)
     };
-    for record in Reader::new(input) {
-        let r = record.map_err(|e| e.to_string())?;
+    let mut skipped = Skipped::default();
+    for record in Reader::new(format, input) {
+        let rec = record.map_err(|e| e.to_string())?;
+        let Some(frame) = skipped.usable(&rec, channel) else {
+            continue;
+        };
+        let r = bus::candump::Record {
+            time: rec.time,
+            interface: rec.channel,
+            frame,
+        };
         // The reassembly's clock: the log's time stamps, never going back. candump's stamps
         // are not monotonic (frames of two senders arrive up to ~1 ms out of order), and a
         // stamp before a packet's BEGIN would make its buffer look 49 days old and expire it.
@@ -75,6 +104,7 @@ pub fn decode(
         packets: sniffer.packets,
         packets_rejected: sniffer.packets_rejected,
         frames_refused,
+        skipped,
     })
 }
 

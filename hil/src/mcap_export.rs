@@ -14,7 +14,7 @@
 //! in time order (the three files are merged as they are read, never held in memory). A line
 //! that cannot be read is skipped and counted ([`ExportReport::skipped`]), never guessed at.
 
-use bus::candump;
+use bus::formats::{self, Format, Skipped};
 use embedded_can::Frame;
 use protocol::Message;
 use serde_json::{json, Map, Value};
@@ -32,6 +32,8 @@ pub struct ExportReport {
     pub skipped: u64,
     /// The first few of them, "file:line: why".
     pub skipped_examples: Vec<String>,
+    /// Frames of the bus log not exported, by kind (CAN FD, remote, error frames).
+    pub frames_not_exported: Skipped,
 }
 
 impl ExportReport {
@@ -55,6 +57,10 @@ impl ExportReport {
             self.messages.len(),
             per.join(", ")
         );
+        let k = &self.frames_not_exported;
+        if k.total() > 0 {
+            s += &format!("; frames not exported: {}", k.describe());
+        }
         if self.skipped > 0 {
             s += &format!(
                 "; {} unreadable lines skipped, e.g. {}",
@@ -132,7 +138,7 @@ fn signals(m: &Message) -> Map<String, Value> {
 
 /// The frames of bus.log as raw and decoded messages, in file order.
 struct BusItems {
-    reader: candump::Reader<BufReader<File>>,
+    reader: formats::Reader<BufReader<File>>,
     path: PathBuf,
     pending: Option<Item>,
 }
@@ -150,7 +156,10 @@ impl BusItems {
                     continue;
                 }
             };
-            let f = &rec.frame;
+            let Some(frame) = report.frames_not_exported.usable(&rec, None) else {
+                continue;
+            };
+            let f = &frame;
             let id = f.raw_id();
             let time_ns = rec.time.as_nanos().min(u64::MAX as u128) as u64;
             let name = f.standard_id().and_then(protocol::name_of).unwrap_or("?");
@@ -160,7 +169,7 @@ impl BusItems {
             raw.insert("extended".into(), json!(f.is_extended()));
             raw.insert("dlc".into(), json!(f.dlc()));
             raw.insert("data".into(), json!(f.data()));
-            raw.insert("interface".into(), json!(rec.interface));
+            raw.insert("interface".into(), json!(rec.channel));
             let decoded = match protocol::decode(f) {
                 Ok(d) => {
                     let mut m = Map::new();
@@ -286,21 +295,24 @@ impl CsvItems {
 }
 
 /// bus.log's clock minus the simulated time: the first Sync's stamp minus its `time_s`.
-fn clock_offset_s(bus_log: &Path) -> Result<f64, String> {
+fn clock_offset_s(bus_log: &Path, format: Format) -> Result<f64, String> {
     let f = match File::open(bus_log) {
         Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0.0),
         Err(e) => return Err(format!("cannot open {}: {e}", bus_log.display())),
     };
     // The first step's Sync is among the first frames; a bounded look.
-    for rec in candump::Reader::new(BufReader::new(f))
+    for rec in formats::Reader::new(format, BufReader::new(f))
         .take(10_000)
         .flatten()
     {
+        let formats::Kind::Data(frame) = rec.kind else {
+            continue;
+        };
         if let Ok(protocol::Decoded {
             message: Message::Sync(s),
             ..
-        }) = protocol::decode(&rec.frame)
+        }) = protocol::decode(&frame)
         {
             return Ok(rec.time.as_secs_f64() - s.time_s);
         }
@@ -333,17 +345,45 @@ fn schema_of(title: &str, sample: &Map<String, Value>) -> Vec<u8> {
     s.to_string().into_bytes()
 }
 
-/// Writes the MCAP file of run folder `dir` (its `truth.csv`, `bus.log` and
+/// The bus logs a run folder may hold, in the order looked for: `bus.log` (candump), then
+/// `bus.asc`, `bus.blf`, `bus.trc`, `bus.csv` (`hil run --bus-log-format`).
+pub const BUS_LOGS: [(&str, Format); 5] = [
+    ("bus.log", Format::Candump),
+    ("bus.asc", Format::Asc),
+    ("bus.blf", Format::Blf),
+    ("bus.trc", Format::Trc),
+    ("bus.csv", Format::Csv),
+];
+
+/// The bus log of run folder `dir`: the first of [`BUS_LOGS`] there (`bus.log` if none is).
+pub fn bus_log_of(dir: &Path) -> (PathBuf, Format) {
+    BUS_LOGS
+        .iter()
+        .map(|(n, f)| (dir.join(n), *f))
+        .find(|(p, _)| p.exists())
+        .unwrap_or_else(|| (dir.join("bus.log"), Format::Candump))
+}
+
+/// Writes the MCAP file of run folder `dir` (its `truth.csv`, bus log ([`bus_log_of`]) and
 /// `flight_status.csv`, whichever exist) to `out`. On an error no file is left at `out`
 /// (rather than one cut short).
 pub fn export(dir: &Path, out: &Path) -> Result<ExportReport, String> {
+    export_with(dir, bus_log_of(dir), out)
+}
+
+/// As [`export`], with the bus log and its format named.
+pub fn export_with(
+    dir: &Path,
+    bus_log: (PathBuf, Format),
+    out: &Path,
+) -> Result<ExportReport, String> {
     // Written under a temporary name beside `out` and renamed into place when whole, so an
     // interrupted or failed export never leaves a half file under the real name.
     let name = out
         .file_name()
         .map_or("run.mcap".into(), |n| n.to_string_lossy().into_owned());
     let tmp = out.with_file_name(format!(".{name}.partial-{}", std::process::id()));
-    let r = write_file(dir, &tmp).and_then(|rep| {
+    let r = write_file(dir, &bus_log, &tmp).and_then(|rep| {
         std::fs::rename(&tmp, out)
             .map(|()| rep)
             .map_err(|e| format!("cannot rename {} to {}: {e}", tmp.display(), out.display()))
@@ -356,12 +396,12 @@ pub fn export(dir: &Path, out: &Path) -> Result<ExportReport, String> {
 
 // Long: the MCAP file's schema, channel and message writes in file order (a merge of three
 // sorted sources).
-fn write_file(dir: &Path, out: &Path) -> Result<ExportReport, String> {
-    let bus_path = dir.join("bus.log");
-    let offset = clock_offset_s(&bus_path)?;
+fn write_file(dir: &Path, bus_log: &(PathBuf, Format), out: &Path) -> Result<ExportReport, String> {
+    let (bus_path, format) = (bus_log.0.clone(), bus_log.1);
+    let offset = clock_offset_s(&bus_path, format)?;
     let mut bus = match File::open(&bus_path) {
         Ok(f) => Some(BusItems {
-            reader: candump::Reader::new(BufReader::new(f)),
+            reader: formats::Reader::new(format, BufReader::new(f)),
             path: bus_path.clone(),
             pending: None,
         }),

@@ -422,6 +422,61 @@ pub(crate) fn frame(
     f.map(Kind::Data)
 }
 
+/// What [`convert`] wrote and left out.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Converted {
+    /// Records written.
+    pub written: u64,
+    /// Records the output format cannot hold, by kind (`other_channel`: not the chosen one).
+    pub not_written: Skipped,
+    /// Bus events of the input that are no frame (not carried over).
+    pub events: u64,
+}
+
+impl std::fmt::Display for Converted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} records written", self.written)?;
+        if self.not_written.total() > 0 {
+            write!(f, "; not written: {}", self.not_written.describe())?;
+        }
+        if self.events > 0 {
+            write!(f, "; {} non-frame events not carried over", self.events)?;
+        }
+        Ok(())
+    }
+}
+
+/// Copies every record of `input` (only `channel`'s if named) into `out`. A malformed line
+/// ends the copy with its error (`line N: why`); records the output format cannot hold are
+/// counted by kind, not written.
+pub fn convert<R: BufRead, W: Write + io::Seek>(
+    input: Reader<R>,
+    out: &mut Writer<W>,
+    channel: Option<&str>,
+) -> Result<Converted, String> {
+    let mut input = input;
+    let mut c = Converted::default();
+    for item in input.by_ref() {
+        let rec = item.map_err(|e| e.to_string())?;
+        if channel.is_some_and(|ch| ch != rec.channel) {
+            c.not_written.other_channel += 1;
+            continue;
+        }
+        match out.write(&rec) {
+            Ok(()) => c.written += 1,
+            Err(WriteError::Unsupported { .. }) => match rec.kind {
+                Kind::Fd { .. } => c.not_written.fd += 1,
+                Kind::Error => c.not_written.error += 1,
+                Kind::Remote(_) => c.not_written.remote += 1,
+                Kind::Data(_) => return Err("a data frame was refused".into()),
+            },
+            Err(WriteError::Io(e)) => return Err(e.to_string()),
+        }
+    }
+    c.events = input.events();
+    Ok(c)
+}
+
 /// Reads every record of `input`, for tests and small files.
 pub fn read_all<R: BufRead>(format: Format, input: R) -> (Vec<Record>, Vec<ReadError>, TimeBase) {
     let mut r = Reader::new(format, input);

@@ -7,8 +7,14 @@ use std::path::PathBuf;
 /// `hil csp-decode`'s flags.
 #[derive(clap::Args)]
 pub(crate) struct CspDecodeArgs {
-    /// The candump log (`candump -l` or `-L` format).
+    /// The log: candump (`-l` or `-L`), Vector ASC or BLF, PEAK TRC, python-can CSV.
     log: PathBuf,
+    /// The log's format (candump, asc, blf, trc, csv; default: from its extension).
+    #[arg(long, value_parser = bus::formats::Format::from_name)]
+    format: Option<bus::formats::Format>,
+    /// Only this channel of a log with several (the interface or channel number).
+    #[arg(long)]
+    channel: Option<String>,
     /// csp1 or csp2: the run's transport.
     #[arg(long)]
     transport: bus::csp::Transport,
@@ -40,8 +46,10 @@ impl Command for CspDecodeArgs {
         let file =
             std::fs::File::open(log).map_err(|e| format!("cannot open {}: {e}", log.display()))?;
         let stdout = std::io::stdout().lock();
-        let counts = crate::csp_decode::decode(
+        let counts = crate::csp_decode::decode_log(
             std::io::BufReader::new(file),
+            crate::replay::log_format(self.format, log),
+            self.channel.as_deref(),
             std::io::BufWriter::new(stdout),
             version,
             self.csp.addrs(),

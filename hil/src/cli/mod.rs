@@ -8,6 +8,7 @@
 
 mod common;
 mod compare;
+mod convert;
 mod csp_decode;
 mod ensemble;
 mod ensemble_plot;
@@ -68,13 +69,18 @@ enum Cmd {
     /// Draws the comparison figure of two run folders (a B-dot and an MPC run, in any order):
     /// each panel is labelled with the controller its run's summary.json names, B-dot on top.
     Compare(compare::CompareArgs),
-    /// Replays a recorded candump log's sensor frames into flight software and compares its
+    /// Replays a recorded log's sensor frames (candump, Vector ASC or BLF, PEAK TRC,
+    /// python-can CSV) into flight software and compares its
     /// answers with the recorded commands (exit status 1 on a mismatch).
     Replay(replay::ReplayCmd),
-    /// Decodes a candump log of a CSP run (its 29-bit CFP frames, e.g. `candump -L vcan0`)
+    /// Decodes a log (any format of `hil convert`) of a CSP run (its 29-bit CFP frames, e.g. `candump -L vcan0`)
     /// into the native frames its packets carry between plant and flight, written as a candump
     /// log to stdout (each stamped with the time of its packet's last frame); counts on stderr.
     CspDecode(csp_decode::CspDecodeArgs),
+    /// Converts a CAN log between formats (candump, Vector ASC and BLF, PEAK TRC, python-can
+    /// CSV: from the extensions or --format/--out-format); frames the output cannot hold are
+    /// counted by kind and named.
+    Convert(convert::ConvertArgs),
     /// Merges ensemble JSON-lines files (shards) and prints the statistics as JSON. Refuses
     /// shards of different ensembles and members recorded twice; failed or missing members
     /// are named on stderr and make the exit status 1 (unless --allow-incomplete).
@@ -116,6 +122,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
         Cmd::Compare(a) => dispatch(a),
         Cmd::Replay(a) => dispatch(a),
         Cmd::CspDecode(a) => dispatch(a),
+        Cmd::Convert(a) => dispatch(a),
         Cmd::Merge(a) => dispatch(a),
         Cmd::EnsemblePlot(a) => dispatch(a),
     }

@@ -2,7 +2,9 @@
 //! each step judged (matched, mismatched, late, missing, unreferenced) and counted.
 
 use super::options::{ReplayOptions, Target, Timing};
-use super::report::{Histogram, IssueCounts, Latency, ReplayReport, StepResult, StepStatus, KEEP};
+use super::report::{
+    Histogram, IssueCounts, Latency, ReplayReport, SkippedFrames, StepResult, StepStatus, KEEP,
+};
 use super::source::{Cmd, Counters, IssueLog, Played, Source, Step};
 use super::ReplayError;
 use bus::candump;
@@ -115,6 +117,14 @@ impl Core {
             latency: Latency::default(),
             frames_played: 0,
             frames_received: 0,
+            format: o
+                .format
+                .unwrap_or(bus::formats::Format::Candump)
+                .to_string(),
+            channel: o.channel.clone(),
+            time_base: String::new(),
+            skipped: SkippedFrames::default(),
+            events: 0,
             lines_read: 0,
             records_not_played: 0,
             undecodable_played: 0,
@@ -141,6 +151,9 @@ impl Core {
                 not_played: 0,
                 undecodable_played: 0,
                 undecodable_logged: 0,
+                skipped: bus::formats::Skipped::default(),
+                events: 0,
+                time_base: bus::formats::TimeBase::default(),
             },
             pending: VecDeque::with_capacity(WINDOW + 1),
             iteration: 0,
@@ -403,6 +416,15 @@ impl Core {
         r.latency = self.latency.summary();
         r.lines_read = self.n.lines;
         r.records_not_played = self.n.not_played;
+        let k = self.n.skipped;
+        r.skipped = SkippedFrames {
+            fd: k.fd,
+            remote: k.remote,
+            error: k.error,
+            other_channel: k.other_channel,
+        };
+        r.events = self.n.events;
+        r.time_base = self.n.time_base.describe();
         r.undecodable_played = self.n.undecodable_played;
         r.undecodable_logged = self.n.undecodable_logged;
         r.issue_counts = self.issues.counts;

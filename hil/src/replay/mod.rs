@@ -1,4 +1,5 @@
-//! Record and replay: plays the plant-side frames of a recorded candump log (Sync 0x020,
+//! Record and replay: plays the plant-side frames of a recorded log (candump, Vector ASC or
+//! BLF, PEAK TRC, python-can CSV: [`bus::formats`]) (Sync 0x020,
 //! Gyro 0x030, Mag 0x031) into flight software and compares its answers with the commands
 //! recorded in the log.
 //!
@@ -66,10 +67,12 @@ pub use options::{
     OnError, ReplayArgs, ReplayOptions, Target, Timing, TimingChoice, FLIGHT_IDS, PLANT_SENSOR_IDS,
 };
 pub use report::{
-    Issue, IssueCounts, IssueKind, Latency, ReplayReport, StepResult, StepStatus, KEEP,
+    Issue, IssueCounts, IssueKind, Latency, ReplayReport, SkippedFrames, StepResult, StepStatus,
+    KEEP,
 };
 pub use source::controller_in_log;
 
+use bus::formats::Format;
 use bus::virtual_bus::VirtualBus;
 use bus::AnyBus;
 use compare::Core;
@@ -118,6 +121,7 @@ where
     F: FnMut() -> std::io::Result<Box<dyn BufRead + Send>>,
 {
     let wall = Instant::now();
+    let format = opts.format.unwrap_or(Format::Candump);
     let open_err = |e: std::io::Error| ReplayError::Io(format!("cannot open {name}: {e}"));
     let mut core = Core::new(opts.clone(), name.to_string())?;
     let in_process = matches!(opts.target, Target::Direct | Target::Virtual);
@@ -125,7 +129,7 @@ where
         let (cfg, from_log) = match &opts.flight {
             Some(c) => (c.clone(), false),
             None => {
-                let detected = controller_in_log(open().map_err(open_err)?);
+                let detected = controller_in_log(format, open().map_err(open_err)?);
                 let controller = detected.unwrap_or(ControllerChoice::Mpc);
                 (
                     FlightConfig {
@@ -159,9 +163,12 @@ where
                 for it in 0..opts.loops {
                     core.iteration = it;
                     core.report.iterations = it + 1;
-                    let mut src = Source::new(open().map_err(open_err)?, false, opts.from_s);
+                    let mut src =
+                        Source::new(open().map_err(open_err)?, format, false, opts.from_s);
                     let r = play_direct(&mut core, &mut src, cfg).await;
                     core.n.lines += src.reader.line_no();
+                    core.n.events += src.reader.events();
+                    core.n.time_base = src.reader.time_base();
                     r?;
                 }
                 Ok(())
@@ -177,9 +184,12 @@ where
                 for it in 0..opts.loops {
                     core.iteration = it;
                     core.report.iterations = it + 1;
-                    let mut src = Source::new(open().map_err(open_err)?, false, opts.from_s);
+                    let mut src =
+                        Source::new(open().map_err(open_err)?, format, false, opts.from_s);
                     let r = play_bus(&mut core, &mut src, &mut me, Some(&mut flight)).await;
                     core.n.lines += src.reader.line_no();
+                    core.n.events += src.reader.events();
+                    core.n.time_base = src.reader.time_base();
                     r?;
                     end_session(&mut core, &mut me, Some(&mut flight)).await?;
                 }
@@ -192,9 +202,12 @@ where
                     core.iteration = it;
                     core.report.iterations = it + 1;
                     let strip = it + 1 < opts.loops;
-                    let mut src = Source::new(open().map_err(open_err)?, strip, opts.from_s);
+                    let mut src =
+                        Source::new(open().map_err(open_err)?, format, strip, opts.from_s);
                     let r = play_bus(&mut core, &mut src, &mut bus, None).await;
                     core.n.lines += src.reader.line_no();
+                    core.n.events += src.reader.events();
+                    core.n.time_base = src.reader.time_base();
                     r?;
                 }
                 end_session(&mut core, &mut bus, None).await
@@ -205,10 +218,18 @@ where
     core.finish(wall)
 }
 
-/// Replays the log file at `path`.
+/// The format of the log at `path`: `explicit`, else its extension's (`.asc`, `.blf`, `.trc`,
+/// `.csv`), else candump (`.log` and, as before there were formats, any other name).
+pub fn log_format(explicit: Option<Format>, path: &Path) -> Format {
+    explicit.unwrap_or_else(|| Format::from_path(path).unwrap_or(Format::Candump))
+}
+
+/// Replays the log file at `path` (its format: [`log_format`]).
 pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
     let p = path.to_path_buf();
-    replay_with(opts, &path.display().to_string(), move || {
+    let mut opts = opts.clone();
+    opts.format = Some(log_format(opts.format, path));
+    replay_with(&opts, &path.display().to_string(), move || {
         File::open(&p)
             .map(|f| Box::new(BufReader::with_capacity(1 << 16, f)) as Box<dyn BufRead + Send>)
     })

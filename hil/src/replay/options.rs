@@ -42,8 +42,17 @@ pub enum TimingChoice {
 /// its answers with the recorded commands (exit status non-zero on a mismatch).
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReplayArgs {
-    /// The candump log (`candump -l` format: ours, can-utils' or python-can's), e.g. out/mpc/bus.log.
+    /// The log, e.g. out/mpc/bus.log: candump (`-l`/`-L`: ours, can-utils' or python-can's),
+    /// Vector ASC or BLF, PEAK TRC, python-can CSV.
     pub log: PathBuf,
+    /// The log's format: candump, asc, blf, trc or csv. Default: from the extension (.asc,
+    /// .blf, .trc, .csv; .log and any other: candump).
+    #[arg(long, value_parser = bus::formats::Format::from_name)]
+    pub format: Option<bus::formats::Format>,
+    /// Play only this channel of a log that has several (candump: the interface name; ASC,
+    /// BLF, TRC: the channel number); the others' frames are counted as "other channel".
+    #[arg(long)]
+    pub channel: Option<String>,
     /// `virtual`: our flight node in-process on the virtual bus; `none`: straight into the
     /// flight library (no bus, fastest); anything else: a SocketCAN interface (vcan0, can0)
     /// with a real OBC or the `flight` process on it. Default: `virtual`, or the target of --map.
@@ -234,6 +243,10 @@ pub struct ReplayOptions {
     pub steps_csv: Option<PathBuf>,
     /// Candump log of the session.
     pub record: Option<PathBuf>,
+    /// The log's format (`None`: from the file name, see [`super::log_format`]).
+    pub format: Option<bus::formats::Format>,
+    /// The one channel played (`None`: all).
+    pub channel: Option<String>,
     /// Ends the replay at the next frame once requested (a signal): the steps done are
     /// reported, the outputs flushed.
     pub stop: Option<plant::end::StopFlag>,
@@ -260,6 +273,8 @@ impl ReplayOptions {
             flight: None,
             steps_csv: None,
             record: None,
+            format: None,
+            channel: None,
             stop: None,
         }
     }
@@ -285,6 +300,8 @@ impl ReplayOptions {
         };
         let mut o = Self::new(Target::from_name(&bus));
         o.map = a.map.clone();
+        o.format = a.format;
+        o.channel = a.channel.clone();
         o.timing = match a.timing {
             TimingChoice::Lockstep => Timing::Lockstep {
                 timeout: Duration::from_millis(a.timeout_ms),

@@ -128,6 +128,26 @@ pub struct Latency {
     pub max_ms: f64,
 }
 
+/// Frames of the log the replay cannot play, by kind (never dropped silently).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct SkippedFrames {
+    /// CAN FD frames.
+    pub fd: u64,
+    /// Remote frames.
+    pub remote: u64,
+    /// Error frames.
+    pub error: u64,
+    /// Frames of another channel than `--channel`.
+    pub other_channel: u64,
+}
+
+impl SkippedFrames {
+    /// All of them.
+    pub fn total(&self) -> u64 {
+        self.fd + self.remote + self.error + self.other_channel
+    }
+}
+
 /// What a replay did and found.
 #[derive(Debug, Clone, Serialize)]
 pub struct ReplayReport {
@@ -171,7 +191,18 @@ pub struct ReplayReport {
     pub frames_played: u64,
     /// Frames received from the target.
     pub frames_received: u64,
-    /// Log lines read (all iterations).
+    /// The log's format (`candump`, `asc`, `blf`, `trc`, `csv`).
+    pub format: String,
+    /// The channel played (`--channel`); null: all.
+    pub channel: Option<String>,
+    /// The log's time base: absolute, or relative to the start it records (ASC `Begin
+    /// Triggerblock`, TRC `$STARTTIME`, BLF's header).
+    pub time_base: String,
+    /// Frames not played for their kind or channel.
+    pub skipped: SkippedFrames,
+    /// Bus events of the log that are no frame (ASC, TRC, BLF: statistics, status ...).
+    pub events: u64,
+    /// Log lines read (all iterations; BLF: objects).
     pub lines_read: u64,
     /// Records not played (other ids, other interfaces, outside the window).
     pub records_not_played: u64,
@@ -219,6 +250,22 @@ impl ReplayReport {
             })
             .unwrap_or_default();
         s += &format!("replay           {} -> {}{ctl}\n", self.log, self.bus);
+        s += &format!(
+            "log              {}{}, time base {}\n",
+            self.format,
+            self.channel
+                .as_ref()
+                .map(|c| format!(" channel {c}"))
+                .unwrap_or_default(),
+            self.time_base
+        );
+        let k = &self.skipped;
+        if k.total() + self.events > 0 {
+            s += &format!(
+                "not played       CAN FD {}, remote {}, error {}, other channel {}; events {}\n",
+                k.fd, k.remote, k.error, k.other_channel, self.events
+            );
+        }
         s += &format!(
             "timing           {}, {} iteration(s)\n",
             self.timing, self.iterations

@@ -1,10 +1,11 @@
-//! Reading the candump log into steps: a sync and the lines after it, with the log's issues
+//! Reading the log (any format of [`bus::formats`]) into steps: a sync and the lines after it, with the log's issues
 //! (malformed lines, unknown ids, gaps) counted and reported.
 
 use super::options::{OnError, ReplayOptions};
 use super::report::{Issue, IssueCounts, IssueKind, KEEP};
 use super::ReplayError;
-use bus::candump::{self, ReadError, Reader};
+use bus::candump::{self, ReadError};
+use bus::formats::{Format, Reader, Skipped, TimeBase};
 use bus::CanFrame;
 use flight::ControllerChoice;
 use protocol::{decode, encode, ControllerKind, DecodeError, Decoded, Message, Sync};
@@ -82,12 +83,18 @@ pub(super) struct Counters {
     pub(super) not_played: u64,
     pub(super) undecodable_played: u64,
     pub(super) undecodable_logged: u64,
+    /// Frames of kinds or channels the replay cannot play (CAN FD, remote, error, other channel).
+    pub(super) skipped: Skipped,
+    /// Bus events of the log that are no frame (ASC, TRC, BLF).
+    pub(super) events: u64,
+    /// The log's time base (of the last iteration read).
+    pub(super) time_base: TimeBase,
 }
 
 impl Source {
-    pub(super) fn new(input: Input, strip_last: bool, from_s: f64) -> Self {
+    pub(super) fn new(input: Input, format: Format, strip_last: bool, from_s: f64) -> Self {
         Self {
-            reader: Reader::new(input),
+            reader: Reader::new(format, input),
             first_time: None,
             current: None,
             prev_sync: None,
@@ -126,10 +133,18 @@ impl Source {
             let line = self.reader.line_no();
             let first = *self.first_time.get_or_insert(rec.time);
             let rel = rec.time.saturating_sub(first).as_secs_f64();
-            if !o.map.is_empty() && !o.map.iter().any(|m| m.0 == rec.interface) {
+            if !o.map.is_empty() && !o.map.iter().any(|m| m.0 == rec.channel) {
                 n.not_played += 1;
                 continue;
             }
+            let Some(rec_frame) = n.skipped.usable(&rec, o.channel.as_deref()) else {
+                continue;
+            };
+            let rec = candump::Record {
+                time: rec.time,
+                interface: rec.channel,
+                frame: rec_frame,
+            };
             let id = rec.frame.standard_id();
             let known =
                 id.is_some_and(|i| protocol::id::ALL.contains(&i) || o.explicit_ids.contains(&i));
@@ -321,9 +336,12 @@ fn add_frame(
 }
 
 /// Reads the controller kind from the first FlightStatus frames of a log.
-pub fn controller_in_log(input: impl BufRead) -> Option<ControllerChoice> {
-    for r in Reader::new(input).take(5000).flatten() {
-        if let Ok(d) = decode(&r.frame) {
+pub fn controller_in_log(format: Format, input: impl BufRead) -> Option<ControllerChoice> {
+    for r in Reader::new(format, input).take(5000).flatten() {
+        let bus::formats::Kind::Data(frame) = r.kind else {
+            continue;
+        };
+        if let Ok(d) = decode(&frame) {
             if let Message::FlightStatus(s) = d.message {
                 match s.controller {
                     ControllerKind::Bdot => return Some(ControllerChoice::Bdot),
@@ -372,9 +390,13 @@ mod tests {
             not_played: 0,
             undecodable_played: 0,
             undecodable_logged: 0,
+            skipped: Skipped::default(),
+            events: 0,
+            time_base: TimeBase::default(),
         };
         let mut src = Source::new(
             Box::new(std::io::Cursor::new(text.into_bytes())),
+            Format::Candump,
             false,
             0.0,
         );
