@@ -92,3 +92,48 @@ pub fn check_record_roundtrip(rec: &Record) -> String {
     assert_eq!(format_record(back.time, &back.interface, &back.frame), line);
     line
 }
+
+/// The properties every log reader of `bus::formats` keeps over arbitrary bytes: it never
+/// panics and ends (text: at most one item per line; BLF: at most one per 16 inflated bytes,
+/// the smallest object, zlib inflating at most ~1032 times), line (object) numbers never go back, and the records it gives, written
+/// with the same format's writer, read back as records of the same kinds in the same order.
+pub fn check_log_reader(format: bus::formats::Format, input: &[u8]) {
+    use bus::formats::{Format, Reader, WriteError, Writer};
+    let bound = match format {
+        Format::Blf => (input.len() as u64 + 1) * 1100 / 16 + 2,
+        _ => input.split(|&b| b == b'\n').count() as u64,
+    };
+    let mut reader = Reader::new(format, input);
+    let (mut items, mut prev) = (0u64, 0u64);
+    let mut records = Vec::new();
+    while let Some(item) = reader.next() {
+        items += 1;
+        assert!(items <= bound, "{items} items from {} bytes", input.len());
+        let line = reader.line_no();
+        assert!(line >= prev, "line numbers went back: {line} after {prev}");
+        prev = line;
+        match item {
+            Ok(r) => records.push(r),
+            Err(e) => {
+                let _ = e.to_string();
+            }
+        }
+    }
+    let _ = reader.time_base().describe();
+    let mut w = Writer::new(format, std::io::Cursor::new(Vec::new()));
+    let mut written = Vec::new();
+    for r in &records {
+        match w.write(r) {
+            Ok(()) => written.push(r),
+            Err(WriteError::Unsupported { .. }) => {}
+            Err(e) => panic!("writing to memory failed: {e}"),
+        }
+    }
+    let bytes = w.finish().expect("finish in memory").into_inner();
+    let (back, errors, _) = bus::formats::read_all(format, &bytes[..]);
+    assert!(errors.is_empty(), "written log does not read back: {errors:?}");
+    assert_eq!(back.len(), written.len());
+    for (b, r) in back.iter().zip(written) {
+        assert_eq!(b.kind, r.kind, "{format}");
+    }
+}

@@ -59,13 +59,13 @@ fn write(format: Format, recs: &[Record]) -> (Vec<u8>, Vec<usize>) {
 fn every_writer_is_read_back_to_the_microsecond() {
     let recs = sample();
     // What each format cannot hold: candump (as written here) no error or FD frames, TRC
-    // no error frames.
+    // no error frames, BLF (as written here) and CSV no FD frames.
     let expect_refused: [(Format, &[usize]); 5] = [
         (Format::Candump, &[4, 5]),
         (Format::Asc, &[]),
         (Format::Blf, &[5]),
         (Format::Trc, &[4]),
-        (Format::Csv, &[]),
+        (Format::Csv, &[5]),
     ];
     for (format, refused_want) in expect_refused {
         let (bytes, refused) = write(format, &recs);
