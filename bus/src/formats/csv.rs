@@ -141,13 +141,13 @@ impl<W: Write> Writer<W> {
                 )?;
             }
             Kind::Error => writeln!(self.out, "{t},0x0,0,0,1,0,")?,
-            Kind::Fd { id, extended, data } => writeln!(
-                self.out,
-                "{t},{id:#x},{},0,0,{},{}",
-                *extended as u8,
-                data.len(),
-                b64(data)
-            )?,
+            // No FD column: an FD frame of up to 8 bytes would read back as a classic one.
+            Kind::Fd { .. } => {
+                return Err(WriteError::Unsupported {
+                    format: super::Format::Csv,
+                    what: "CAN FD frames",
+                })
+            }
         }
         Ok(())
     }

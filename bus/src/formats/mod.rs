@@ -392,6 +392,11 @@ pub(crate) fn parts(f: &CanFrame) -> (u32, bool, bool, usize, &[u8]) {
     )
 }
 
+/// A classic data frame (`None`: id out of range or more than 8 bytes).
+pub fn frame_kind(id: u32, extended: bool, data: &[u8]) -> Option<Kind> {
+    frame(id, extended, false, data.len(), data)
+}
+
 /// A classic frame from its parts (`None`: id out of range or more than 8 bytes).
 pub(crate) fn frame(
     id: u32,
