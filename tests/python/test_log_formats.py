@@ -67,7 +67,9 @@ def test_hil_convert_is_read_back_by_python_can(run, fmt):
     r = hil("convert", str(src), str(out))
     want = candump_messages(src)
     assert f"{len(want)} records written" in r.stdout, r.stdout
-    got = [m for m in READERS[fmt](str(out)) if not m.is_error_frame]
+    # python-can's ASC reader gives stamps from 0 unless told to add the file's date.
+    kw = {"relative_timestamp": False} if fmt == "asc" else {}
+    got = [m for m in READERS[fmt](str(out), **kw) if not m.is_error_frame]
     assert len(got) == len(want)
     t0w, t0g = want[0].timestamp, got[0].timestamp
     for g, w in zip(got, want):
