@@ -131,7 +131,10 @@ pub fn check_log_reader(format: bus::formats::Format, input: &[u8]) {
     }
     let bytes = w.finish().expect("finish in memory").into_inner();
     let (back, errors, _) = bus::formats::read_all(format, &bytes[..]);
-    assert!(errors.is_empty(), "written log does not read back: {errors:?}");
+    assert!(
+        errors.is_empty(),
+        "written log does not read back: {errors:?}"
+    );
     assert_eq!(back.len(), written.len());
     for (b, r) in back.iter().zip(written) {
         assert_eq!(b.kind, r.kind, "{format}");

@@ -146,7 +146,12 @@ fn frames_a_replay_cannot_use_are_counted_by_kind() {
     // Without --channel the copies are played (and, their CRC wrong, counted as undecodable).
     let r = replay(&path, &ReplayOptions::new(Target::Direct)).unwrap();
     assert_eq!(r.skipped.other_channel, 0);
-    assert_eq!(r.undecodable_played, original.undecodable_played + other, "{}", r.table());
+    assert_eq!(
+        r.undecodable_played,
+        original.undecodable_played + other,
+        "{}",
+        r.table()
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
