@@ -3,7 +3,7 @@
 
 Independent reference: ppigrf (pure-Python IGRF by K. M. Laundal, MIT licence,
 `pip install ppigrf`), function igrf_gc, geocentric inputs and outputs. It reads the same
-IGRF14.shc that plant/data/ ships (copied from ppigrf 2.1.0), so the check covers our parser,
+IGRF14.shc that flight/core/data/ ships (copied from ppigrf 2.1.0), so the check covers our parser,
 time interpolation, Legendre recursion and field synthesis, not the coefficients themselves.
 
 Points: geocentric radius uniform in 6500-7500 km, latitude uniform in [-89.9, 89.9] deg,

@@ -14,6 +14,8 @@ use flight_core::mpc::{
 use flight_core::Controller;
 use serde::{Deserialize, Serialize};
 
+pub use crate::estimator_settings::{EstimatorConfig, EstimatorToml};
+
 /// Which control law the flight software runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum, Default)]
 #[serde(rename_all = "lowercase")]
@@ -48,6 +50,8 @@ pub struct FlightToml {
     pub mpc: MpcToml,
     /// `[flight.schedule]`: measure/actuate phases (off when absent).
     pub schedule: Option<ScheduleToml>,
+    /// `[flight.estimator]`: attitude and gyro-bias estimation (off by default).
+    pub estimator: EstimatorToml,
 }
 
 impl Default for FlightToml {
@@ -62,6 +66,7 @@ impl Default for FlightToml {
             bdot: BdotToml::default(),
             mpc: MpcToml::default(),
             schedule: None,
+            estimator: EstimatorToml::default(),
         }
     }
 }
@@ -323,6 +328,10 @@ pub struct FlightConfig {
     pub wait_start_s: f64,
     /// Measure/actuate schedule (`[flight.schedule]`); `None`: the torquer acts every period.
     pub schedule: Option<Schedule>,
+    /// The attitude and gyro-bias estimator (`[flight.estimator]`); `None`: off, the
+    /// controllers see the measured rates.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<EstimatorConfig>,
 }
 
 /// Default of `flight.step_deadline_ms`: generous for a loaded 2-core machine; only waited
@@ -345,6 +354,7 @@ impl Default for FlightConfig {
             // Time to start the plant by hand after the OBC (scripts use --ready-file instead).
             wait_start_s: 60.0,
             schedule: None,
+            estimator: None,
         }
     }
 }
@@ -626,6 +636,7 @@ impl FlightToml {
             s.validate()?;
         }
         self.bdot.validate()?;
+        self.estimator.config()?;
         self.mpc.validate()
     }
 }
@@ -821,6 +832,7 @@ impl FlightConfig {
                 cycle_periods: s.cycle_periods,
                 blank_periods: s.blank_periods,
             }),
+            estimator: t.estimator.config()?,
         })
     }
 

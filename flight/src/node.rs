@@ -51,7 +51,15 @@ pub struct StepRecord {
     pub faults: u8,
     /// Wall-clock compute time of the controller update, s.
     pub compute_time_s: f64,
+    /// The estimator's state after the step (with `[flight.estimator]`; its columns are in
+    /// the CSV only then).
+    pub estimate: Option<flight_core::estimator::Estimate>,
 }
+
+/// Columns the per-step CSV adds with the estimator on: the bias estimate and its one-sigma
+/// uncertainty per axis (deg/s), the rates the controllers got (deg/s), the magnetometer
+/// updates so far, and whether the filter runs.
+pub const ESTIMATOR_CSV_HEADER: &str = "bias_x_deg_s,bias_y_deg_s,bias_z_deg_s,bias_sigma_x_deg_s,bias_sigma_y_deg_s,bias_sigma_z_deg_s,est_wx_deg_s,est_wy_deg_s,est_wz_deg_s,est_updates,est_running";
 
 /// Header of the per-step CSV.
 pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,residual_evals,trigger,faults,compute_time_us";
@@ -75,6 +83,29 @@ impl StepRecord {
             RecoveryReason::from_code(self.output.trigger).name(),
             self.faults,
             self.compute_time_s * 1e6
+        )
+    }
+
+    /// The estimator's columns ([`ESTIMATOR_CSV_HEADER`], with a leading comma); empty
+    /// fields on a step where it did not run (stale samples).
+    pub fn estimator_csv(&self) -> String {
+        let Some(e) = self.estimate else {
+            return ",".repeat(11);
+        };
+        let d = |x: f64| x.to_degrees();
+        format!(
+            ",{},{},{},{},{},{},{},{},{},{},{}",
+            d(e.bias_rad_s[0]),
+            d(e.bias_rad_s[1]),
+            d(e.bias_rad_s[2]),
+            d(e.bias_sigma_rad_s[0]),
+            d(e.bias_sigma_rad_s[1]),
+            d(e.bias_sigma_rad_s[2]),
+            d(e.omega_rad_s[0]),
+            d(e.omega_rad_s[1]),
+            d(e.omega_rad_s[2]),
+            e.updates,
+            e.running as u8
         )
     }
 }
@@ -226,9 +257,13 @@ impl FlightNode {
             },
             compute_time: ComputeTime::Update,
         };
+        let core = match cfg.estimator {
+            Some(e) => StepCore::new(settings, controller).with_estimator(e.build()),
+            None => StepCore::new(settings, controller),
+        };
         Self {
             cfg,
-            core: StepCore::new(settings, controller),
+            core,
             step_log: None,
             bus_log: None,
             last_switch_tick: None,
@@ -249,7 +284,11 @@ impl FlightNode {
 
     /// Writes every step to `out` as CSV ([`STEP_CSV_HEADER`]).
     pub fn with_step_log(mut self, mut out: Box<dyn Write + Send>) -> std::io::Result<Self> {
-        writeln!(out, "{STEP_CSV_HEADER}")?;
+        if self.cfg.estimator.is_some() {
+            writeln!(out, "{STEP_CSV_HEADER},{ESTIMATOR_CSV_HEADER}")?;
+        } else {
+            writeln!(out, "{STEP_CSV_HEADER}")?;
+        }
         self.step_log = Some(out);
         Ok(self)
     }
@@ -548,9 +587,14 @@ impl FlightNode {
             mode: a.mode,
             faults: a.faults,
             compute_time_s: a.update_s,
+            estimate: a.estimate,
         };
         if let Some(out) = self.step_log.as_mut() {
-            writeln!(out, "{}", rec.csv_row())?;
+            if self.cfg.estimator.is_some() {
+                writeln!(out, "{}{}", rec.csv_row(), rec.estimator_csv())?;
+            } else {
+                writeln!(out, "{}", rec.csv_row())?;
+            }
         }
         Ok(a.last)
     }

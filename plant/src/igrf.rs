@@ -10,22 +10,11 @@
 use crate::error::Error;
 use crate::time::unix_from_decimal_year;
 
-/// IGRF-14 coefficients as shipped by `ppigrf` 2.1.0 (MIT licence; data by IAGA V-MOD,
-/// <https://doi.org/10.5281/zenodo.14012302>). See `plant/data/README.md`.
-pub const IGRF14_SHC: &str = include_str!("../data/IGRF14.shc");
-/// IGRF reference radius, km.
-pub const REFERENCE_RADIUS_KM: f64 = 6371.2;
-/// Highest degree this evaluator supports (IGRF is degree 13); fixes stack array sizes.
-pub const MAX_DEGREE: usize = 13;
-const N_COEF: usize = (MAX_DEGREE + 1) * (MAX_DEGREE + 2) / 2;
-/// Below this |sin(colatitude)| the east component's 1/sin is clamped: the pole is a
-/// coordinate singularity only, and an orbit never lands on it exactly.
-const MIN_SIN_THETA: f64 = 1e-12;
-
-#[inline]
-fn idx(n: usize, m: usize) -> usize {
-    n * (n + 1) / 2 + m
-}
+// The coefficient table and the spherical-harmonic evaluation are the flight core's
+// (`flight_core::estimator::igrf`): one table and one source for the plant's field and the
+// flight software's on-board model.
+use flight_core::estimator::igrf::{field_spherical, idx, N_COEF};
+pub use flight_core::estimator::igrf::{IGRF14_SHC, MAX_DEGREE, REFERENCE_RADIUS_KM};
 
 /// A parsed coefficient file: Gauss coefficients g, h (nT) at tabulated epochs.
 #[derive(Debug, Clone)]
@@ -183,72 +172,14 @@ impl Coefficients {
     /// Full-degree field at geocentric radius `r_km`, colatitude `theta_rad` and east
     /// longitude `phi_rad`: returns (B_r, B_theta, B_phi) in nT (radial out, south, east).
     pub fn field_spherical_nt(&self, r_km: f64, theta_rad: f64, phi_rad: f64) -> [f64; 3] {
-        let (st, ct) = theta_rad.sin_cos();
-        let nmax = self.nmax;
-        // Schmidt semi-normalised P_n^m(cos theta) and dP/dtheta by the standard recursions
-        // (sectoral terms first, then upward in n); only the stack is touched.
-        let mut p = [0.0; N_COEF];
-        let mut dp = [0.0; N_COEF];
-        p[0] = 1.0;
-        for n in 1..=nmax {
-            // Sectoral m = n.
-            let k = idx(n, n);
-            let kp = idx(n - 1, n - 1);
-            let f = if n == 1 {
-                1.0
-            } else {
-                ((2 * n - 1) as f64 / (2 * n) as f64).sqrt()
-            };
-            p[k] = f * st * p[kp];
-            dp[k] = f * (ct * p[kp] + st * dp[kp]);
-            for m in 0..n {
-                let k = idx(n, m);
-                let k1 = idx(n - 1, m);
-                let a = (2 * n - 1) as f64;
-                let d = ((n * n - m * m) as f64).sqrt();
-                let (p2, dp2, b) = if n >= m + 2 {
-                    let k2 = idx(n - 2, m);
-                    (p[k2], dp[k2], (((n - 1) * (n - 1) - m * m) as f64).sqrt())
-                } else {
-                    (0.0, 0.0, 0.0)
-                };
-                p[k] = (a * ct * p[k1] - b * p2) / d;
-                dp[k] = (a * (ct * dp[k1] - st * p[k1]) - b * dp2) / d;
-            }
-        }
-        let mut cos_m = [0.0; MAX_DEGREE + 1];
-        let mut sin_m = [0.0; MAX_DEGREE + 1];
-        let (s1, c1) = phi_rad.sin_cos();
-        cos_m[0] = 1.0;
-        for m in 1..=nmax {
-            // Angle-addition recursion: cheaper than nmax sin/cos calls, error ~1e-15.
-            cos_m[m] = cos_m[m - 1] * c1 - sin_m[m - 1] * s1;
-            sin_m[m] = sin_m[m - 1] * c1 + cos_m[m - 1] * s1;
-        }
-        let ratio = REFERENCE_RADIUS_KM / r_km;
-        let mut rn = ratio * ratio; // (a/r)^(n+2) starting at n = 0
-        let (mut br, mut bt, mut bp) = (0.0, 0.0, 0.0);
-        for n in 1..=nmax {
-            rn *= ratio;
-            let (mut sr, mut st_, mut sp) = (0.0, 0.0, 0.0);
-            for m in 0..=n {
-                let k = idx(n, m);
-                let gc = self.g[k] * cos_m[m] + self.h[k] * sin_m[m];
-                let gs = -self.g[k] * sin_m[m] + self.h[k] * cos_m[m];
-                sr += gc * p[k];
-                st_ += gc * dp[k];
-                sp += m as f64 * gs * p[k];
-            }
-            br += (n + 1) as f64 * rn * sr;
-            bt -= rn * st_;
-            bp -= rn * sp;
-        }
-        let st_safe = if st.abs() < MIN_SIN_THETA {
-            MIN_SIN_THETA.copysign(st)
-        } else {
-            st
-        };
-        [br, bt, bp / st_safe]
+        field_spherical(
+            &self.g,
+            &self.h,
+            self.nmax,
+            r_km,
+            theta_rad.sin_cos(),
+            phi_rad.sin_cos(),
+        )
     }
 
     /// Full-degree field at an Earth-fixed (ECEF, geocentric) position in km; nT, ECEF axes.
@@ -279,13 +210,11 @@ impl Coefficients {
 /// Convert (B_r, B_theta, B_phi) at colatitude `theta` / longitude `phi` into Cartesian
 /// components along the same Earth-fixed axes.
 pub fn spherical_to_cartesian(theta: f64, phi: f64, br: f64, bt: f64, bp: f64) -> [f64; 3] {
-    let (st, ct) = theta.sin_cos();
-    let (sp, cp) = phi.sin_cos();
-    [
-        br * st * cp + bt * ct * cp - bp * sp,
-        br * st * sp + bt * ct * sp + bp * cp,
-        br * ct - bt * st,
-    ]
+    flight_core::estimator::igrf::spherical_to_cartesian(
+        theta.sin_cos(),
+        phi.sin_cos(),
+        [br, bt, bp],
+    )
 }
 
 #[cfg(test)]

@@ -48,6 +48,7 @@
 //! `MpcSettings::max_residual_evals` evaluations of the optimality residual.
 
 pub mod bdot;
+pub mod estimator;
 pub mod mpc;
 
 mod linalg;

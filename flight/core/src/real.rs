@@ -66,6 +66,12 @@ pub trait Real:
     fn sqrt(self) -> Self;
     /// `e^x` (pure-Rust `libm`).
     fn exp(self) -> Self;
+    /// Sine (pure-Rust `libm`; the estimator's orbit and attitude).
+    fn sin(self) -> Self;
+    /// Cosine (pure-Rust `libm`).
+    fn cos(self) -> Self;
+    /// `|self|` with the sign of `sign`.
+    fn copysign(self, sign: Self) -> Self;
     /// Absolute value.
     fn abs(self) -> Self;
     /// Neither infinite nor NaN.
@@ -89,7 +95,7 @@ macro_rules! lit {
 pub(crate) use lit;
 
 macro_rules! impl_real {
-    ($t:ident, $breakdown:expr, $v_min:expr, $sqrt:path, $exp:path) => {
+    ($t:ident, $breakdown:expr, $v_min:expr, $sqrt:path, $exp:path, $sin:path, $cos:path, $copysign:path) => {
         impl Real for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -119,6 +125,18 @@ macro_rules! impl_real {
             #[inline(always)]
             fn exp(self) -> Self {
                 $exp(self)
+            }
+            #[inline(always)]
+            fn sin(self) -> Self {
+                $sin(self)
+            }
+            #[inline(always)]
+            fn cos(self) -> Self {
+                $cos(self)
+            }
+            #[inline(always)]
+            fn copysign(self, sign: Self) -> Self {
+                $copysign(self, sign)
             }
             #[inline(always)]
             fn abs(self) -> Self {
@@ -152,8 +170,26 @@ macro_rules! impl_real {
     }};
 }
 
-impl_real!(f64, 1e-14, f64::MIN_POSITIVE, libm::sqrt, libm::exp);
-impl_real!(f32, 1e-6, 1e-12, libm::sqrtf, libm::expf);
+impl_real!(
+    f64,
+    1e-14,
+    f64::MIN_POSITIVE,
+    libm::sqrt,
+    libm::exp,
+    libm::sin,
+    libm::cos,
+    libm::copysign
+);
+impl_real!(
+    f32,
+    1e-6,
+    1e-12,
+    libm::sqrtf,
+    libm::expf,
+    libm::sinf,
+    libm::cosf,
+    libm::copysignf
+);
 
 #[cfg(test)]
 mod tests {

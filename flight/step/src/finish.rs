@@ -21,6 +21,8 @@ struct LawRun {
     refused: bool,
     /// The law's output was not finite.
     non_finite: bool,
+    /// The estimator's state after this step.
+    estimate: Option<flight_core::estimator::Estimate>,
 }
 
 impl LawRun {
@@ -57,6 +59,7 @@ impl<C: Controller> StepCore<C> {
                 update_s: 0.0,
                 refused: false,
                 non_finite: false,
+                estimate: None,
             }
         } else {
             self.run_law(&step, mag_taken, clock)
@@ -88,6 +91,7 @@ impl<C: Controller> StepCore<C> {
             measuring,
             update_s: run.update_s,
             started,
+            estimate: run.estimate,
             messages: [None; 4],
         };
         let compute_s = match self.settings.compute_time {
@@ -164,8 +168,17 @@ impl<C: Controller> StepCore<C> {
         let t = step.sync.time_s;
         let law = self.settings.law;
         let schedule = self.settings.schedule;
-        let omega = self.last_gyro.map(|g| g.1.rate_rad_s).unwrap_or([0.0; 3]);
+        let measured = self.last_gyro.map(|g| g.1.rate_rad_s);
         let mut b_body_t = self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]);
+        // The estimator takes the magnetometer only on the steps that took a valid sample.
+        let estimate = self
+            .estimator
+            .as_mut()
+            .map(|e| e.step(t, measured, mag_taken.then_some(b_body_t)));
+        let omega = match estimate {
+            Some(e) => e.omega_rad_s,
+            None => measured.unwrap_or([0.0; 3]),
+        };
         if schedule.is_some() && law == ControllerKind::Mpc {
             let est = match self.field_estimate {
                 Some((te, b)) if !mag_taken => turn_with_body(b, omega, t - te),
@@ -198,7 +211,9 @@ impl<C: Controller> StepCore<C> {
             // The law runs once per clean sample; its command holds until the next.
             output = self.held_output;
         }
-        Self::judge(output, update_s)
+        let mut run = Self::judge(output, update_s);
+        run.estimate = estimate;
+        run
     }
 
     /// The health of the law's output: measured, not assumed. A non-finite real (m_x, v,
@@ -218,6 +233,7 @@ impl<C: Controller> StepCore<C> {
                 update_s,
                 refused: false,
                 non_finite: true,
+                estimate: None,
             };
         }
         LawRun {
@@ -225,6 +241,7 @@ impl<C: Controller> StepCore<C> {
             update_s,
             refused: output.rejected,
             non_finite: false,
+            estimate: None,
         }
     }
 

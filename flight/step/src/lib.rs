@@ -18,6 +18,7 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(missing_docs)]
 
+use flight_core::estimator::{AnyEstimator, Estimate};
 use flight_core::{Controller, Output};
 use protocol::checker::Checker;
 use protocol::{CanFrame, ControllerKind, FlightMode, Gyro, Mag, Message, NodeState, Sync};
@@ -217,6 +218,8 @@ pub struct StepAnswer<S> {
     pub update_s: f64,
     /// When the core started finishing the step, by the caller's clock.
     pub started: S,
+    /// The estimator's state after this step (with an estimator, when the law ran).
+    pub estimate: Option<Estimate>,
     messages: [Option<(Message, u8)>; 4],
 }
 
@@ -252,6 +255,9 @@ pub struct StepCore<C> {
     /// (sim time, body field T), so the law sees a field that moves with the body between
     /// clean samples instead of one that jumps once per cycle.
     field_estimate: Option<(f64, [f64; 3])>,
+    /// The attitude and gyro-bias estimator: with one, the law sees the measured rate less
+    /// the bias estimate.
+    estimator: Option<AnyEstimator>,
 }
 
 impl<C: Controller> StepCore<C> {
@@ -278,7 +284,17 @@ impl<C: Controller> StepCore<C> {
             prev_m_x: 0.0,
             held_output: Output::ZERO,
             field_estimate: None,
+            estimator: None,
         }
+    }
+
+    /// The same core with an attitude and gyro-bias estimator: the law gets bias-corrected
+    /// rates, the estimator the held gyro sample every step the law runs and the
+    /// magnetometer samples the step takes as valid (fresh, and with a schedule taken after a
+    /// whole period with the torquer off).
+    pub fn with_estimator(mut self, estimator: AnyEstimator) -> Self {
+        self.estimator = Some(estimator);
+        self
     }
 
     /// The settings, to change (e.g. which compute time is reported).
@@ -403,6 +419,9 @@ impl<C: Controller> StepCore<C> {
         self.prev_m_x = 0.0;
         self.held_output = Output::ZERO;
         self.field_estimate = None;
+        if let Some(e) = self.estimator.as_mut() {
+            e.reset();
+        }
     }
 }
 
