@@ -131,12 +131,20 @@ fn within(key: &'static str, x: f64, lo: f64, hi: f64, why: &str) -> Result<f64,
     if x.is_finite() && (lo..=hi).contains(&x) {
         Ok(x)
     } else {
-        Err(bad(key, format!("must be in {lo:?}..={hi:?} ({why}), got {x:?}")))
+        Err(bad(
+            key,
+            format!("must be in {lo:?}..={hi:?} ({why}), got {x:?}"),
+        ))
     }
 }
 
 fn epoch(key: &'static str, text: &str) -> Result<f64, ConfigError> {
-    parse_utc(text).ok_or_else(|| bad(key, format!("expected YYYY-MM-DDTHH:MM:SS[.fff]Z, got {text:?}")))
+    parse_utc(text).ok_or_else(|| {
+        bad(
+            key,
+            format!("expected YYYY-MM-DDTHH:MM:SS[.fff]Z, got {text:?}"),
+        )
+    })
 }
 
 impl EstimatorToml {
@@ -160,11 +168,15 @@ impl EstimatorToml {
         if !(1..=13).contains(&self.field_degree) {
             return Err(bad(
                 "flight.estimator.field_degree",
-                format!("must be in 1..=13 (IGRF-14's degrees), got {}", self.field_degree),
+                format!(
+                    "must be in 1..=13 (IGRF-14's degrees), got {}",
+                    self.field_degree
+                ),
             ));
         }
         let o = &self.orbit;
-        let deg = |key, x| within(key, x, -360.0, 360.0, "an angle in degrees").map(f64::to_radians);
+        let deg =
+            |key, x| within(key, x, -360.0, 360.0, "an angle in degrees").map(f64::to_radians);
         let elements = OrbitElements {
             epoch_unix_s: epoch("flight.estimator.orbit.epoch", &o.epoch)?,
             a_km: within(
@@ -181,11 +193,20 @@ impl EstimatorToml {
                 0.9,
                 "an elliptic orbit",
             )?,
-            i_rad: within("flight.estimator.orbit.inclination_deg", o.inclination_deg, 0.0, 180.0, "inclination")?
-                .to_radians(),
+            i_rad: within(
+                "flight.estimator.orbit.inclination_deg",
+                o.inclination_deg,
+                0.0,
+                180.0,
+                "inclination",
+            )?
+            .to_radians(),
             raan_rad: deg("flight.estimator.orbit.raan_deg", o.raan_deg)?,
             argp_rad: deg("flight.estimator.orbit.arg_perigee_deg", o.arg_perigee_deg)?,
-            m0_rad: deg("flight.estimator.orbit.mean_anomaly_deg", o.mean_anomaly_deg)?,
+            m0_rad: deg(
+                "flight.estimator.orbit.mean_anomaly_deg",
+                o.mean_anomaly_deg,
+            )?,
             j2_secular: o.j2_secular,
             ..OrbitElements::default()
         };
@@ -249,11 +270,23 @@ mod tests {
         for (text, key) in [
             ("field_degree = 14", "flight.estimator.field_degree"),
             ("precision = \"f16\"", "flight.estimator.precision"),
-            ("start_epoch = \"2025-01-01\"", "flight.estimator.start_epoch"),
-            ("start_epoch = \"2040-01-01T00:00:00Z\"", "flight.estimator.start_epoch"),
+            (
+                "start_epoch = \"2025-01-01\"",
+                "flight.estimator.start_epoch",
+            ),
+            (
+                "start_epoch = \"2040-01-01T00:00:00Z\"",
+                "flight.estimator.start_epoch",
+            ),
             ("mag_noise_t = nan", "flight.estimator.mag_noise_t"),
-            ("[orbit]\neccentricity = 1.0", "flight.estimator.orbit.eccentricity"),
-            ("[orbit]\nsemi_major_axis_km = 100.0", "flight.estimator.orbit.semi_major_axis_km"),
+            (
+                "[orbit]\neccentricity = 1.0",
+                "flight.estimator.orbit.eccentricity",
+            ),
+            (
+                "[orbit]\nsemi_major_axis_km = 100.0",
+                "flight.estimator.orbit.semi_major_axis_km",
+            ),
         ] {
             let t: EstimatorToml = toml::from_str(text).unwrap();
             match t.config() {

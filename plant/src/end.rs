@@ -225,6 +225,7 @@ mod tests {
             b_eci_nt: [0.0; 3],
             b_body_nt: [0.0; 3],
             mx_am2: 0.0,
+            gyro_bias_deg_s: [0.0; 3],
         };
         assert_eq!(non_finite(&row), None);
         row.r_eci_km[2] = f64::INFINITY;

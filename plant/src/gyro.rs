@@ -113,6 +113,16 @@ impl Gyro {
         s
     }
 
+    /// The true bias now: the constant part and the random walk (realistic mode; 0 in
+    /// ideal mode), rad/s.
+    pub fn bias_rad_s(&self) -> [f64; 3] {
+        if self.cfg.mode == SensorMode::Realistic {
+            core::array::from_fn(|i| self.cfg.bias_rad_s[i] + self.walk[i])
+        } else {
+            [0.0; 3]
+        }
+    }
+
     /// Current random-walk part of the bias (realistic mode), rad/s.
     pub fn bias_walk_rad_s(&self) -> [f64; 3] {
         self.walk.into()

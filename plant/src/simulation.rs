@@ -228,6 +228,7 @@ impl Simulation {
             b_eci_nt: (b_eci * 1e9).into(),
             b_body_nt: (b_body * 1e9).into(),
             mx_am2: self.actuator.applied_am2(),
+            gyro_bias_deg_s: self.gyro.bias_rad_s().map(f64::to_degrees),
         }
     }
 

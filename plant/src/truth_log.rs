@@ -6,7 +6,7 @@
 use std::io::{self, Write};
 
 /// Column names, in order.
-pub const HEADER: [&str; 21] = [
+pub const HEADER: [&str; 24] = [
     "t_s",
     "wx_rad_s",
     "wy_rad_s",
@@ -28,6 +28,9 @@ pub const HEADER: [&str; 21] = [
     "b_body_y_nt",
     "b_body_z_nt",
     "mx_am2",
+    "gyro_bias_x_deg_s",
+    "gyro_bias_y_deg_s",
+    "gyro_bias_z_deg_s",
 ];
 
 /// The true state at one instant (one CSV row).
@@ -50,12 +53,15 @@ pub struct TruthRow {
     pub b_body_nt: [f64; 3],
     /// Dipole actually applied, A m^2.
     pub mx_am2: f64,
+    /// The gyro's true bias (constant part + random walk; 0 in ideal mode), deg/s: what
+    /// the flight's estimator should find.
+    pub gyro_bias_deg_s: [f64; 3],
 }
 
 impl TruthRow {
     /// All values in [`HEADER`] order.
-    pub fn values(&self) -> [f64; 21] {
-        let mut v = [0.0; 21];
+    pub fn values(&self) -> [f64; 24] {
+        let mut v = [0.0; 24];
         v[0] = self.t_s;
         v[1..4].copy_from_slice(&self.w_rad_s);
         v[4..7].copy_from_slice(&self.w_deg_s);
@@ -64,6 +70,7 @@ impl TruthRow {
         v[14..17].copy_from_slice(&self.b_eci_nt);
         v[17..20].copy_from_slice(&self.b_body_nt);
         v[20] = self.mx_am2;
+        v[21..24].copy_from_slice(&self.gyro_bias_deg_s);
         v
     }
 }

@@ -101,12 +101,12 @@ fn run(duration_s: f64, timing: Timing, silence: Option<Duration>, answers: Opti
     }
 }
 
-/// Every line whole: the header's 21 columns in each truth row, three fields in each bus-log
+/// Every line whole: the header's 24 columns in each truth row, three fields in each bus-log
 /// line, and both files ending in a newline. Returns the last truth row's time.
 fn whole_lines(r: &Run) -> f64 {
     assert!(r.truth.ends_with('\n') && r.bus_log.ends_with('\n'));
     for l in r.truth.lines() {
-        assert_eq!(l.split(',').count(), 21, "truth line {l:?}");
+        assert_eq!(l.split(',').count(), 24, "truth line {l:?}");
     }
     for l in r.bus_log.lines() {
         assert_eq!(l.split(' ').count(), 3, "bus.log line {l:?}");

@@ -91,7 +91,11 @@ impl FieldCoefficients<f64> {
         }
         // Interval k with ep[k] <= t <= ep[k+1] (as the plant's parser picks it).
         let k = (0..ntimes).rev().find(|&k| ep[k] <= unix_s).unwrap_or(0);
-        let k = if k + 1 < ntimes { k } else { k.saturating_sub(1) };
+        let k = if k + 1 < ntimes {
+            k
+        } else {
+            k.saturating_sub(1)
+        };
         let f = if ntimes > 1 {
             (unix_s - ep[k]) / (ep[k + 1] - ep[k])
         } else {

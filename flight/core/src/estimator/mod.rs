@@ -262,7 +262,9 @@ fn unit<R: Real>(v: [R; 3]) -> Option<[R; 3]> {
 }
 
 /// The estimator in the precision the settings chose (the MCU's f32, or f64 on the host).
+/// No heap in this crate, so the f32 variant is stored at the f64 one's size (~1 KB more).
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
 pub enum AnyEstimator {
     /// Single precision (the Cortex-M4F's FPU).
     F32(Estimator<f32>),

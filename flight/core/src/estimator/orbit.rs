@@ -99,11 +99,14 @@ impl Orbit {
         let (si, ci) = angle(el.i_rad, 0.0);
         let e = R::from_f64(el.e);
         let a = R::from_f64(el.a_km);
-        let ea = solve_kepler(R::from_f64(if m > core::f64::consts::PI {
-            m - core::f64::consts::TAU
-        } else {
-            m
-        }), e);
+        let ea = solve_kepler(
+            R::from_f64(if m > core::f64::consts::PI {
+                m - core::f64::consts::TAU
+            } else {
+                m
+            }),
+            e,
+        );
         let (se, ce) = (ea.sin(), ea.cos());
         let xp = a * (ce - e);
         let yp = a * (R::ONE - e * e).sqrt() * se;

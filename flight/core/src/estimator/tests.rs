@@ -110,7 +110,11 @@ fn bad_samples_are_refused_and_counted_never_spread() {
     {
         let e = est.step(0.3 + 0.1 * k as f64, Some(w), b);
         assert!(e.running, "{e:?}");
-        assert!(e.omega_rad_s.iter().chain(&e.bias_rad_s).all(|x| x.is_finite()));
+        assert!(e
+            .omega_rad_s
+            .iter()
+            .chain(&e.bias_rad_s)
+            .all(|x| x.is_finite()));
         assert!(e.q_wxyz.iter().all(|x| x.is_finite()), "{e:?}");
     }
     let e = est.step(0.8, None, None);

@@ -59,7 +59,13 @@ pub fn parse_utc(text: &str) -> Option<f64> {
             None
         }
     };
-    let (y, mo, d, h, mi) = (num(0..4)?, num(5..7)?, num(8..10)?, num(11..13)?, num(14..16)?);
+    let (y, mo, d, h, mi) = (
+        num(0..4)?,
+        num(5..7)?,
+        num(8..10)?,
+        num(11..13)?,
+        num(14..16)?,
+    );
     let sec = text.get(17..text.len() - 1)?;
     if sec.len() < 2 || !sec.bytes().all(|c| c.is_ascii_digit() || c == b'.') {
         return None;
