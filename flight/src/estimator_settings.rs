@@ -164,6 +164,7 @@ impl EstimatorToml {
         Ok(self.enabled.then_some(EstimatorConfig { settings: s, f64 }))
     }
 
+    // Long: one checked line per key, in the table's order.
     fn settings(&self) -> Result<EstimatorSettings, ConfigError> {
         if !(1..=13).contains(&self.field_degree) {
             return Err(bad(

@@ -104,6 +104,8 @@ impl<R: Real> Mekf<R> {
     /// Moves the estimate over `dt` s with the measured rate `omega` (rad/s): the reference
     /// attitude by the bias-corrected rate (exact rotation), the covariance by the
     /// second-order transition matrix and the discrete process noise of the gyro model.
+    // Long: the quaternion step, the transition matrix and P = Phi P Phi^T + Q are one
+    // formula on shared arrays.
     pub fn propagate(&mut self, omega: [R; 3], dt: R, noise: &Noise<R>) {
         let w: [R; 3] = core::array::from_fn(|i| omega[i] - self.bias[i]);
         let th: [R; 3] = w.map(|x| x * dt);
