@@ -88,7 +88,8 @@ fn truth_log_writes_header_and_round_trip_exact_rows() {
         lines.next().unwrap(),
         "t_s,wx_rad_s,wy_rad_s,wz_rad_s,wx_deg_s,wy_deg_s,wz_deg_s,qw,qx,qy,qz,\
          r_eci_x_km,r_eci_y_km,r_eci_z_km,b_eci_x_nt,b_eci_y_nt,b_eci_z_nt,\
-         b_body_x_nt,b_body_y_nt,b_body_z_nt,mx_am2"
+         b_body_x_nt,b_body_y_nt,b_body_z_nt,mx_am2,\
+         gyro_bias_x_deg_s,gyro_bias_y_deg_s,gyro_bias_z_deg_s"
     );
     let parsed: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
@@ -97,8 +98,8 @@ fn truth_log_writes_header_and_round_trip_exact_rows() {
     assert_eq!(rows.len(), 5);
     for (p, r) in parsed.iter().zip(&rows) {
         let v = r.values();
-        assert_eq!(p.len(), 21);
-        for i in 0..21 {
+        assert_eq!(p.len(), 24);
+        for i in 0..24 {
             assert_eq!(p[i].to_bits(), v[i].to_bits());
         }
     }
