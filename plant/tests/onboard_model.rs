@@ -1,6 +1,6 @@
 //! The flight software's on-board orbit and field (`flight_core::estimator`) against the
 //! plant's: the same elements give the same orbit (J2 drift on and off), the same degree
-//! gives the same field to well below a nT, and degree 8 (the flight default) is within the
+//! gives the same field direction to 1e-6 rad (0.03 nT at 30 uT), and degree 8 (the flight default) is within the
 //! estimator's `field_error_t` allowance (500 nT) of the plant's degree 13.
 use flight_core::estimator::orbit::{Orbit as OnboardOrbit, OrbitElements};
 use flight_core::estimator::{Estimator, EstimatorSettings};
@@ -42,7 +42,9 @@ fn onboard_orbit_and_field_agree_with_the_plant() {
             // The field direction at the same place and time, degree 13 and 8.
             let b = field.b_eci_t(e.epoch_unix_s + t, r_plant);
             let u = b.map(|x| x / norm(b));
-            for (degree, tol_rad) in [(13, 1e-9), (8, 500e-9 / 18e-6)] {
+            // Degree 13: the on-board table is fixed at the start epoch, the plant's follows the
+            // secular change (~1e-8 rad over these hours).
+            for (degree, tol_rad) in [(13, 1e-6), (8, 500e-9 / 18e-6)] {
                 let s = EstimatorSettings {
                     field_degree: degree,
                     elements: e,
@@ -51,7 +53,10 @@ fn onboard_orbit_and_field_agree_with_the_plant() {
                 let est = Estimator::<f64>::new(s).unwrap();
                 let m = est.model_direction(t).unwrap();
                 let d = norm([0, 1, 2].map(|i| m[i] - u[i]));
-                assert!(d < tol_rad, "degree {degree}, t {t}: directions {d} rad apart");
+                assert!(
+                    d < tol_rad,
+                    "degree {degree}, t {t}: directions {d} rad apart"
+                );
             }
         }
     }
