@@ -429,3 +429,41 @@ fn step_timing_is_in_the_summary() {
     assert_eq!(code, 2, "{text}");
     assert!(text.contains("--realtime"), "{text}");
 }
+
+/// `--bus-log-format` adds a copy of bus.log in another format, frame for frame, recorded in
+/// the folder's manifest (a later `--force` run deletes it); candump is refused (bus.log is).
+#[test]
+fn bus_log_format_writes_a_copy() {
+    let dir = tmp("buslogfmt");
+    let out = dir.to_str().unwrap();
+    let base = [
+        "run",
+        "--minutes",
+        "0.05",
+        "--no-plots",
+        "--quiet",
+        "--out",
+        out,
+    ];
+    let (code, text) = hil(&[&base[..], &["--bus-log-format", "blf"]].concat());
+    assert_eq!(code, 0, "{text}");
+    let read = |name: &str, format| {
+        let f = std::fs::File::open(dir.join(name)).unwrap();
+        bus::formats::Reader::new(format, std::io::BufReader::new(f))
+            .map(|r| r.unwrap().kind)
+            .collect::<Vec<_>>()
+    };
+    let original = read("bus.log", bus::formats::Format::Candump);
+    assert!(original.len() > 100, "{}", original.len());
+    assert_eq!(read("bus.blf", bus::formats::Format::Blf), original);
+    let (code, text) = hil(&[&base[..], &["--force"]].concat());
+    assert_eq!(code, 0, "{text}");
+    assert!(
+        !dir.join("bus.blf").exists(),
+        "--force deletes the copy it recorded"
+    );
+    let (code, text) = hil(&[&base[..], &["--force", "--bus-log-format", "candump"]].concat());
+    assert_eq!(code, 1, "{text}");
+    assert!(text.contains("candump's format already"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -282,9 +282,11 @@ fn the_readme_names_every_script() {
 /// Whether `text` names something that produces figures: a script, a cargo command, a `hil`
 /// command or a test or bench file.
 fn names_a_source(text: &str) -> bool {
-    ["scripts/", "cargo ", "`hil ", "hil run", "tests/", "benches/", ".rs`", ".py`"]
-        .iter()
-        .any(|s| text.contains(s))
+    [
+        "scripts/", "cargo ", "`hil ", "hil run", "tests/", "benches/", ".rs`", ".py`",
+    ]
+    .iter()
+    .any(|s| text.contains(s))
 }
 
 /// Whether a table cell holds a measured figure: a number with a unit or a ratio.

@@ -50,19 +50,12 @@ impl Command for ConvertArgs {
     fn execute(self) -> Result<Exit, String> {
         let in_format = crate::replay::log_format(self.format, &self.input);
         let out_format = self.out_format()?;
-        let file = std::fs::File::open(&self.input)
-            .map_err(|e| format!("cannot open {}: {e}", self.input.display()))?;
-        let reader =
-            formats::Reader::new(in_format, std::io::BufReader::with_capacity(1 << 16, file));
-        let out = outputs::AtomicFile::create(&self.output, self.force)?;
-        let mut writer = formats::Writer::new(out_format, out);
-        let counts = formats::convert(reader, &mut writer, self.channel.as_deref())
-            .map_err(|e| format!("{}: {e}", self.input.display()))?;
-        // Dropped on an error above, the temporary file is removed and OUTPUT untouched.
-        let out = writer
-            .finish()
-            .map_err(|e| format!("cannot write {}: {e}", self.output.display()))?;
-        out.commit()?;
+        let counts = convert_file(
+            (&self.input, in_format),
+            (&self.output, out_format),
+            self.channel.as_deref(),
+            self.force,
+        )?;
         println!(
             "{} ({in_format}) -> {} ({out_format}): {counts}",
             self.input.display(),
@@ -70,4 +63,28 @@ impl Command for ConvertArgs {
         );
         Ok(0)
     }
+}
+
+/// Converts the log `input` into `output` (written whole under a temporary name and renamed
+/// into place: on an error `output` is untouched), only `channel` if given; returns what was
+/// written and what was not, for people.
+pub(crate) fn convert_file(
+    (input, in_format): (&std::path::Path, Format),
+    (output, out_format): (&std::path::Path, Format),
+    channel: Option<&str>,
+    force: bool,
+) -> Result<String, String> {
+    let file =
+        std::fs::File::open(input).map_err(|e| format!("cannot open {}: {e}", input.display()))?;
+    let reader = formats::Reader::new(in_format, std::io::BufReader::with_capacity(1 << 16, file));
+    let out = outputs::AtomicFile::create(output, force)?;
+    let mut writer = formats::Writer::new(out_format, out);
+    let counts = formats::convert(reader, &mut writer, channel)
+        .map_err(|e| format!("{}: {e}", input.display()))?;
+    // Dropped on an error above, the temporary file is removed and `output` untouched.
+    let out = writer
+        .finish()
+        .map_err(|e| format!("cannot write {}: {e}", output.display()))?;
+    out.commit()?;
+    Ok(counts.to_string())
 }

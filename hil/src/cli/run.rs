@@ -67,6 +67,11 @@ pub(crate) struct RunArgs {
     /// in real time).
     #[arg(long)]
     flight_bus_log: bool,
+    /// Also write the bus log in this format at the end (asc, blf, trc, csv): bus.asc,
+    /// bus.blf, ... beside bus.log, which stays (replay, mcap and reruns read it), converted
+    /// as `hil convert` does.
+    #[arg(long, value_parser = bus::formats::Format::from_name)]
+    bus_log_format: Option<bus::formats::Format>,
     /// Also write the run as an MCAP file (raw and decoded frames, truth, flight status; see
     /// `hil mcap`) at the end; an existing file only with --force.
     #[arg(long)]
@@ -89,6 +94,9 @@ pub(crate) struct RunArgs {
 impl Command for RunArgs {
     fn validate(&self) -> Result<(), String> {
         let on_virtual = self.bus.is_virtual();
+        if self.bus_log_format == Some(bus::formats::Format::Candump) {
+            return Err("--bus-log-format candump: bus.log is written in candump's format already (asc, blf, trc or csv add a copy)".into());
+        }
         if self.monitor && !on_virtual {
             let b = &self.bus;
             return Err(format!("--monitor watches the in-process bus; for --bus {b} run `hil monitor --bus {b}` in another terminal"));
@@ -141,6 +149,9 @@ impl Command for RunArgs {
         p.dir(&self.out, &run_files());
         if let Some(m) = &self.mcap {
             p.file(m);
+        }
+        if let Some(name) = self.bus_log_copy() {
+            p.file(self.out.join(name));
         }
         Ok(p)
     }
@@ -235,6 +246,9 @@ impl RunArgs {
         for f in run_files() {
             dir.record(f)?;
         }
+        if let Some(name) = self.bus_log_copy() {
+            dir.record(&name)?;
+        }
         if let Some(m) = &self.mcap {
             let (inside, name) = (m.parent().map(outputs::Plan::resolve), m.file_name());
             if let (Some(parent), Some(name)) = (inside, name) {
@@ -244,6 +258,13 @@ impl RunArgs {
             }
         }
         Ok(dir)
+    }
+
+    /// The name of `--bus-log-format`'s copy of bus.log in the run folder (`bus.asc`, ...).
+    fn bus_log_copy(&self) -> Option<String> {
+        self.bus_log_format
+            .filter(|f| *f != bus::formats::Format::Candump)
+            .map(|f| format!("bus.{}", f.name()))
     }
 
     /// The transport, output, pacing and display flags on top of the loaded settings.
@@ -310,6 +331,17 @@ impl RunArgs {
             let r = crate::mcap_export::export(out, m)?;
             if !self.quiet {
                 println!("mcap: {} ({})", m.display(), r.describe());
+            }
+        }
+        if let (Some(name), Some(format)) = (self.bus_log_copy(), self.bus_log_format) {
+            let log = out.join("bus.log");
+            if log.exists() {
+                let (copy, candump) = (out.join(&name), bus::formats::Format::Candump);
+                let counts =
+                    super::convert::convert_file((&log, candump), (&copy, format), None, true)?;
+                if !self.quiet {
+                    println!("bus log: {} ({counts})", copy.display());
+                }
             }
         }
         if !self.quiet {
