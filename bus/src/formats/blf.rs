@@ -119,6 +119,9 @@ impl<R: BufRead> Reader<R> {
         if !(72..=4096).contains(&size) {
             return Err(self.fatal(format!("file header size {size} out of range")));
         }
+        if h.len() < size.min(FILE_HEADER) {
+            return Err(self.fatal(format!("the file ends inside its {size}-byte header")));
+        }
         if size > FILE_HEADER {
             self.read_n(size - FILE_HEADER)
                 .map_err(|e| self.fatal(e.to_string()))?;

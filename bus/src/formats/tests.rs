@@ -411,3 +411,43 @@ fn formats_from_names_and_extensions() {
     assert_eq!(channel_number("3"), 3);
     assert_eq!(channel_number("can"), 1);
 }
+
+/// What the fuzz targets found (fuzz/src/lib.rs `check_log_reader`): a BLF file ending inside
+/// a header that claims more bytes than it has panicked on a slice; TRC offsets of a log whose
+/// records jump from 0 to Unix times (13-digit milliseconds) were written but refused on
+/// reading. Each input now reads without a panic, and what is read writes and reads back.
+#[test]
+fn fuzz_findings_read_and_round_trip() {
+    let cases: [(Format, &[u8]); 2] = [
+        (
+            Format::Blf,
+            include_bytes!("testdata/fuzz-blf-short-header.blf"),
+        ),
+        (
+            Format::Trc,
+            include_bytes!("testdata/fuzz-trc-far-offsets.trc"),
+        ),
+    ];
+    for (format, input) in cases {
+        let (records, _, _) = read_all(format, input);
+        let mut w = Writer::new(format, Cursor::new(Vec::new()));
+        let mut written = 0;
+        for r in &records {
+            match w.write(r) {
+                Ok(()) => written += 1,
+                Err(WriteError::Unsupported { .. }) => {}
+                Err(e) => panic!("{format}: writing to memory failed: {e}"),
+            }
+        }
+        let bytes = w.finish().unwrap().into_inner();
+        let (back, errors, _) = read_all(format, &bytes[..]);
+        assert!(errors.is_empty(), "{format}: {errors:?}");
+        assert_eq!(back.len(), written, "{format}");
+    }
+    // The short header is an error naming it, not a panic.
+    let (_, errors, _) = read_all(
+        Format::Blf,
+        &include_bytes!("testdata/fuzz-blf-short-header.blf")[..],
+    );
+    assert!(!errors.is_empty());
+}

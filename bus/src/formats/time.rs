@@ -196,11 +196,12 @@ pub(crate) fn from_systemtime(st: [u16; 8]) -> Option<Duration> {
 
 /// A decimal number of seconds (`1797568454.123456`, `0.001000`) exactly to the nanosecond,
 /// or rounded to it from other float notations (`1e-05`); `None` if negative, not finite or
-/// past year 30000.
+/// 1e15 or more (TRC gives milliseconds: 1e15 ms is 31,700 years from its start time; a log
+/// whose records jump from 0 to Unix times needs 13 digits).
 pub(crate) fn decimal_secs(s: &str) -> Option<Duration> {
     let (int, frac) = s.split_once('.').unwrap_or((s, ""));
     if !int.is_empty()
-        && int.len() <= 12
+        && int.len() <= 15
         && int.bytes().all(|b| b.is_ascii_digit())
         && frac.bytes().all(|b| b.is_ascii_digit())
         && frac.len() <= 18
@@ -212,7 +213,7 @@ pub(crate) fn decimal_secs(s: &str) -> Option<Duration> {
         return Some(Duration::new(int.parse().ok()?, nanos.parse().ok()?));
     }
     let x: f64 = s.parse().ok()?;
-    (x.is_finite() && (0.0..1e12).contains(&x)).then(|| Duration::from_secs_f64(x))
+    (x.is_finite() && (0.0..1e15).contains(&x)).then(|| Duration::from_secs_f64(x))
 }
 
 #[cfg(test)]
