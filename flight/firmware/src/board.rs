@@ -20,9 +20,19 @@ const TIMER1_RELOAD: *mut u32 = 0x4000_1008 as *mut u32;
 const UART_DATA: *mut u32 = 0x4000_4000 as *mut u32;
 const UART_STATE: *mut u32 = 0x4000_4004 as *mut u32;
 const UART_CTRL: *mut u32 = 0x4000_4008 as *mut u32;
+const UART_INTCLEAR: *mut u32 = 0x4000_400C as *mut u32;
 const UART_BAUDDIV: *mut u32 = 0x4000_4010 as *mut u32;
 const STATE_TX_FULL: u32 = 1;
 const STATE_RX_FULL: u32 = 2;
+/// CTRL: transmit and receive on, the receive interrupt raised (only to wake [`uart_wait`]).
+const CTRL_TX_RX_RXINT: u32 = 0b1011;
+/// INTSTATUS/INTCLEAR: the receive interrupt.
+const INT_RX: u32 = 2;
+/// NVIC set-enable and clear-pending of IRQ 0..31; UART0's receive interrupt is IRQ 0 on the
+/// CMSDK boards (AN385/AN386).
+const NVIC_ISER0: *mut u32 = 0xE000_E100 as *mut u32;
+const NVIC_ICPR0: *mut u32 = 0xE000_E280 as *mut u32;
+const IRQ_UART0_RX: u32 = 1;
 
 // The vector table (initial SP, reset, NMI, HardFault, MemManage, BusFault, UsageFault) and
 // the reset code: FPU on (CPACR CP10/CP11 full access: the hard-float ABI passes f64 in VFP
@@ -120,12 +130,35 @@ pub fn timer_ticks() -> u32 {
     !unsafe { read_volatile(TIMER_VALUE) }
 }
 
-/// UART0 on, transmit and receive, no interrupts.
+/// UART0 on, transmit and receive. Its receive interrupt is enabled but never taken:
+/// PRIMASK is set first (the vector table has no IRQ entries), so a received byte only ends
+/// a `WFI` (ARMv7-M: a pending interrupt that PRIMASK masks still wakes the core).
 pub fn uart_init() {
-    // SAFETY: MMIO writes to UART0; QEMU wants a divider of at least 16.
+    // SAFETY: PRIMASK set before any interrupt is enabled; MMIO writes to UART0 and the NVIC;
+    // QEMU wants a divider of at least 16.
     unsafe {
+        core::arch::asm!("cpsid i", options(nomem, nostack, preserves_flags));
         write_volatile(UART_BAUDDIV, 16);
-        write_volatile(UART_CTRL, 3);
+        write_volatile(UART_CTRL, CTRL_TX_RX_RXINT);
+        write_volatile(NVIC_ISER0, IRQ_UART0_RX);
+    }
+}
+
+/// Sleeps (`WFI`) until a byte has come, if none is there: the idle loop between steps then
+/// costs no host CPU under QEMU (a polling guest keeps one host core busy, which starved the
+/// emulated VM of the SocketCAN tests beside it). A byte that comes between the check and the
+/// `WFI` leaves its interrupt pending, so the `WFI` returns at once; the loop polls again
+/// either way, so a spurious wake-up is harmless.
+#[inline(always)]
+pub fn uart_wait() {
+    // SAFETY: MMIO writes to UART0's interrupt clear and the NVIC's clear-pending, an MMIO
+    // read of UART0's state; WFI with interrupts masked returns on the next pending one.
+    unsafe {
+        write_volatile(UART_INTCLEAR, INT_RX);
+        write_volatile(NVIC_ICPR0, IRQ_UART0_RX);
+        if read_volatile(UART_STATE) & STATE_RX_FULL == 0 {
+            core::arch::asm!("dsb", "wfi", options(nomem, nostack, preserves_flags));
+        }
     }
 }
 

@@ -6,8 +6,9 @@
 //! command line (QEMU `-semihosting-config ...,arg=...`): `bdot` or `mpc` (default), and
 //! `time` to put the compute time in FlightStatus (else 0, as the host node in lockstep).
 //!
-//! The main loop polls the UART (no interrupts: the worst case of a step is then the plain
-//! compute, nothing preempts it), feeds bytes to the slcan [`LineReader`], frames to the
+//! The main loop polls the UART (no interrupt is ever taken: the worst case of a step is then
+//! the plain compute, nothing preempts it; between steps it sleeps in `WFI` until a byte
+//! comes), feeds bytes to the slcan [`LineReader`], frames to the
 //! [`Node`], and writes each step's answer frames followed by an `X` step report: the step's
 //! tick, its compute time in ticks of the 25 MHz APB timer 0 (under QEMU's `-icount shift=8`
 //! exactly 6.4 ticks per instruction) and the serial lines refused so far. Adapter commands
@@ -72,6 +73,11 @@ mod image {
         let clock = Timer;
         loop {
             let Some(b) = board::uart_read() else {
+                // Between steps, sleep until the next byte; while a step is open, poll, to
+                // see its deadline pass (no timer interrupt would wake a sleep).
+                if step.is_none() {
+                    board::uart_wait();
+                }
                 if let Some((_, since)) = step {
                     if clock.ticks().wrapping_sub(since) > STEP_DEADLINE_TICKS {
                         if let Some(a) = node.finish_open(&clock) {
