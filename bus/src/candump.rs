@@ -182,34 +182,26 @@ pub const MAX_LINE: usize = 4096;
 /// line longer than its limit ([`MAX_LINE`] unless [`Reader::with_max_line`]) is an
 /// [`ReadError::Io`] naming it, and ends the stream (at most the limit + 1 bytes are read).
 pub struct Reader<R> {
-    input: R,
-    line_no: u64,
-    buf: Vec<u8>,
-    max_line: usize,
-    done: bool,
+    lines: crate::formats::lines::Lines<R>,
 }
 
 impl<R: BufRead> Reader<R> {
     /// A reader over `input`.
     pub fn new(input: R) -> Self {
         Self {
-            input,
-            line_no: 0,
-            buf: Vec::new(),
-            max_line: MAX_LINE,
-            done: false,
+            lines: crate::formats::lines::Lines::new(input, "candump"),
         }
     }
 
     /// The same reader with lines of at most `max_line` bytes.
     pub fn with_max_line(mut self, max_line: usize) -> Self {
-        self.max_line = max_line;
+        self.lines.set_max_line(max_line);
         self
     }
 
     /// The number of the last line read (1-based).
     pub fn line_no(&self) -> u64 {
-        self.line_no
+        self.lines.line_no()
     }
 }
 
@@ -217,57 +209,16 @@ impl<R: BufRead> Iterator for Reader<R> {
     type Item = Result<Record, ReadError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        loop {
-            if self.done {
-                return None;
-            }
-            self.buf.clear();
-            let limit = self.max_line as u64 + 1;
-            let n = match (&mut self.input)
-                .take(limit)
-                .read_until(b'\n', &mut self.buf)
-            {
-                Ok(0) => return None,
-                Ok(n) => n,
-                Err(e) => {
-                    return Some(Err(ReadError::Io {
-                        line: self.line_no + 1,
-                        message: e.to_string(),
-                    }))
-                }
-            };
-            let complete = self.buf.last() == Some(&b'\n');
-            if !complete && n as u64 == limit {
-                self.done = true;
-                return Some(Err(ReadError::Io {
-                    line: self.line_no + 1,
-                    message: format!(
-                        "longer than {} bytes (a candump line is under 100: is this a candump log?)",
-                        self.max_line
-                    ),
-                }));
-            }
-            let Ok(text) = std::str::from_utf8(&self.buf) else {
-                // As `read_line` has it: the line is consumed, its number not counted.
-                return Some(Err(ReadError::Io {
-                    line: self.line_no + 1,
-                    message: "stream did not contain valid UTF-8".into(),
-                }));
-            };
-            self.line_no += 1;
-            if !complete {
-                // A last line without newline is a truncated file unless it parses.
-                return Some(
-                    parse_line(text.trim_end(), self.line_no)
-                        .map_err(|_| ReadError::Truncated { line: self.line_no }),
-                );
-            }
-            let line = text.trim();
-            if line.is_empty() {
-                continue;
-            }
-            return Some(parse_line(line, self.line_no).map_err(ReadError::Parse));
-        }
+        let line = match self.lines.next_line()? {
+            Ok(l) => l,
+            Err(e) => return Some(Err(e)),
+        };
+        Some(if line.complete {
+            parse_line(line.text, line.no).map_err(ReadError::Parse)
+        } else {
+            // A last line without newline is a truncated file unless it parses.
+            parse_line(line.text, line.no).map_err(|_| ReadError::Truncated { line: line.no })
+        })
     }
 }
 

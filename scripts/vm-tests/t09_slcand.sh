@@ -6,8 +6,9 @@
 # firmware's DipoleCommand (0x010), FlightStatus (0x100), FlightHeartbeat (0x701) and, with
 # MPC, MpcStatus (0x101) are on vcan0; the plant applied a command of the firmware's (on time,
 # or late: echoing the previous tick) in >= VM_SLCAND_MIN_APPLIED_PCT (90) % of the steps, and
-# with B-dot on time in >= VM_SLCAND_MIN_ON_TIME_PCT (10) % (MPC's share on time is logged, not
-# bounded: its compute adds to the serial line's latency); no frame rejected (CRC, sequence,
+# on time in >= VM_SLCAND_MIN_ON_TIME_PCT (50) % (measured in a VM under load: B-dot 97 %,
+# MPC 96 %; the serial line's TCP ends run without Nagle: see scripts/vm-tests/run); no frame
+# rejected (CRC, sequence,
 # ...); the controller acts (commanded and applied dipoles not all zero); nothing but the
 # protocol's ids on either interface (the firmware's `X` timing lines must stay on the serial
 # line: the slcan driver drops them).
@@ -25,7 +26,7 @@ fi
 MIN=${VM_SLCAND_MINUTES:-0.5}
 CONTROLLERS=${VM_SLCAND_CONTROLLERS:-bdot mpc}
 MIN_APPLIED=${VM_SLCAND_MIN_APPLIED_PCT:-90}
-MIN_ON_TIME=${VM_SLCAND_MIN_ON_TIME_PCT:-10}
+MIN_ON_TIME=${VM_SLCAND_MIN_ON_TIME_PCT:-50}
 for t in slcand cangw stty; do
   command -v "$t" >/dev/null || fail "$t missing (apt-get install can-utils coreutils; scripts/setup)"
 done
@@ -111,12 +112,8 @@ one_run() {
   check "$ctl: status complete" '[ "$(report "$R" status)" = "\"complete\"" ]'
   check "$ctl: commands applied in $applied_pct % of $steps steps ($on_time on time, $late late, $foreign of a foreign tick) >= $MIN_APPLIED %" \
     'awk -v p="$applied_pct" -v m="$MIN_APPLIED" "BEGIN { exit !(p >= m) }"'
-  if [ "$ctl" = bdot ]; then
-    check "$ctl: commands on time in $on_time_pct % of the steps >= $MIN_ON_TIME %" \
-      'awk -v p="$on_time_pct" -v m="$MIN_ON_TIME" "BEGIN { exit !(p >= m) }"'
-  else
-    log "$ctl: commands on time in $on_time_pct % of the steps (not bounded)"
-  fi
+  check "$ctl: commands on time in $on_time_pct % of the steps >= $MIN_ON_TIME %" \
+    'awk -v p="$on_time_pct" -v m="$MIN_ON_TIME" "BEGIN { exit !(p >= m) }"'
   check "$ctl: no frame rejected by the plant ($rejected; CRC $crc, sequence $seq, commands $cmd_rej)" \
     '[ "$rejected" = 0 ] && [ "$crc" = 0 ] && [ "$seq" = 0 ] && [ "$cmd_rej" = 0 ]'
   local ifc d unknown

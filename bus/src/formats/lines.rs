@@ -49,6 +49,11 @@ impl<R: BufRead> Lines<R> {
         }
     }
 
+    /// Lines of at most `max_line` bytes from now on.
+    pub(crate) fn set_max_line(&mut self, max_line: usize) {
+        self.max_line = max_line;
+    }
+
     /// The number of the last line read.
     pub(crate) fn line_no(&self) -> u64 {
         self.line_no

@@ -12,7 +12,7 @@ mod asc;
 mod blf;
 mod candump_fmt;
 mod csv;
-mod lines;
+pub(crate) mod lines;
 mod time;
 mod trc;
 

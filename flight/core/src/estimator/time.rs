@@ -1,6 +1,7 @@
-//! UTC instants as Unix seconds and the Earth's rotation angle, `no_std`, in f64: the same
-//! conventions as the plant (`plant/src/time.rs`, `plant/src/earth_rotation.rs`: leap seconds
-//! ignored, UT1 = UTC, IAU-82 GMST), computed on board from the flight's own clock.
+//! UTC instants as Unix seconds and the Earth's rotation angle, `no_std`, in f64, computed on
+//! board from the flight's own clock. Leap seconds are ignored (a day is always 86 400 s) and
+//! UT1 = UTC, IAU-82 GMST, as the plant's `plant/src/earth_rotation.rs`. The plant's calendar
+//! (`plant/src/time.rs`) is this one, so both sides count the same seconds.
 
 use core::f64::consts::TAU;
 
@@ -20,7 +21,8 @@ pub fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
     era * 146_097 + doe - 719_468
 }
 
-fn is_leap_year(y: i64) -> bool {
+/// Whether `y` is a Gregorian leap year.
+pub fn is_leap_year(y: i64) -> bool {
     (y % 4 == 0 && y % 100 != 0) || y % 400 == 0
 }
 
