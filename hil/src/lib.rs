@@ -7,6 +7,7 @@
 //! the `hil` binary); the workspace's integration tests in `tests/` drive this library.
 #![deny(missing_docs)]
 
+pub mod campaign;
 pub mod cli;
 pub mod compare;
 pub mod csp_decode;

@@ -6,6 +6,7 @@
 //! To add a subcommand: a file here with an `Args` struct implementing [`Command`], and one
 //! arm in [`Cmd`] and in [`run_cmd`].
 
+mod campaign;
 mod common;
 mod compare;
 mod convert;
@@ -81,6 +82,10 @@ enum Cmd {
     /// CSV: from the extensions or --format/--out-format); frames the output cannot hold are
     /// counted by kind and named.
     Convert(convert::ConvertArgs),
+    /// Runs a campaign file's cases (each a run, ensemble or replay) and judges their outputs
+    /// against its expectations: JUnit XML (--junit), a Markdown summary, exit status 1 if an
+    /// expectation failed, 2 if a case could not run (docs/CAMPAIGNS.md).
+    Campaign(campaign::CampaignArgs),
     /// Merges ensemble JSON-lines files (shards) and prints the statistics as JSON. Refuses
     /// shards of different ensembles and members recorded twice; failed or missing members
     /// are named on stderr and make the exit status 1 (unless --allow-incomplete).
@@ -124,6 +129,7 @@ fn run_cmd(cmd: Cmd) -> Result<Exit, String> {
         Cmd::CspDecode(a) => dispatch(a),
         Cmd::Convert(a) => dispatch(a),
         Cmd::Merge(a) => dispatch(a),
+        Cmd::Campaign(a) => dispatch(a),
         Cmd::EnsemblePlot(a) => dispatch(a),
     }
 }

@@ -3,7 +3,7 @@
 
 use super::options::{ReplayOptions, Target, Timing};
 use super::report::{
-    Histogram, IssueCounts, Latency, ReplayReport, SkippedFrames, StepResult, StepStatus, KEEP,
+    Histogram, IssueCounts, ReplayReport, SkippedFrames, StepResult, StepStatus, KEEP,
 };
 use super::source::{Cmd, Counters, IssueLog, Played, Source, Step};
 use super::ReplayError;
@@ -97,47 +97,15 @@ impl Core {
             (_, Timing::Original { speed }) => format!("original x{speed}"),
         };
         let report = ReplayReport {
-            log,
             bus: o.target.name().to_string(),
             timing,
-            controller: None,
-            controller_from_log: false,
-            iterations: 0,
-            steps: 0,
-            compared: 0,
-            identical: 0,
-            matched: 0,
-            mismatched: 0,
-            late: 0,
-            missing: 0,
-            unreferenced: 0,
-            unmatched_answers: 0,
-            max_abs_diff_am2: 0.0,
             tolerance_am2: o.tolerance_am2,
-            latency: Latency::default(),
-            frames_played: 0,
-            frames_received: 0,
             format: o
                 .format
                 .unwrap_or(bus::formats::Format::Candump)
                 .to_string(),
             channel: o.channel.clone(),
-            time_base: String::new(),
-            skipped: SkippedFrames::default(),
-            events: 0,
-            lines_read: 0,
-            records_not_played: 0,
-            undecodable_played: 0,
-            undecodable_logged: 0,
-            issue_counts: IssueCounts::default(),
-            issues: Vec::new(),
-            problems: Vec::new(),
-            flight_rejected: 0,
-            flight_starts: 0,
-            wall_time_s: 0.0,
-            frames_per_s: 0.0,
-            pass: false,
-            reason: String::new(),
+            ..ReplayReport::empty(log)
         };
         Ok(Self {
             issues: IssueLog {

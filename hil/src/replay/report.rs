@@ -231,6 +231,50 @@ pub struct ReplayReport {
 }
 
 impl ReplayReport {
+    /// The report of a replay of `log` before anything was played: every count 0, no verdict.
+    pub fn empty(log: String) -> Self {
+        Self {
+            log,
+            bus: String::new(),
+            timing: String::new(),
+            controller: None,
+            controller_from_log: false,
+            iterations: 0,
+            steps: 0,
+            compared: 0,
+            identical: 0,
+            matched: 0,
+            mismatched: 0,
+            late: 0,
+            missing: 0,
+            unreferenced: 0,
+            unmatched_answers: 0,
+            max_abs_diff_am2: 0.0,
+            tolerance_am2: 0.0,
+            latency: Latency::default(),
+            frames_played: 0,
+            frames_received: 0,
+            format: String::new(),
+            channel: None,
+            time_base: String::new(),
+            skipped: SkippedFrames::default(),
+            events: 0,
+            lines_read: 0,
+            records_not_played: 0,
+            undecodable_played: 0,
+            undecodable_logged: 0,
+            issue_counts: IssueCounts::default(),
+            issues: Vec::new(),
+            problems: Vec::new(),
+            flight_rejected: 0,
+            flight_starts: 0,
+            wall_time_s: 0.0,
+            frames_per_s: 0.0,
+            pass: false,
+            reason: String::new(),
+        }
+    }
+
     /// The short table printed at the end of a replay.
     // Long: the report's table, row by row; each row is one line of output.
     pub fn table(&self) -> String {
