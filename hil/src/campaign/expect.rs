@@ -149,7 +149,7 @@ mod tests {
     use super::*;
 
     fn e(s: &str) -> Result<Expectation, String> {
-        Expectation::parse(s, &known(Kind::Run))
+        Expectation::parse(s, &known(Kind::Run, false))
     }
 
     #[test]

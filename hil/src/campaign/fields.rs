@@ -51,9 +51,15 @@ fn keys(v: &Value) -> String {
     }
 }
 
-/// The fields of the JSON file a case of `kind` writes.
-pub fn known(kind: Kind) -> Fields {
+/// The fields of the JSON file a case of `kind` writes (a run on SocketCAN: the plant's
+/// plant_report.json).
+pub fn known(kind: Kind, socketcan: bool) -> Fields {
     match kind {
+        Kind::Run if socketcan => Fields {
+            file: "plant_report.json",
+            sample: plant_sample(),
+            free: &[],
+        },
         Kind::Run => Fields {
             file: "summary.json",
             sample: summary_sample(),
@@ -72,19 +78,30 @@ pub fn known(kind: Kind) -> Fields {
     }
 }
 
+const PERCENTILES: Percentiles = Percentiles {
+    n: 0,
+    median_us: 0,
+    p99_us: 0,
+    max_us: 0,
+};
+
+/// plant_report.json as the plant writes it, its timing percentiles present.
+fn plant_sample() -> Value {
+    let mut v: Value = serde_json::from_str(&PlantReport::default().to_json()).unwrap_or(Value::Null);
+    let p = serde_json::to_value(PERCENTILES).unwrap_or(Value::Null);
+    for k in ["sync_lateness_us", "answer_latency_us"] {
+        v[k] = p.clone();
+    }
+    v
+}
+
 /// summary.json as a run writes it, every optional section present (the timing percentiles,
 /// and the `mcu` section of `--flight mcu`).
 fn summary_sample() -> Value {
     let opts = RunOptions::paper(ControllerChoice::Mpc);
     let mut s = Summary::from_reports(&opts, &PlantReport::default(), &FlightReport::default());
-    let p = Percentiles {
-        n: 0,
-        median_us: 0,
-        p99_us: 0,
-        max_us: 0,
-    };
-    s.sync_lateness_us = Some(p);
-    s.answer_latency_us = Some(p);
+    s.sync_lateness_us = Some(PERCENTILES);
+    s.answer_latency_us = Some(PERCENTILES);
     s.status_detail = Some(String::new());
     let mut v = s.to_json();
     v["mcu"] = serde_json::to_value(mcu_sample()).unwrap_or(Value::Null);
@@ -119,7 +136,7 @@ mod tests {
 
     #[test]
     fn the_summary_fields_come_from_its_serializer() {
-        let f = known(Kind::Run);
+        let f = known(Kind::Run, false);
         for ok in [
             "detumble_all_s",
             "status",
@@ -146,10 +163,14 @@ mod tests {
 
     #[test]
     fn ensemble_and_replay_fields_too() {
-        assert_eq!(known(Kind::Ensemble).check("fraction"), Ok(()));
-        assert!(known(Kind::Ensemble).check("fractoin").is_err());
-        assert_eq!(known(Kind::Replay).check("mismatched"), Ok(()));
-        assert_eq!(known(Kind::Replay).check("latency.p99_ms"), Ok(()));
-        assert!(known(Kind::Replay).check("mismatches").is_err());
+        assert_eq!(known(Kind::Ensemble, false).check("fraction"), Ok(()));
+        assert!(known(Kind::Ensemble, false).check("fractoin").is_err());
+        assert_eq!(known(Kind::Replay, false).check("mismatched"), Ok(()));
+        assert_eq!(known(Kind::Replay, false).check("latency.p99_ms"), Ok(()));
+        assert!(known(Kind::Replay, false).check("mismatches").is_err());
+        let plant = known(Kind::Run, true);
+        assert_eq!(plant.check("commands_missed"), Ok(()));
+        assert_eq!(plant.check("answer_latency_us.p99_us"), Ok(()));
+        assert!(plant.check("recoveries").unwrap_err().contains("plant_report.json"));
     }
 }

@@ -306,7 +306,7 @@ fn spawn(mut cmd: Command, case: &Case, s: &Settings) -> Result<Child, Outcome> 
     let log = std::fs::File::create(s.out.join(format!("{}.log", case.name))).map_err(io)?;
     let stdout = match case.kind {
         Kind::Ensemble => {
-            std::fs::File::create(s.out.join(&case.name).join(case.kind.json_file())).map_err(io)?
+            std::fs::File::create(s.out.join(&case.name).join(case.json_file())).map_err(io)?
         }
         _ => log.try_clone().map_err(io)?,
     };
@@ -348,7 +348,7 @@ fn judge(
         Some(c) => c.to_string(),
         None => format!("{s}"),
     });
-    let file = dir.join(case.kind.json_file());
+    let file = dir.join(case.json_file());
     let doc = match std::fs::read_to_string(&file) {
         Ok(t) => match serde_json::from_str::<serde_json::Value>(&t) {
             Ok(v) => v,

@@ -174,7 +174,7 @@ fn check_case(c: CaseToml, earlier: &BTreeSet<String>) -> Result<Case, String> {
         }
     }
     check_args(n, c.command, &c.args)?;
-    let known = fields::known(c.command);
+    let known = fields::known(c.command, on_socketcan(&c.args));
     let expect = c
         .expect
         .iter()
@@ -209,6 +209,25 @@ fn check_case(c: CaseToml, earlier: &BTreeSet<String>) -> Result<Case, String> {
         series,
         events,
     })
+}
+
+/// Whether a run's flags put it on SocketCAN (`--bus vcan0`): then the plant process writes
+/// plant_report.json, not summary.json.
+pub fn on_socketcan(args: &[String]) -> bool {
+    args.iter().enumerate().any(|(k, a)| match a.strip_prefix("--bus=") {
+        Some(v) => v != "virtual",
+        None => a == "--bus" && args.get(k + 1).is_some_and(|v| v != "virtual"),
+    })
+}
+
+impl Case {
+    /// The JSON file of the case's folder that its expectations read.
+    pub fn json_file(&self) -> &'static str {
+        match self.kind {
+            Kind::Run if on_socketcan(&self.args) => "plant_report.json",
+            k => k.json_file(),
+        }
+    }
 }
 
 /// The CSV files a case of `kind` writes (what `series` and `events` may read).
