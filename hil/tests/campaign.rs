@@ -61,13 +61,22 @@ fn write(d: &Path, text: &str) -> PathBuf {
 #[test]
 fn a_passing_campaign_exits_0_with_junit_and_markdown() {
     let d = tmp("pass");
-    let f = write(&d, &campaign(r#""status == \"complete\"", "frames_rejected == 0""#));
+    let f = write(
+        &d,
+        &campaign(r#""status == \"complete\"", "frames_rejected == 0""#),
+    );
     let (out, junit) = (d.join("out"), d.join("j.xml"));
     let (code, _, err) = hil(&["campaign", s(&f), "--out", s(&out), "--junit", s(&junit)]);
     assert_eq!(code, 0, "{err}");
-    assert!(err.contains("[1/2] bdot_short PASS") && err.contains("[2/2] replay_short PASS"), "{err}");
+    assert!(
+        err.contains("[1/2] bdot_short PASS") && err.contains("[2/2] replay_short PASS"),
+        "{err}"
+    );
     let xml = std::fs::read_to_string(&junit).unwrap();
-    assert!(xml.contains("tests=\"2\" failures=\"0\" errors=\"0\""), "{xml}");
+    assert!(
+        xml.contains("tests=\"2\" failures=\"0\" errors=\"0\""),
+        "{xml}"
+    );
     assert!(xml.contains("[[ATTACHMENT|"), "{xml}");
     let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(md.contains("| `frames_rejected == 0` | 0 | pass |"), "{md}");
@@ -86,27 +95,64 @@ fn a_failing_expectation_exits_1_with_the_measured_value() {
     let d = tmp("fail");
     let f = write(&d, &campaign(r#""frames_sent < 10""#));
     let junit = d.join("j.xml");
-    let (code, _, err) = hil(&["campaign", s(&f), "--out", s(&d.join("out")), "--junit", s(&junit), "--filter", "bdot"]);
+    let (code, _, err) = hil(&[
+        "campaign",
+        s(&f),
+        "--out",
+        s(&d.join("out")),
+        "--junit",
+        s(&junit),
+        "--filter",
+        "bdot",
+    ]);
     assert_eq!(code, 1, "{err}");
-    assert!(err.contains("bdot_short FAIL") && err.contains("expected frames_sent < 10, measured "), "{err}");
+    assert!(
+        err.contains("bdot_short FAIL") && err.contains("expected frames_sent < 10, measured "),
+        "{err}"
+    );
     let xml = std::fs::read_to_string(&junit).unwrap();
-    assert!(xml.contains("<failure type=\"expectation\" message=\"expected frames_sent &lt; 10; measured "), "{xml}");
-    assert!(!xml.contains("replay_short"), "--filter bdot ran the replay: {xml}");
+    assert!(
+        xml.contains(
+            "<failure type=\"expectation\" message=\"expected frames_sent &lt; 10; measured "
+        ),
+        "{xml}"
+    );
+    assert!(
+        !xml.contains("replay_short"),
+        "--filter bdot ran the replay: {xml}"
+    );
 }
 
 #[test]
 fn a_case_that_cannot_run_exits_2() {
     let d = tmp("error");
-    let text = campaign(r#""frames_sent < 10""#).replace("\"--no-plots\"", "\"--no-plots\", \"--no-such-flag\"");
+    let text = campaign(r#""frames_sent < 10""#)
+        .replace("\"--no-plots\"", "\"--no-plots\", \"--no-such-flag\"");
     let f = write(&d, &text);
     let junit = d.join("j.xml");
-    let (code, _, err) = hil(&["campaign", s(&f), "--out", s(&d.join("out")), "--junit", s(&junit)]);
+    let (code, _, err) = hil(&[
+        "campaign",
+        s(&f),
+        "--out",
+        s(&d.join("out")),
+        "--junit",
+        s(&junit),
+    ]);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("bdot_short ERROR") && err.contains("wrote no summary.json"), "{err}");
+    assert!(
+        err.contains("bdot_short ERROR") && err.contains("wrote no summary.json"),
+        "{err}"
+    );
     // The replay needs the run, so it could not run either.
-    assert!(err.contains("replay_short ERROR") && err.contains("needs case bdot_short"), "{err}");
+    assert!(
+        err.contains("replay_short ERROR") && err.contains("needs case bdot_short"),
+        "{err}"
+    );
     let xml = std::fs::read_to_string(&junit).unwrap();
-    assert!(xml.contains("errors=\"2\"") && xml.contains("<error type=\"could_not_run\""), "{xml}");
+    assert!(
+        xml.contains("errors=\"2\"") && xml.contains("<error type=\"could_not_run\""),
+        "{xml}"
+    );
 }
 
 #[test]
@@ -114,10 +160,19 @@ fn bad_campaign_files_are_refused_before_anything_runs() {
     let d = tmp("refused");
     let out = d.join("out");
     for (text, says) in [
-        (campaign(r#""detumble_al_s < 5400""#), "unknown field `detumble_al_s`"),
+        (
+            campaign(r#""detumble_al_s < 5400""#),
+            "unknown field `detumble_al_s`",
+        ),
         (campaign(r#""frames_rejected = 0""#), "no operator"),
-        (campaign(r#""status == \"complete\"""#).replace("replay_short", "bdot_short"), "used twice"),
-        (campaign(r#""status == \"complete\"""#).replace("wx_deg_s", "w_x"), "no column"),
+        (
+            campaign(r#""status == \"complete\"""#).replace("replay_short", "bdot_short"),
+            "used twice",
+        ),
+        (
+            campaign(r#""status == \"complete\"""#).replace("wx_deg_s", "w_x"),
+            "no column",
+        ),
     ] {
         let f = write(&d, &text);
         let (code, _, err) = hil(&["campaign", s(&f), "--out", s(&out)]);
@@ -129,7 +184,10 @@ fn bad_campaign_files_are_refused_before_anything_runs() {
             continue;
         }
         assert_eq!(code, 2, "{says}: {err}");
-        assert!(err.contains(says) && err.contains("case \"bdot_short\""), "{says}: {err}");
+        assert!(
+            err.contains(says) && err.contains("case \"bdot_short\""),
+            "{says}: {err}"
+        );
         assert!(!out.exists(), "{says}: a folder was made");
     }
 }
@@ -140,7 +198,10 @@ fn list_and_filter() {
     let f = write(&d, &campaign(r#""status == \"complete\"""#));
     let (code, stdout, _) = hil(&["campaign", s(&f), "--list"]);
     assert_eq!(code, 0);
-    assert!(stdout.contains("bdot_short\trun") && stdout.contains("replay_short\treplay"), "{stdout}");
+    assert!(
+        stdout.contains("bdot_short\trun") && stdout.contains("replay_short\treplay"),
+        "{stdout}"
+    );
     let (code, stdout, _) = hil(&["campaign", s(&f), "--list", "--filter", "replay"]);
     assert_eq!(code, 0);
     assert!(!stdout.contains("bdot_short"), "{stdout}");
@@ -161,7 +222,15 @@ fn outputs_are_never_an_input_or_an_existing_file() {
     assert!(err.contains("--force"), "{err}");
     assert_eq!(std::fs::read_to_string(&junit).unwrap(), "keep");
     let before = std::fs::read_to_string(&f).unwrap();
-    let (code, _, err) = hil(&["campaign", s(&f), "--out", s(&out), "--junit", s(&f), "--force"]);
+    let (code, _, err) = hil(&[
+        "campaign",
+        s(&f),
+        "--out",
+        s(&out),
+        "--junit",
+        s(&f),
+        "--force",
+    ]);
     assert_ne!(code, 0);
     assert!(err.contains("c.toml"), "{err}");
     assert_eq!(std::fs::read_to_string(&f).unwrap(), before);

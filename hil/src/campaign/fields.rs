@@ -87,7 +87,8 @@ const PERCENTILES: Percentiles = Percentiles {
 
 /// plant_report.json as the plant writes it, its timing percentiles present.
 fn plant_sample() -> Value {
-    let mut v: Value = serde_json::from_str(&PlantReport::default().to_json()).unwrap_or(Value::Null);
+    let mut v: Value =
+        serde_json::from_str(&PlantReport::default().to_json()).unwrap_or(Value::Null);
     let p = serde_json::to_value(PERCENTILES).unwrap_or(Value::Null);
     for k in ["sync_lateness_us", "answer_latency_us"] {
         v[k] = p.clone();
@@ -171,6 +172,9 @@ mod tests {
         let plant = known(Kind::Run, true);
         assert_eq!(plant.check("commands_missed"), Ok(()));
         assert_eq!(plant.check("answer_latency_us.p99_us"), Ok(()));
-        assert!(plant.check("recoveries").unwrap_err().contains("plant_report.json"));
+        assert!(plant
+            .check("recoveries")
+            .unwrap_err()
+            .contains("plant_report.json"));
     }
 }

@@ -214,10 +214,12 @@ fn check_case(c: CaseToml, earlier: &BTreeSet<String>) -> Result<Case, String> {
 /// Whether a run's flags put it on SocketCAN (`--bus vcan0`): then the plant process writes
 /// plant_report.json, not summary.json.
 pub fn on_socketcan(args: &[String]) -> bool {
-    args.iter().enumerate().any(|(k, a)| match a.strip_prefix("--bus=") {
-        Some(v) => v != "virtual",
-        None => a == "--bus" && args.get(k + 1).is_some_and(|v| v != "virtual"),
-    })
+    args.iter()
+        .enumerate()
+        .any(|(k, a)| match a.strip_prefix("--bus=") {
+            Some(v) => v != "virtual",
+            None => a == "--bus" && args.get(k + 1).is_some_and(|v| v != "virtual"),
+        })
 }
 
 impl Case {
