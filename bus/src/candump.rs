@@ -7,7 +7,7 @@
 
 use crate::CanFrame;
 use embedded_can::Frame;
-use std::io::{self, BufRead, Read, Write};
+use std::io::{self, BufRead, Write};
 use std::time::Duration;
 
 /// One line of a candump log.
