@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 pub fn check_new_file(path: &Path, force: bool) -> Result<(), String> {
     if path.exists() && !force {
         return Err(format!(
-            "{} exists: give --force to overwrite it, or choose another --out",
+            "{} exists: give --force to overwrite it, or choose another path",
             path.display()
         ));
     }
