@@ -223,16 +223,12 @@ impl<R: BufRead> Iterator for Reader<R> {
     type Item = Result<Record, ReadError>;
     fn next(&mut self) -> Option<Self::Item> {
         loop {
-            // Borrow the line apart from `self`: parse needs the reader's settings.
-            let (text, complete, no) = match self.lines.next_line()? {
-                Ok(l) => (l.text.to_string(), l.complete, l.no),
+            // Copied apart from `self`: parsing needs the reader's settings.
+            let owned = match self.lines.next_owned()? {
+                Ok(l) => l,
                 Err(e) => return Some(Err(e)),
             };
-            let line = Line {
-                text: &text,
-                complete,
-                no,
-            };
+            let line = owned.line();
             match self.parse(&line) {
                 Ok(Parsed::Header) => continue,
                 Ok(Parsed::Event) => {

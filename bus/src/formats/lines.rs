@@ -36,6 +36,25 @@ impl<'a> Line<'a> {
     }
 }
 
+/// A [`Line`] copied out of the reader's buffer, for a parser that needs its reader mutably
+/// while it reads the line.
+pub(crate) struct OwnedLine {
+    text: String,
+    complete: bool,
+    no: u64,
+}
+
+impl OwnedLine {
+    /// The line, borrowed from this copy.
+    pub(crate) fn line(&self) -> Line<'_> {
+        Line {
+            text: &self.text,
+            complete: self.complete,
+            no: self.no,
+        }
+    }
+}
+
 impl<R: BufRead> Lines<R> {
     /// Lines of `input`; `what` names the format in the too-long message.
     pub(crate) fn new(input: R, what: &'static str) -> Self {
@@ -57,6 +76,15 @@ impl<R: BufRead> Lines<R> {
     /// The number of the last line read.
     pub(crate) fn line_no(&self) -> u64 {
         self.line_no
+    }
+
+    /// [`Lines::next_line`], copied out of the buffer (see [`OwnedLine`]).
+    pub(crate) fn next_owned(&mut self) -> Option<Result<OwnedLine, ReadError>> {
+        Some(self.next_line()?.map(|l| OwnedLine {
+            text: l.text.to_string(),
+            complete: l.complete,
+            no: l.no,
+        }))
     }
 
     /// The next non-empty line, `None` at the end.

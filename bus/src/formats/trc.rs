@@ -253,16 +253,13 @@ impl<R: BufRead> Iterator for Reader<R> {
     type Item = Result<Record, ReadError>;
     fn next(&mut self) -> Option<Self::Item> {
         loop {
-            let (text, complete, no) = match self.lines.next_line()? {
-                Ok(l) => (l.text.to_string(), l.complete, l.no),
+            // Copied apart from `self`: parsing needs the reader's settings.
+            let owned = match self.lines.next_owned()? {
+                Ok(l) => l,
                 Err(e) => return Some(Err(e)),
             };
-            let line = Line {
-                text: &text,
-                complete,
-                no,
-            };
-            let r = if text.starts_with(';') {
+            let line = owned.line();
+            let r = if line.text.starts_with(';') {
                 self.header(&line).map(|_| None)
             } else if self.version.is_some_and(|v| v.0 == 2) {
                 self.parse_v2(&line)
