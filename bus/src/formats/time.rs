@@ -64,6 +64,10 @@ pub(crate) fn iso(t: Duration) -> String {
     )
 }
 
+/// Years a header date may have: past 999,999 the seconds would overflow long before a
+/// log could mean it (a fuzzed ASC header had a 19-digit year).
+const YEARS: core::ops::RangeInclusive<i64> = 0..=999_999;
+
 /// The Unix time of a date and time of day, if they are a valid date after 1970.
 pub(crate) fn unix(
     y: i64,
@@ -74,7 +78,13 @@ pub(crate) fn unix(
     s: u32,
     nanos: u32,
 ) -> Option<Duration> {
-    if !(1..=12).contains(&mo) || !(1..=31).contains(&d) || h > 23 || mi > 59 || s > 60 {
+    if !YEARS.contains(&y)
+        || !(1..=12).contains(&mo)
+        || !(1..=31).contains(&d)
+        || h > 23
+        || mi > 59
+        || s > 60
+    {
         return None;
     }
     let days = days_from_civil(y, mo, d);
@@ -241,5 +251,15 @@ mod tests {
         let back = from_ole_days(to_ole_days(t)).unwrap();
         assert!((back.as_secs_f64() - t.as_secs_f64()).abs() < 1e-5);
         assert_eq!(from_ole_days(-1.0), None);
+    }
+
+    #[test]
+    fn absurd_years_are_refused_not_overflowed() {
+        // The fuzzer's find: a year this large overflowed days * 86400.
+        assert_eq!(parse_asc_date("Fri Dec 18 04:34:14 9223372036854775807"), None);
+        assert_eq!(parse_asc_date("Fri Dec 18 04:34:14 -9223372036854775808"), None);
+        assert_eq!(unix(1_000_000, 1, 1, 0, 0, 0, 0), None);
+        assert!(unix(999_999, 12, 31, 23, 59, 60, 0).is_some());
+        assert_eq!(unix(1969, 12, 31, 23, 59, 59, 0), None);
     }
 }
