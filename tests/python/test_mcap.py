@@ -18,14 +18,23 @@ DBC = ROOT / "protocol" / "qli_adcs.dbc"
 
 
 def hil_binary():
-    """The `hil` binary of the test profile: the one `cargo test` (run first by test-all) has
-    built already, so this is no second build of the workspace."""
-    out = subprocess.run(["cargo", "build", "-q", "--profile", "test", "-p", "hil",
+    """The `hil` binary of the test profile: $HIL_BIN/hil when test-all has set HIL_BIN (the one
+    `cargo test --workspace` built), else the one `cargo test -p hil --no-run` builds, with the
+    features of a test build, so it is no second build of the workspace."""
+    given = os.environ.get("HIL_BIN")
+    if given:
+        path = pathlib.Path(given) / "hil"
+        if not os.access(path, os.X_OK):
+            raise RuntimeError(f"HIL_BIN={given} holds no executable hil")
+        return str(path)
+    out = subprocess.run(["cargo", "test", "-q", "--no-run", "-p", "hil",
                           "--message-format=json"], cwd=ROOT, check=True,
                          capture_output=True, text=True).stdout
     for line in out.splitlines():
         m = json.loads(line)
-        if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "hil" and m.get("executable"):
+        if (m.get("reason") == "compiler-artifact" and m["target"]["name"] == "hil"
+                and m["target"]["kind"] == ["bin"] and not m["profile"]["test"]
+                and m.get("executable")):
             return m["executable"]
     raise RuntimeError("cargo built no hil binary")
 
