@@ -256,8 +256,14 @@ mod tests {
     #[test]
     fn absurd_years_are_refused_not_overflowed() {
         // The fuzzer's find: a year this large overflowed days * 86400.
-        assert_eq!(parse_asc_date("Fri Dec 18 04:34:14 9223372036854775807"), None);
-        assert_eq!(parse_asc_date("Fri Dec 18 04:34:14 -9223372036854775808"), None);
+        assert_eq!(
+            parse_asc_date("Fri Dec 18 04:34:14 9223372036854775807"),
+            None
+        );
+        assert_eq!(
+            parse_asc_date("Fri Dec 18 04:34:14 -9223372036854775808"),
+            None
+        );
         assert_eq!(unix(1_000_000, 1, 1, 0, 0, 0, 0), None);
         assert!(unix(999_999, 12, 31, 23, 59, 60, 0).is_some());
         assert_eq!(unix(1969, 12, 31, 23, 59, 59, 0), None);
