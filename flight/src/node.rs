@@ -25,6 +25,23 @@ use protocol::{fault, ControllerKind, FlightMode, Message};
 use std::io::Write;
 use std::time::{Duration, Instant};
 // What the tests below name from here.
+/// When the open step and the last step opened (a Sync accepted), or the run started: the
+/// step deadline and the plant's silence are measured from them.
+struct StepClock {
+    opened: Instant,
+    last_step: Instant,
+}
+
+/// What waiting for a frame gave.
+enum Waited {
+    /// A frame arrived.
+    Frame(CanFrame),
+    /// The open step's deadline passed: answer with what arrived.
+    Deadline,
+    /// A transient bus error, counted and logged: wait again.
+    Again,
+}
+
 #[cfg(test)]
 use {
     flight_step::{turn_with_body, SyncTrack, Track},
@@ -386,117 +403,150 @@ impl FlightNode {
     }
 
     async fn run_steps<B: CanBus>(&mut self, bus: &mut B) -> Result<FlightReport, FlightError> {
-        // When the open step opened (its Sync accepted).
-        let mut opened = Instant::now();
-        // When the last step opened (a Sync accepted), or the run started.
-        let mut last_step = Instant::now();
+        let mut clock = StepClock {
+            opened: Instant::now(),
+            last_step: Instant::now(),
+        };
         loop {
-            let received = if self.core.open_tick().is_some() {
-                let deadline = wait_s(
-                    self.cfg.step_deadline_s,
-                    crate::config::limits::STEP_DEADLINE_MS / 1e3,
-                )
-                .saturating_sub(opened.elapsed());
-                match bus.recv_timeout(deadline).await {
-                    Ok(Some(f)) => Ok(f),
-                    Err(e) => Err(e),
-                    Ok(None) => {
-                        // Deadline: answer with what arrived.
-                        let step = self.core.finish_open(&WallClock).expect("open step");
-                        if self.answer(bus, step).await? {
-                            return Ok(self.report());
-                        }
-                        continue;
+            let frame = match self.wait_frame(bus, &clock).await? {
+                Waited::Frame(f) => f,
+                Waited::Deadline => {
+                    // Deadline: answer with what arrived.
+                    let step = self.core.finish_open(&WallClock).expect("open step");
+                    if self.answer(bus, step).await? {
+                        return Ok(self.report());
                     }
-                }
-            } else {
-                use crate::config::limits::{PEER_TIMEOUT_S, WAIT_START_S};
-                let (limit, max) = match self.core.last_sync() {
-                    None => (self.cfg.wait_start_s, WAIT_START_S),
-                    Some(_) => (self.cfg.peer_timeout_s, PEER_TIMEOUT_S),
-                };
-                let left = wait_s(limit, max).saturating_sub(last_step.elapsed());
-                // Ran out (on the wall clock, or the bus's virtual time fired it).
-                let silent = match self.core.last_sync() {
-                    None => FlightError::NoPlant { waited_s: limit },
-                    Some((tick, t_s)) => FlightError::PeerLost {
-                        waited_s: limit,
-                        tick,
-                        t_s,
-                    },
-                };
-                if left.is_zero() {
-                    return Err(silent);
-                }
-                match bus.recv_timeout(left).await {
-                    Ok(Some(f)) => Ok(f),
-                    Ok(None) => return Err(silent),
-                    Err(e) => Err(e),
-                }
-            };
-            let frame = match received {
-                Ok(f) => f,
-                Err(e) if e.is_transient() => {
-                    self.report.bus_errors += 1;
-                    self.log(&format!("{e} (continuing)"));
-                    tokio::time::sleep(Duration::from_millis(50)).await;
                     continue;
                 }
-                Err(e) => return Err(e.into()),
+                Waited::Again => continue,
             };
             self.report.frames_received += 1;
             self.log_frame(&frame)?;
             // At most two: a Sync finishes the open step and may complete its own.
             let mut answers = Vec::with_capacity(2);
             let intake = self.core.on_frame(&frame, &WallClock, |a| answers.push(a));
-            let mut answers = answers.into_iter();
-            match intake {
-                Intake::SyncDropped(s) => {
-                    self.report.unmatched += 1;
-                    self.report.implausible_syncs += 1;
-                    if self.report.implausible_syncs <= 3 {
-                        self.log(&format!("dropped a Sync that does not fit the step sequence (tick {}, t = {} s)", s.tick, s.time_s));
-                    }
-                }
-                Intake::Opened {
-                    sync,
-                    finished_prev,
-                    restart_from,
-                } => {
-                    last_step = Instant::now();
-                    if finished_prev {
-                        let prev = answers.next().expect("the closed step's answer");
-                        if self.answer(bus, prev).await? {
-                            return Ok(self.report());
-                        }
-                    }
-                    if let Some(from) = restart_from {
-                        self.report.plant_restarts += 1;
-                        self.log(&format!(
-                            "plant restarted at tick {}, t = {} s (its run had got to tick {}, t = {} s): controller, held samples and heartbeat schedule reset",
-                            sync.tick, sync.time_s, from.0, from.1
-                        ));
-                    }
-                    opened = Instant::now();
-                }
-                Intake::Unmatched => self.report.unmatched += 1,
-                Intake::PlantFinished => {
-                    self.log("the plant finished the run");
-                    for a in answers {
-                        self.answer(bus, a).await?;
-                    }
-                    return Ok(self.report());
-                }
-                // Rejected frames (the checker counts them), samples taken, status frames of
-                // other nodes: nothing more to do.
-                Intake::Rejected | Intake::Sample | Intake::Other => {}
-            }
-            for a in answers {
-                if self.answer(bus, a).await? {
-                    return Ok(self.report());
-                }
+            if self.take_intake(bus, intake, answers, &mut clock).await? {
+                return Ok(self.report());
             }
         }
+    }
+
+    /// Waits for the next frame: until the open step's deadline when one is open, else until
+    /// the plant counts as silent (no plant at the start, or the peer lost), which ends the
+    /// run with that error. A transient bus error is counted and logged, then waited out.
+    async fn wait_frame<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        clock: &StepClock,
+    ) -> Result<Waited, FlightError> {
+        let received = if self.core.open_tick().is_some() {
+            let deadline = wait_s(
+                self.cfg.step_deadline_s,
+                crate::config::limits::STEP_DEADLINE_MS / 1e3,
+            )
+            .saturating_sub(clock.opened.elapsed());
+            match bus.recv_timeout(deadline).await {
+                Ok(Some(f)) => Ok(f),
+                Ok(None) => return Ok(Waited::Deadline),
+                Err(e) => Err(e),
+            }
+        } else {
+            use crate::config::limits::{PEER_TIMEOUT_S, WAIT_START_S};
+            let (limit, max) = match self.core.last_sync() {
+                None => (self.cfg.wait_start_s, WAIT_START_S),
+                Some(_) => (self.cfg.peer_timeout_s, PEER_TIMEOUT_S),
+            };
+            let left = wait_s(limit, max).saturating_sub(clock.last_step.elapsed());
+            // Ran out (on the wall clock, or the bus's virtual time fired it).
+            let silent = match self.core.last_sync() {
+                None => FlightError::NoPlant { waited_s: limit },
+                Some((tick, t_s)) => FlightError::PeerLost {
+                    waited_s: limit,
+                    tick,
+                    t_s,
+                },
+            };
+            if left.is_zero() {
+                return Err(silent);
+            }
+            match bus.recv_timeout(left).await {
+                Ok(Some(f)) => Ok(f),
+                Ok(None) => return Err(silent),
+                Err(e) => Err(e),
+            }
+        };
+        match received {
+            Ok(f) => Ok(Waited::Frame(f)),
+            Err(e) if e.is_transient() => {
+                self.report.bus_errors += 1;
+                self.log(&format!("{e} (continuing)"));
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                Ok(Waited::Again)
+            }
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    /// Acts on what one frame did to the step sequence and sends the answers it completed.
+    /// Returns whether the run ends here.
+    async fn take_intake<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        intake: Intake,
+        answers: Vec<StepAnswer<Instant>>,
+        clock: &mut StepClock,
+    ) -> Result<bool, FlightError> {
+        let mut answers = answers.into_iter();
+        match intake {
+            Intake::SyncDropped(s) => {
+                self.report.unmatched += 1;
+                self.report.implausible_syncs += 1;
+                if self.report.implausible_syncs <= 3 {
+                    self.log(&format!(
+                        "dropped a Sync that does not fit the step sequence (tick {}, t = {} s)",
+                        s.tick, s.time_s
+                    ));
+                }
+            }
+            Intake::Opened {
+                sync,
+                finished_prev,
+                restart_from,
+            } => {
+                clock.last_step = Instant::now();
+                if finished_prev {
+                    let prev = answers.next().expect("the closed step's answer");
+                    if self.answer(bus, prev).await? {
+                        return Ok(true);
+                    }
+                }
+                if let Some(from) = restart_from {
+                    self.report.plant_restarts += 1;
+                    self.log(&format!(
+                        "plant restarted at tick {}, t = {} s (its run had got to tick {}, t = {} s): controller, held samples and heartbeat schedule reset",
+                        sync.tick, sync.time_s, from.0, from.1
+                    ));
+                }
+                clock.opened = Instant::now();
+            }
+            Intake::Unmatched => self.report.unmatched += 1,
+            Intake::PlantFinished => {
+                self.log("the plant finished the run");
+                for a in answers {
+                    self.answer(bus, a).await?;
+                }
+                return Ok(true);
+            }
+            // Rejected frames (the checker counts them), samples taken, status frames of
+            // other nodes: nothing more to do.
+            Intake::Rejected | Intake::Sample | Intake::Other => {}
+        }
+        for a in answers {
+            if self.answer(bus, a).await? {
+                return Ok(true);
+            }
+        }
+        Ok(false)
     }
 
     /// Logs, counts and sends the answer of one step. Returns whether the run ends here.
@@ -505,19 +555,23 @@ impl FlightNode {
         bus: &mut B,
         a: StepAnswer<Instant>,
     ) -> Result<bool, FlightError> {
-        let (t, output) = (a.t_s, a.output);
-        if a.refused {
-            self.report.rejected_samples += 1;
+        self.log_events(&a);
+        for (m, counter) in a.messages() {
+            self.send(bus, m, *counter).await?;
         }
-        if a.non_finite {
-            self.report.non_finite_steps += 1;
-        }
+        self.tally(&a);
+        self.write_step_record(&a)?;
+        Ok(a.last)
+    }
+
+    /// Logs what one answer changed: safe mode entered or left, an MPC recovery trigger.
+    fn log_events(&mut self, a: &StepAnswer<Instant>) {
+        let (t, output) = (a.t_s, &a.output);
         match a.safe_change {
             Some(false) => self.log(&format!(
                 "t={t:.1} s: sensor data good again, leaving safe mode"
             )),
             Some(true) => {
-                self.report.safe_entries += 1;
                 let why = if a.stale {
                     "sensor data stale"
                 } else if a.non_finite {
@@ -536,11 +590,6 @@ impl FlightNode {
         // A non-finite output's trigger is the node's verdict, not a trigger of the MPC's
         // recovery: it is counted in non_finite_steps.
         if output.trigger != 0 && !a.non_finite {
-            let k = usize::from(output.trigger).min(self.report.recovery_triggers.len() - 1);
-            self.report.recovery_triggers[k] += 1;
-            if output.recovered {
-                self.report.recoveries += 1;
-            }
             self.log(&format!(
                 "t={t:.1} s: MPC recovery trigger: {} (||F|| = {:.3e}){}",
                 RecoveryReason::from_code(output.trigger).name(),
@@ -552,51 +601,73 @@ impl FlightNode {
                 }
             ));
         }
-        self.report.max_residual_evals = self.report.max_residual_evals.max(output.residual_evals);
-        for (m, counter) in a.messages() {
-            self.send(bus, m, *counter).await?;
+    }
+
+    /// Adds one answer to the report's counters and extremes.
+    fn tally(&mut self, a: &StepAnswer<Instant>) {
+        let (t, output) = (a.t_s, &a.output);
+        let r = &mut self.report;
+        if a.refused {
+            r.rejected_samples += 1;
         }
-        // Statistics.
+        if a.non_finite {
+            r.non_finite_steps += 1;
+        }
+        if a.safe_change == Some(true) {
+            r.safe_entries += 1;
+        }
+        if output.trigger != 0 && !a.non_finite {
+            let k = usize::from(output.trigger).min(r.recovery_triggers.len() - 1);
+            r.recovery_triggers[k] += 1;
+            if output.recovered {
+                r.recoveries += 1;
+            }
+        }
+        r.max_residual_evals = r.max_residual_evals.max(output.residual_evals);
         let valid = a.mode != FlightMode::Safe;
-        self.report.steps += 1;
+        r.steps += 1;
         if !valid {
-            self.report.safe_steps += 1;
+            r.safe_steps += 1;
         }
-        let step_no = self.report.steps;
+        let step_no = r.steps;
         if output.switched {
             self.last_switch_tick = Some(step_no);
         }
-        self.report.max_f_norm = self.report.max_f_norm.max(output.f_norm);
+        r.max_f_norm = r.max_f_norm.max(output.f_norm);
         // The spike of a switch decays over a few steps (zeta dt = 1 per step): exclude 10 steps.
         if self.last_switch_tick.is_none_or(|s| step_no >= s + 10) {
-            self.report.max_f_norm_no_switch = self.report.max_f_norm_no_switch.max(output.f_norm);
+            r.max_f_norm_no_switch = r.max_f_norm_no_switch.max(output.f_norm);
             if output.f_norm > F_NORM_PAPER_BOUND {
-                self.report.f_norm_over_bound_steps += 1;
-                self.report.last_f_norm_over_bound_s = Some(t);
+                r.f_norm_over_bound_steps += 1;
+                r.last_f_norm_over_bound_s = Some(t);
             }
         }
         if valid && self.cfg.controller == ControllerChoice::Mpc {
-            self.report.min_v = self.report.min_v.min(output.v);
+            r.min_v = r.min_v.min(output.v);
         }
-        self.report.max_abs_m_x = self.report.max_abs_m_x.max(a.m_x_am2.abs());
+        r.max_abs_m_x = r.max_abs_m_x.max(a.m_x_am2.abs());
+    }
+
+    /// One row of flight_status.csv (with the estimator's columns when it runs).
+    fn write_step_record(&mut self, a: &StepAnswer<Instant>) -> std::io::Result<()> {
+        let Some(out) = self.step_log.as_mut() else {
+            return Ok(());
+        };
         let rec = StepRecord {
             tick: a.tick,
-            t_s: t,
+            t_s: a.t_s,
             m_x_am2: a.m_x_am2,
-            output,
+            output: a.output,
             mode: a.mode,
             faults: a.faults,
             compute_time_s: a.update_s,
             estimate: a.estimate,
         };
-        if let Some(out) = self.step_log.as_mut() {
-            if self.cfg.estimator.is_some() {
-                writeln!(out, "{}{}", rec.csv_row(), rec.estimator_csv())?;
-            } else {
-                writeln!(out, "{}", rec.csv_row())?;
-            }
+        if self.cfg.estimator.is_some() {
+            writeln!(out, "{}{}", rec.csv_row(), rec.estimator_csv())
+        } else {
+            writeln!(out, "{}", rec.csv_row())
         }
-        Ok(a.last)
     }
 
     async fn send<B: CanBus>(

@@ -29,6 +29,12 @@ pub(crate) fn gmres<R: Real, const N: usize, const K: usize>(
 
 /// [`gmres`] with the operator applied to the initial guess already: `ax = A x` on entry
 /// (the continuation step evaluates it together with the right-hand side).
+///
+/// Over 80 lines, on purpose: Arnoldi with modified Gram-Schmidt, the Givens rotations and
+/// the back substitution share the Hessenberg matrix and the rotations in one frame, in the
+/// order of the textbook GMRES (Saad, Iterative Methods for Sparse Linear Systems, 6.5) and
+/// read against it; split, they would pass those arrays around for no gain, and the MCU's
+/// instruction counts are measured on this shape.
 #[inline]
 pub(crate) fn gmres_from<R: Real, const N: usize, const K: usize>(
     mut apply: impl FnMut(&Triples<R, N>, &mut Triples<R, N>),
