@@ -4,7 +4,7 @@
 //! `x`, remote frames are `r`), `   0.002000 1  ErrorFrame`, `   0.003000 CANFD   1 Rx ...`.
 //! Other events (`Start of measurement`, statistics, status) are counted, not returned.
 
-use super::lines::{Line, Lines};
+use super::lines::{next_record, Line, LineParser, Lines};
 use super::{channel_number, frame, parts, time, Kind, ReadError, Record, TimeBase, WriteError};
 use std::io::{self, BufRead, Write};
 use std::time::Duration;
@@ -219,32 +219,31 @@ fn ch_name(s: &str, line: &Line<'_>) -> Result<String, ReadError> {
     }
 }
 
+impl<R: BufRead> LineParser for Reader<R> {
+    type Input = R;
+    fn lines(&mut self) -> &mut Lines<R> {
+        &mut self.lines
+    }
+    fn parse_line(&mut self, line: &Line<'_>) -> Result<Option<Record>, ReadError> {
+        Ok(match self.parse(line)? {
+            Parsed::Header => None,
+            Parsed::Event => {
+                self.events += 1;
+                None
+            }
+            Parsed::Record(time, channel, kind) => Some(Record {
+                time,
+                channel,
+                kind,
+            }),
+        })
+    }
+}
+
 impl<R: BufRead> Iterator for Reader<R> {
     type Item = Result<Record, ReadError>;
     fn next(&mut self) -> Option<Self::Item> {
-        loop {
-            // Copied apart from `self`: parsing needs the reader's settings.
-            let owned = match self.lines.next_owned()? {
-                Ok(l) => l,
-                Err(e) => return Some(Err(e)),
-            };
-            let line = owned.line();
-            match self.parse(&line) {
-                Ok(Parsed::Header) => continue,
-                Ok(Parsed::Event) => {
-                    self.events += 1;
-                    continue;
-                }
-                Ok(Parsed::Record(time, channel, kind)) => {
-                    return Some(Ok(Record {
-                        time,
-                        channel,
-                        kind,
-                    }))
-                }
-                Err(e) => return Some(Err(e)),
-            }
-        }
+        next_record(self)
     }
 }
 

@@ -2,7 +2,7 @@
 //! the limit ends the stream at once (at most the limit + 1 bytes are read), a line that is
 //! not UTF-8 is an error of its own and reading goes on.
 
-use super::{ParseError, ReadError, MAX_LINE};
+use super::{ParseError, ReadError, Record, MAX_LINE};
 use std::io::{BufRead, Read};
 
 /// Lines of a text log with their numbers.
@@ -138,6 +138,32 @@ impl<R: BufRead> Lines<R> {
                 complete,
                 no: self.line_no,
             }));
+        }
+    }
+}
+
+/// A text format's reader that parses one line at a time, with its settings: [`next_record`]
+/// drives it.
+pub(crate) trait LineParser {
+    /// What the lines are read from.
+    type Input: BufRead;
+    /// The reader's lines.
+    fn lines(&mut self) -> &mut Lines<Self::Input>;
+    /// One line: a record, none (a header, comment or event line: read on), or an error.
+    fn parse_line(&mut self, line: &Line<'_>) -> Result<Option<Record>, ReadError>;
+}
+
+/// The next record of `p`, `None` at the end: its lines, each copied out of the buffer (the
+/// parser needs its reader mutably while it reads the line), until one gives a record or an
+/// error.
+pub(crate) fn next_record<P: LineParser>(p: &mut P) -> Option<Result<Record, ReadError>> {
+    loop {
+        let owned = match p.lines().next_owned()? {
+            Ok(l) => l,
+            Err(e) => return Some(Err(e)),
+        };
+        if let Some(r) = p.parse_line(&owned.line()).transpose() {
+            return Some(r);
         }
     }
 }

@@ -6,7 +6,7 @@
 //! 2.x `      1      1059.900 DT  1      0300 Rx -  8    00 00 ...` (types `DT` data, `RR`
 //! remote, `FD`/`FB`/`FE`/`BI` CAN FD, `ER` error; status lines counted as events).
 
-use super::lines::{Line, Lines};
+use super::lines::{next_record, Line, LineParser, Lines};
 use super::{channel_number, frame, parts, time, Kind, ReadError, Record, TimeBase, WriteError};
 use std::io::{self, BufRead, Write};
 use std::time::Duration;
@@ -249,29 +249,26 @@ fn classic(
     frame(raw, id.len() > 4, remote, dlc, &bytes).ok_or_else(|| line.bad("identifier out of range"))
 }
 
+impl<R: BufRead> LineParser for Reader<R> {
+    type Input = R;
+    fn lines(&mut self) -> &mut Lines<R> {
+        &mut self.lines
+    }
+    fn parse_line(&mut self, line: &Line<'_>) -> Result<Option<Record>, ReadError> {
+        if line.text.starts_with(';') {
+            self.header(line).map(|_| None)
+        } else if self.version.is_some_and(|v| v.0 == 2) {
+            self.parse_v2(line)
+        } else {
+            self.parse_v1(line)
+        }
+    }
+}
+
 impl<R: BufRead> Iterator for Reader<R> {
     type Item = Result<Record, ReadError>;
     fn next(&mut self) -> Option<Self::Item> {
-        loop {
-            // Copied apart from `self`: parsing needs the reader's settings.
-            let owned = match self.lines.next_owned()? {
-                Ok(l) => l,
-                Err(e) => return Some(Err(e)),
-            };
-            let line = owned.line();
-            let r = if line.text.starts_with(';') {
-                self.header(&line).map(|_| None)
-            } else if self.version.is_some_and(|v| v.0 == 2) {
-                self.parse_v2(&line)
-            } else {
-                self.parse_v1(&line)
-            };
-            match r {
-                Ok(None) => continue,
-                Ok(Some(rec)) => return Some(Ok(rec)),
-                Err(e) => return Some(Err(e)),
-            }
-        }
+        next_record(self)
     }
 }
 
