@@ -25,6 +25,12 @@ use protocol::{fault, ControllerKind, FlightMode, Message};
 use std::io::Write;
 use std::time::{Duration, Instant};
 // What the tests below name from here.
+/// Whether the MPC's recovery fired a trigger on this step. A non-finite output's trigger is
+/// the node's verdict, not the MPC's: it is counted in non_finite_steps instead.
+fn mpc_triggered(a: &StepAnswer<Instant>) -> bool {
+    a.output.trigger != 0 && !a.non_finite
+}
+
 /// When the open step and the last step opened (a Sync accepted), or the run started: the
 /// step deadline and the plant's silence are measured from them.
 struct StepClock {
@@ -587,9 +593,7 @@ impl FlightNode {
             }
             None => {}
         }
-        // A non-finite output's trigger is the node's verdict, not a trigger of the MPC's
-        // recovery: it is counted in non_finite_steps.
-        if output.trigger != 0 && !a.non_finite {
+        if mpc_triggered(a) {
             self.log(&format!(
                 "t={t:.1} s: MPC recovery trigger: {} (||F|| = {:.3e}){}",
                 RecoveryReason::from_code(output.trigger).name(),
@@ -616,7 +620,7 @@ impl FlightNode {
         if a.safe_change == Some(true) {
             r.safe_entries += 1;
         }
-        if output.trigger != 0 && !a.non_finite {
+        if mpc_triggered(a) {
             let k = usize::from(output.trigger).min(r.recovery_triggers.len() - 1);
             r.recovery_triggers[k] += 1;
             if output.recovered {
