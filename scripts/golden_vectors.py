@@ -51,7 +51,7 @@ def dipole_vectors():
 
 # The protocol version (PROTOCOL.md's changelog, the DBC's VERSION), carried by the heartbeats
 # in bits 4-7 of byte 5 above a 12-bit rejected count.
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 
 def heartbeat(can_id: int, state: int, faults: int, rejected: int, tick: int, counter: int,
               version: int = PROTOCOL_VERSION) -> bytes:
@@ -73,6 +73,9 @@ if __name__ == "__main__":
     show("dipole", 0x010, frame(0x010, 0x20 | 4, struct.pack('<Hi', 0x1234, 7_250_000)))
     # Sync tick 300, t = 30.0 s, gyro+mag follow, counter 300 & 15 = 12
     show("sync", 0x020, frame(0x020, 0x30 | 12, struct.pack('<HI', 300, 300_000)))
+    # FlightStatus MpcCondition2 (4), Mpc (2), fault bit 5, tick 700, 1234 us, measuring and
+    # detumbled (flag bits 5 and 6, version 4), counter 700 & 15 = 12
+    show("flight status", 0x100, frame(0x100, 0x60 | 12, struct.pack('<BBHH', 4 | 2 << 4, 0x20, 700, 1234)))
     # MpcStatus f=0.5, v=3.125, switched, counter 1
     show("mpc", 0x101, frame(0x101, 0x10 | 1, struct.pack('<fh', 0.5, 3125)))
     # PlantHeartbeat Running, fault bit 3, 5 rejected, tick 10, counter 1; FlightHeartbeat Safe,

@@ -140,6 +140,7 @@ fn step_messages(tick: u16) -> Vec<(Message, f64)> {
                 compute_time_s: 7e-6,
                 compute_time_saturated: false,
                 measuring: false,
+                detumbled: false,
             }),
             10.0,
         ),

@@ -52,6 +52,8 @@ pub struct FlightToml {
     pub schedule: Option<ScheduleToml>,
     /// `[flight.estimator]`: attitude and gyro-bias estimation (off by default).
     pub estimator: EstimatorToml,
+    /// `[flight.declare]`: when the node declares itself detumbled.
+    pub declare: DeclareToml,
 }
 
 impl Default for FlightToml {
@@ -67,9 +69,81 @@ impl Default for FlightToml {
             mpc: MpcToml::default(),
             schedule: None,
             estimator: EstimatorToml::default(),
+            declare: DeclareToml::default(),
         }
     }
 }
+
+/// `[flight.declare]`: the node's own detumble decision (FlightStatus `detumbled`): every
+/// rate the law uses, smoothed, below the threshold for the dwell time
+/// (`flight_step::DeclareSettings` says why it is built so).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeclareToml {
+    /// Threshold on every smoothed |w_i|, deg/s (default 0.1, the paper's).
+    pub threshold_deg_s: f64,
+    /// Time constant of the rates' first-order smoothing, s (default 2; 0: none).
+    pub smoothing_s: f64,
+    /// Time below the threshold before the declaration, s (default 60).
+    pub dwell_s: f64,
+    /// Once declared, withdrawn only when a smoothed |w_i| reaches this, deg/s (default
+    /// 0.15; at least `threshold_deg_s`).
+    pub withdraw_deg_s: f64,
+}
+
+impl Default for DeclareToml {
+    fn default() -> Self {
+        let d = DeclareSettings::default();
+        Self {
+            threshold_deg_s: d.threshold_rad_s.to_degrees(),
+            smoothing_s: d.smoothing_s,
+            dwell_s: d.dwell_s,
+            withdraw_deg_s: d.withdraw_rad_s.to_degrees(),
+        }
+    }
+}
+
+impl DeclareToml {
+    /// The settings, every value checked against its [`limits`] range.
+    pub fn settings(&self) -> Result<DeclareSettings, ConfigError> {
+        let thr = check(
+            "flight.declare.threshold_deg_s",
+            self.threshold_deg_s,
+            limits::DECLARE_THRESHOLD_DEG_S,
+        )?;
+        let withdraw = check(
+            "flight.declare.withdraw_deg_s",
+            self.withdraw_deg_s,
+            limits::DECLARE_THRESHOLD_DEG_S,
+        )?;
+        if withdraw < thr {
+            return Err(ConfigError::Value {
+                key: "flight.declare.withdraw_deg_s",
+                why: format!(
+                    "must be at least flight.declare.threshold_deg_s ({thr}), got {withdraw}"
+                ),
+            });
+        }
+        Ok(DeclareSettings {
+            threshold_rad_s: thr.to_radians(),
+            withdraw_rad_s: withdraw.to_radians(),
+            smoothing_s: check(
+                "flight.declare.smoothing_s",
+                self.smoothing_s,
+                limits::DECLARE_SMOOTHING_S,
+            )?,
+            dwell_s: check(
+                "flight.declare.dwell_s",
+                self.dwell_s,
+                limits::DECLARE_DWELL_S,
+            )?,
+        })
+    }
+}
+
+/// The detumble decision's settings (`[flight.declare]`), defined beside the per-step core
+/// that makes it.
+pub use flight_step::DeclareSettings;
 
 /// `[flight.schedule]`: a cycle of control periods whose first ones hold the torquer off so
 /// the magnetometer samples no coil field.
@@ -332,6 +406,8 @@ pub struct FlightConfig {
     /// controllers see the measured rates.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimator: Option<EstimatorConfig>,
+    /// When the node declares itself detumbled (`[flight.declare]`).
+    pub declare: DeclareSettings,
 }
 
 /// Default of `flight.step_deadline_ms`: generous for a loaded 2-core machine; only waited
@@ -355,6 +431,7 @@ impl Default for FlightConfig {
             wait_start_s: 60.0,
             schedule: None,
             estimator: None,
+            declare: DeclareSettings::default(),
         }
     }
 }
@@ -427,6 +504,20 @@ pub mod limits {
     pub const PEER_TIMEOUT: Range = Range::above(0.0, PEER_TIMEOUT_S, "an hour of silence");
     /// `flight.wait_start_s`, s.
     pub const WAIT_START: Range = Range::above(0.0, WAIT_START_S, "a day");
+    /// `flight.declare.threshold_deg_s`, deg/s.
+    pub const DECLARE_THRESHOLD_DEG_S: Range = Range::above(
+        0.0,
+        10.0,
+        "a detumbled CubeSat turns below ~1 deg/s; above 10 deg/s nothing is detumbled",
+    );
+    /// `flight.declare.smoothing_s`, s.
+    pub const DECLARE_SMOOTHING_S: Range = Range::from(
+        0.0,
+        600.0,
+        "the rates decay over minutes: a longer smoothing lags the truth by more than that",
+    );
+    /// `flight.declare.dwell_s`, s.
+    pub const DECLARE_DWELL_S: Range = Range::from(0.0, 86_400.0, "a day");
 
     /// Dipole limit (`flight.bdot.m_max_am2`, `flight.mpc.m_max_am2`), A m^2.
     pub const M_MAX_AM2: Range = Range::from(
@@ -637,6 +728,7 @@ impl FlightToml {
         }
         self.bdot.validate()?;
         self.estimator.config()?;
+        self.declare.settings()?;
         self.mpc.validate()
     }
 }
@@ -833,6 +925,7 @@ impl FlightConfig {
                 blank_periods: s.blank_periods,
             }),
             estimator: t.estimator.config()?,
+            declare: t.declare.settings()?,
         })
     }
 
@@ -962,6 +1055,16 @@ mod tests {
             ("[bdot]\nlaw = \"magic\"", "flight.bdot.law"),
             ("[mpc]\nfield_model = \"guess\"", "flight.mpc.field_model"),
             ("max_sample_age_s = 0", "flight.max_sample_age_s"),
+            (
+                "[declare]\nthreshold_deg_s = 0",
+                "flight.declare.threshold_deg_s",
+            ),
+            ("[declare]\nsmoothing_s = -1", "flight.declare.smoothing_s"),
+            ("[declare]\ndwell_s = inf", "flight.declare.dwell_s"),
+            (
+                "[declare]\nwithdraw_deg_s = 0.05",
+                "flight.declare.withdraw_deg_s",
+            ),
             (
                 "[mpc]\nrecovery_newton_iters = 0",
                 "flight.mpc.recovery_newton_iters",

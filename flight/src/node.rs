@@ -74,6 +74,8 @@ pub struct StepRecord {
     pub faults: u8,
     /// Wall-clock compute time of the controller update, s.
     pub compute_time_s: f64,
+    /// The node's own detumble decision (FlightStatus `detumbled`).
+    pub detumbled: bool,
     /// The estimator's state after the step (with `[flight.estimator]`; its columns are in
     /// the CSV only then).
     pub estimate: Option<flight_core::estimator::Estimate>,
@@ -85,13 +87,13 @@ pub struct StepRecord {
 pub const ESTIMATOR_CSV_HEADER: &str = "bias_x_deg_s,bias_y_deg_s,bias_z_deg_s,bias_sigma_x_deg_s,bias_sigma_y_deg_s,bias_sigma_z_deg_s,est_wx_deg_s,est_wy_deg_s,est_wz_deg_s,est_updates,est_running";
 
 /// Header of the per-step CSV.
-pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,residual_evals,trigger,faults,compute_time_us";
+pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,residual_evals,trigger,faults,compute_time_us,detumbled";
 
 impl StepRecord {
     /// The record as a CSV row matching [`STEP_CSV_HEADER`].
     pub fn csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{:?},{},{},{},{},{},{},{},{:.3}",
+            "{},{},{},{},{},{:?},{},{},{},{},{},{},{},{:.3},{}",
             self.tick,
             self.t_s,
             self.m_x_am2,
@@ -105,7 +107,8 @@ impl StepRecord {
             self.output.residual_evals,
             RecoveryReason::from_code(self.output.trigger).name(),
             self.faults,
-            self.compute_time_s * 1e6
+            self.compute_time_s * 1e6,
+            self.detumbled as u8
         )
     }
 
@@ -279,6 +282,7 @@ impl FlightNode {
                 ControllerChoice::Mpc => cfg.mpc.m_max,
             },
             compute_time: ComputeTime::Update,
+            declare: cfg.declare,
         };
         let core = match cfg.estimator {
             Some(e) => StepCore::new(settings, controller).with_estimator(e.build()),
@@ -665,6 +669,7 @@ impl FlightNode {
             mode: a.mode,
             faults: a.faults,
             compute_time_s: a.update_s,
+            detumbled: a.detumbled,
             estimate: a.estimate,
         };
         if self.cfg.estimator.is_some() {

@@ -118,7 +118,7 @@ fn signals(m: &Message) -> Map<String, Value> {
             "controller": format!("{:?}", s.controller), "faults": s.faults,
             "compute_time_s": s.compute_time_s,
             "compute_time_saturated": s.compute_time_saturated,
-            "measuring": s.measuring,
+            "measuring": s.measuring, "detumbled": s.detumbled,
         }),
         Message::MpcStatus(s) => json!({
             "f_norm": s.f_norm, "v_am2": s.v_am2, "switched": s.switched,

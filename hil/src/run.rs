@@ -207,6 +207,10 @@ pub struct Summary {
     pub detumble_x_s: Option<f64>,
     /// Time at which all |w_i| fell and stayed below the threshold, s (null: never).
     pub detumble_all_s: Option<f64>,
+    /// The flight software's own detumble decision (FlightStatus `detumbled`) against the
+    /// truth: its verdict (`agrees`, `early`, `late`, `never`, `unfounded`, `not_reported`),
+    /// when it was made, and the true rates while it was held.
+    pub declaration: plant::node::Declaration,
     /// Rates at the end, deg/s.
     pub final_rates_deg_s: Rates,
     /// Peak |w_i|, deg/s.
@@ -330,6 +334,7 @@ impl Summary {
             threshold_deg_s: d.threshold_rad_s.to_degrees(),
             detumble_x_s: d.x_below_since_s,
             detumble_all_s: d.all_below_since_s,
+            declaration: p.declaration(),
             final_rates_deg_s: d.final_rad_s.into(),
             peak_rates_deg_s: d.peak_rad_s.into(),
             max_f_norm: f.max_f_norm,
@@ -384,6 +389,24 @@ impl Summary {
         v
     }
 
+    /// The declaration in a few words: when, and against the truth.
+    fn declaration_line(&self) -> String {
+        let d = &self.declaration;
+        let verdict = serde_json::to_value(d.verdict)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from))
+            .unwrap_or_default();
+        match (d.declared_s, d.minus_truth_s) {
+            (Some(t), Some(dt)) => format!(
+                "{:.1} min, {:+.1} min from the truth ({verdict})",
+                t / 60.0,
+                dt / 60.0
+            ),
+            (Some(t), None) => format!("{:.1} min ({verdict})", t / 60.0),
+            (None, _) => format!("not at the end ({verdict})"),
+        }
+    }
+
     /// The short table printed at the end of a run.
     pub fn table(&self) -> String {
         let t = |x: Option<f64>| {
@@ -408,6 +431,7 @@ impl Summary {
             self.threshold_deg_s,
             t(self.detumble_all_s)
         );
+        s += &format!("flight declared      {}\n", self.declaration_line());
         s += &format!("final rates deg/s    {}\n", r(&self.final_rates_deg_s));
         s += &format!("peak |w| deg/s       {}\n", r(&self.peak_rates_deg_s));
         if self.controller == "mpc" {

@@ -123,8 +123,8 @@ fn main() {
                 (Message::Sync(sy), s)
             }
             4 => {
-                // The measuring flag comes from the tick, not a new draw: the vectors of the
-                // other frames stay as they were.
+                // The measuring and detumbled flags come from the tick, not new draws: the
+                // vectors of the other frames stay as they were.
                 let tick = r.next() as u16;
                 let fs = FlightStatus {
                     tick,
@@ -145,17 +145,19 @@ fn main() {
                     compute_time_s: r.uniform(0.0, 0.07),
                     compute_time_saturated: false,
                     measuring: tick & 1 == 1,
+                    detumbled: tick & 2 == 2,
                 };
                 let us = (fs.compute_time_s * 1e6).round().min(65535.0);
                 let s = format!(
-                    r#""Tick":{},"Mode":{},"Controller":{},"Faults":{},"ComputeTime":{},"ComputeSaturated":{},"Measuring":{}"#,
+                    r#""Tick":{},"Mode":{},"Controller":{},"Faults":{},"ComputeTime":{},"ComputeSaturated":{},"Measuring":{},"Detumbled":{}"#,
                     fs.tick,
                     fs.mode as u8,
                     fs.controller as u8,
                     fs.faults,
                     us,
                     b(fs.compute_time_s * 1e6 > 65535.5),
-                    b(fs.measuring)
+                    b(fs.measuring),
+                    b(fs.detumbled)
                 );
                 (Message::FlightStatus(fs), s)
             }

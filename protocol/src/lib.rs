@@ -131,7 +131,7 @@ fn reserved_flags(id: u16) -> Result<u8, DecodeError> {
         id::DIPOLE_COMMAND => 0xC0,
         id::SYNC => 0x80,
         id::GYRO | id::MAG => 0x00,
-        id::FLIGHT_STATUS => 0xC0,
+        id::FLIGHT_STATUS => 0x80,
         id::MPC_STATUS => 0x80,
         id::PLANT_HEARTBEAT | id::FLIGHT_HEARTBEAT => 0xF0,
         other => return Err(DecodeError::UnknownId(other)),

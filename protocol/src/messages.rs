@@ -310,6 +310,10 @@ pub struct FlightStatus {
     /// The sender's measure/actuate schedule is in a measure phase (torquer held off while
     /// the magnetometer samples); always false without a schedule.
     pub measuring: bool,
+    /// The sender's own detumble decision: the rates it uses (bias-corrected, with an
+    /// estimator) have stayed below its threshold on every axis for its dwell time.
+    /// Telemetry: no node acts on it (protocol version 4; 0 from older senders).
+    pub detumbled: bool,
 }
 
 /// Fault bits of [`FlightStatus::faults`] and the heartbeats.
@@ -338,7 +342,9 @@ impl FlightStatus {
             .map_err(|NotFinite| EncodeError::NotFinite {
                 field: "compute_time_s",
             })?;
-        d[1] |= flag(sat || self.compute_time_saturated, FLAG0) | flag(self.measuring, FLAG1);
+        d[1] |= flag(sat || self.compute_time_saturated, FLAG0)
+            | flag(self.measuring, FLAG1)
+            | flag(self.detumbled, FLAG2);
         d[2] = (self.mode as u8) | ((self.controller as u8) << 4);
         d[3] = self.faults;
         put16(d, 4, self.tick.to_le_bytes());
@@ -359,6 +365,7 @@ impl FlightStatus {
             compute_time_s: get_u16(d, 6) as f64 * 1e-6,
             compute_time_saturated: d[1] & FLAG0 != 0,
             measuring: d[1] & FLAG1 != 0,
+            detumbled: d[1] & FLAG2 != 0,
         })
     }
 }
@@ -446,7 +453,7 @@ impl NodeState {
 /// heartbeats carry it in bits 4-7 of byte 5, bits that senders before version 3 left 0 (their
 /// rejected count stayed far below 4096) and that their decoders read as part of the count,
 /// which no node acts on.
-pub const PROTOCOL_VERSION: u8 = 3;
+pub const PROTOCOL_VERSION: u8 = 4;
 
 /// The largest rejected count a heartbeat carries (12 bits, bytes 4-5 bits 0-11): a higher
 /// count is sent as this.

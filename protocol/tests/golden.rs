@@ -99,6 +99,21 @@ fn sync() {
 }
 
 #[test]
+fn flight_status_with_its_flags() {
+    let s = FlightStatus {
+        tick: 700,
+        mode: FlightMode::MpcCondition2,
+        controller: ControllerKind::Mpc,
+        faults: fault::SOLVER_RECOVERED,
+        compute_time_s: 1234e-6,
+        compute_time_saturated: false,
+        measuring: true,
+        detumbled: true,
+    };
+    check(Message::FlightStatus(s), 12, "100#356C2420BC02D204");
+}
+
+#[test]
 fn mpc_status() {
     let s = MpcStatus {
         f_norm: 0.5,
@@ -123,14 +138,20 @@ fn heartbeats_carry_the_protocol_version() {
     check(
         Message::PlantHeartbeat(PlantHeartbeat(p)),
         1,
-        "700#A901010805300A00",
+        "700#E101010805400A00",
     );
     // A count beyond 12 bits is sent saturated; the version stays in its nibble.
     let f = hb(NodeState::Safe, 0x03, 5000, 65535, PROTOCOL_VERSION);
     let bytes = encode_bytes(&Message::FlightHeartbeat(FlightHeartbeat(f)), 15).unwrap();
-    assert_eq!(hex_frame("701#B50F0503FF3FFFFF").1, bytes.to_vec());
+    assert_eq!(hex_frame("701#FD0F0503FF4FFFFF").1, bytes.to_vec());
     let back = decode_raw(id::FLIGHT_HEARTBEAT, &bytes).unwrap().message;
-    let saturated = hb(NodeState::Safe, 0x03, HEARTBEAT_REJECTED_MAX, 65535, 3);
+    let saturated = hb(
+        NodeState::Safe,
+        0x03,
+        HEARTBEAT_REJECTED_MAX,
+        65535,
+        PROTOCOL_VERSION,
+    );
     assert_eq!(back, Message::FlightHeartbeat(FlightHeartbeat(saturated)));
     // A sender from before version 3 (those bits 0) decodes as version 0, its count intact.
     let old = hb(NodeState::Finished, 0, 5, 600, 0);

@@ -60,7 +60,7 @@ proptest! {
         let Message::MpcStatus(back) = roundtrip(Message::MpcStatus(s), 3) else { panic!() };
         prop_assert_eq!(back.f_norm, f);
         prop_assert!((back.v_am2 - v).abs() <= DUMMY_LSB_AM2 / 2.0 + 1e-12);
-        let fs = FlightStatus { tick: t, mode: FlightMode::MpcCondition2, controller: ControllerKind::Mpc, faults, compute_time_s: us, compute_time_saturated: false, measuring: t & 1 == 1 };
+        let fs = FlightStatus { tick: t, mode: FlightMode::MpcCondition2, controller: ControllerKind::Mpc, faults, compute_time_s: us, compute_time_saturated: false, measuring: t & 1 == 1, detumbled: t & 2 == 2 };
         let Message::FlightStatus(back) = roundtrip(Message::FlightStatus(fs), 9) else { panic!() };
         prop_assert!((back.compute_time_s - us).abs() <= 0.5e-6 + 1e-12);
         prop_assert_eq!((back.tick, back.mode, back.controller, back.faults), (t, fs.mode, fs.controller, faults));
@@ -213,7 +213,8 @@ fn errors_for_every_kind_of_bad_frame() {
         decode_raw(id::PLANT_HEARTBEAT, &b),
         Err(DecodeError::InvalidValue { .. })
     ));
-    // FlightStatus: bit 5 is the measure-phase flag, bits 6-7 stay reserved.
+    // FlightStatus: bit 5 is the measure-phase flag, bit 6 the detumble declaration, bit 7
+    // stays reserved.
     let fs = FlightStatus {
         tick: 3,
         mode: FlightMode::Detumble,
@@ -222,14 +223,25 @@ fn errors_for_every_kind_of_bad_frame() {
         compute_time_s: 0.0,
         compute_time_saturated: false,
         measuring: true,
+        detumbled: false,
     };
-    let mut b = encode_bytes(&Message::FlightStatus(fs), 3).unwrap();
+    let b = encode_bytes(&Message::FlightStatus(fs), 3).unwrap();
     assert_eq!(b[1] & 0xF0, 0x20);
     assert_eq!(
         decode_raw(id::FLIGHT_STATUS, &b).map(|d| d.message),
         Ok(Message::FlightStatus(fs))
     );
-    b[1] |= 0x40;
+    let declared = FlightStatus {
+        detumbled: true,
+        ..fs
+    };
+    let mut b = encode_bytes(&Message::FlightStatus(declared), 3).unwrap();
+    assert_eq!(b[1] & 0xF0, 0x60);
+    assert_eq!(
+        decode_raw(id::FLIGHT_STATUS, &b).map(|d| d.message),
+        Ok(Message::FlightStatus(declared))
+    );
+    b[1] |= 0x80;
     b[0] = protocol::e2e::crc(id::FLIGHT_STATUS, &b);
     assert!(matches!(
         decode_raw(id::FLIGHT_STATUS, &b),

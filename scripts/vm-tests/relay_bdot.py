@@ -19,7 +19,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from golden_vectors import crc8_j1850  # noqa: E402  (the bench's independent CRC-8)
 
 PLANT = 2
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 P_DIPOLE, P_SYNC, P_GYRO, P_MAG, P_STATUS, P_PHB, P_FHB = 8, 9, 10, 11, 12, 14, 15
 ID = {P_SYNC: 0x020, P_GYRO: 0x030, P_MAG: 0x031, P_PHB: 0x700}
 FIELD_LSB_T, TIME_LSB_S, M_MAX = 2.0 * 1e-9, 1e-4, 10.0

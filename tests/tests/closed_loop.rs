@@ -29,6 +29,30 @@ fn bdot_leaves_w_x_undamped() {
     );
     assert_eq!(s.frames_rejected, 0);
     assert_eq!(s.commands_missed, 0);
+    // Nothing detumbled, and the flight software never said it had.
+    let d = s.declaration;
+    assert!(d.reports > 1000 && d.declared_reports == 0, "{d:?}");
+    assert_eq!(d.verdict, plant::node::Verdict::Agrees, "{d:?}");
+}
+
+/// The flight software's own detumble decision (FlightStatus `detumbled`), on the paper's run
+/// to its detumbling (59.7 min): made after the truth (the smoothing and the 60-s dwell) and
+/// within the 5 min the verdict allows, never while a true rate was above 0.2 deg/s.
+#[test]
+fn mpc_declares_its_detumble_minutes_after_the_truth() {
+    let s = run(ControllerChoice::Mpc, 75.0);
+    let d = s.declaration;
+    let truth = s
+        .detumble_all_s
+        .expect("the paper's run detumbles by 75 min");
+    let lag = d.minus_truth_s.expect("declared at the end");
+    assert_eq!(d.verdict, plant::node::Verdict::Agrees, "{d:?}");
+    assert!(
+        (0.0..300.0).contains(&lag),
+        "declared {lag} s after the truth ({truth} s): {d:?}"
+    );
+    assert_eq!(d.unfounded_reports, 0, "{d:?}");
+    assert!(d.max_true_rate_declared_deg_s.is_some_and(|w| w < 0.1));
 }
 
 /// Paper Fig. 2-3: MPC drains w_x first, spinning y and z up above their initial 5.73 deg/s

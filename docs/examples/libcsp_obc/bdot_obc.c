@@ -67,7 +67,7 @@
 #define ID_FLIGHT_STATUS 0x100
 #define ID_PLANT_HEARTBEAT 0x700
 #define ID_FLIGHT_HEARTBEAT 0x701
-#define PROTOCOL_VERSION 3
+#define PROTOCOL_VERSION 4
 
 static const double TIME_LSB_S = 1e-4;
 static const double FIELD_LSB_T = 2.0 * 1e-9;

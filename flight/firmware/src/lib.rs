@@ -17,7 +17,7 @@
 use flight_core::bdot::{Bdot, BdotSettings};
 use flight_core::mpc::{DefaultMpcF32, MpcSettings};
 use flight_core::{Controller, Measurement, Output};
-use flight_step::{ComputeTime, Intake, StepAnswer, StepCore, StepSettings};
+use flight_step::{ComputeTime, DeclareSettings, Intake, StepAnswer, StepCore, StepSettings};
 use protocol::{CanFrame, ControllerKind};
 
 /// The oldest sensor sample still used, s (the host node's default `max_sample_age_s`).
@@ -176,6 +176,7 @@ impl Node {
             } else {
                 ComputeTime::Off
             },
+            declare: DeclareSettings::default(),
         };
         Self {
             core: StepCore::new(settings, controller),

@@ -23,6 +23,9 @@ struct LawRun {
     non_finite: bool,
     /// The estimator's state after this step.
     estimate: Option<flight_core::estimator::Estimate>,
+    /// The rates the law was given (bias-corrected with an estimator), when a gyro sample
+    /// was held.
+    rates_rad_s: Option<[f64; 3]>,
 }
 
 impl LawRun {
@@ -60,6 +63,7 @@ impl<C: Controller> StepCore<C> {
                 refused: false,
                 non_finite: false,
                 estimate: None,
+                rates_rad_s: None,
             }
         } else {
             self.run_law(&step, mag_taken, clock)
@@ -76,6 +80,7 @@ impl<C: Controller> StepCore<C> {
         }
         let mode = self.mode(valid, &run.output);
         let m_x = self.command(valid, measuring, &run.output);
+        let detumbled = self.declare_detumbled(t, valid, run.rates_rad_s);
         let mut a = StepAnswer {
             tick: step.sync.tick,
             t_s: t,
@@ -92,6 +97,7 @@ impl<C: Controller> StepCore<C> {
             update_s: run.update_s,
             started,
             estimate: run.estimate,
+            detumbled,
             messages: [None; 4],
         };
         let compute_s = match self.settings.compute_time {
@@ -213,7 +219,20 @@ impl<C: Controller> StepCore<C> {
         }
         let mut run = Self::judge(output, update_s);
         run.estimate = estimate;
+        run.rates_rad_s = measured.map(|_| omega);
         run
+    }
+
+    /// The detumble decision of this step, on the rates the law was given: only on a step
+    /// with a command, and a gyro sample no older than the MPC would use (B-dot runs without
+    /// the gyro, so it may hold an old one).
+    fn declare_detumbled(&mut self, t: f64, valid: bool, rates: Option<[f64; 3]>) -> bool {
+        let max_age = self.settings.max_sample_age_s;
+        let gyro_current = self
+            .last_gyro
+            .is_some_and(|(ts, _)| (-1e-9..=max_age + 1e-9).contains(&(t - ts)));
+        let rates = rates.filter(|_| valid && gyro_current);
+        self.declare.step(&self.settings.declare, t, rates)
     }
 
     /// The health of the law's output: measured, not assumed. A non-finite real (m_x, v,
@@ -234,6 +253,7 @@ impl<C: Controller> StepCore<C> {
                 refused: false,
                 non_finite: true,
                 estimate: None,
+                rates_rad_s: None,
             };
         }
         LawRun {
@@ -242,6 +262,7 @@ impl<C: Controller> StepCore<C> {
             refused: output.rejected,
             non_finite: false,
             estimate: None,
+            rates_rad_s: None,
         }
     }
 
@@ -310,6 +331,7 @@ impl<C: Controller> StepCore<C> {
                 compute_time_s: compute_s,
                 compute_time_saturated: false,
                 measuring: a.measuring,
+                detumbled: a.detumbled,
             }),
             counter,
         ));

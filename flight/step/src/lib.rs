@@ -105,6 +105,8 @@ pub struct StepSettings {
     pub m_max_am2: f64,
     /// Which compute time the FlightStatus frames carry.
     pub compute_time: ComputeTime,
+    /// When the node declares itself detumbled (FlightStatus `detumbled`).
+    pub declare: DeclareSettings,
 }
 
 /// A clock for compute times: the host's `Instant`, the firmware's timer.
@@ -137,6 +139,9 @@ pub fn turn_with_body(b: [f64; 3], w: [f64; 3], dt: f64) -> [f64; 3] {
 
 mod sync;
 pub use sync::{SyncTrack, Track};
+
+mod declare;
+pub use declare::{DeclareSettings, DetumbleWatch};
 
 // Finishing a step, job by job (`finish.rs`).
 mod finish;
@@ -220,6 +225,8 @@ pub struct StepAnswer<S> {
     pub started: S,
     /// The estimator's state after this step (with an estimator, when the law ran).
     pub estimate: Option<Estimate>,
+    /// The node's own detumble decision at this step (FlightStatus `detumbled`).
+    pub detumbled: bool,
     messages: [Option<(Message, u8)>; 4],
 }
 
@@ -258,6 +265,8 @@ pub struct StepCore<C> {
     /// The attitude and gyro-bias estimator: with one, the law sees the measured rate less
     /// the bias estimate.
     estimator: Option<AnyEstimator>,
+    /// The detumble decision, on the rates the law used.
+    declare: DetumbleWatch,
 }
 
 impl<C: Controller> StepCore<C> {
@@ -285,6 +294,7 @@ impl<C: Controller> StepCore<C> {
             held_output: Output::ZERO,
             field_estimate: None,
             estimator: None,
+            declare: DetumbleWatch::default(),
         }
     }
 
@@ -422,6 +432,7 @@ impl<C: Controller> StepCore<C> {
         if let Some(e) = self.estimator.as_mut() {
             e.reset();
         }
+        self.declare.forget();
     }
 }
 
@@ -460,6 +471,7 @@ mod tests {
             schedule: None,
             m_max_am2: 1.0,
             compute_time: ComputeTime::Off,
+            declare: DeclareSettings::default(),
         };
         StepCore::new(settings, One)
     }

@@ -5,7 +5,7 @@
 //! normal at the next good step.
 use flight_core::mpc::RecoveryReason;
 use flight_core::{Controller, Measurement, Output};
-use flight_step::{Clock, ComputeTime, StepAnswer, StepCore, StepSettings};
+use flight_step::{Clock, ComputeTime, DeclareSettings, StepAnswer, StepCore, StepSettings};
 use proptest::prelude::*;
 use protocol::{fault, CanFrame, ControllerKind, FlightMode, Gyro, Mag, Message, Sync};
 
@@ -60,6 +60,7 @@ fn run(c: Scripted, steps: u16) -> Vec<StepAnswer<()>> {
         schedule: None,
         m_max_am2: 10.0,
         compute_time: ComputeTime::Off,
+        declare: DeclareSettings::default(),
     };
     let mut core = StepCore::new(settings, c);
     let mut answers = vec![];

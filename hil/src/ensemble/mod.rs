@@ -68,6 +68,10 @@ pub struct MemberResult {
     /// MPC recovery triggers by reason (as in summary.json).
     #[serde(default)]
     pub recovery_triggers: std::collections::BTreeMap<String, u64>,
+    /// The flight software's own detumble decision against the truth (absent in files of
+    /// older versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub declaration: Option<plant::node::Declaration>,
     /// The ensemble's settings (absent in files of older versions).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ensemble: Option<EnsembleInfo>,
@@ -128,6 +132,9 @@ pub struct FailedMember {
 }
 
 /// One line of a results file.
+// One per member, held only while an ensemble's lines are written or merged: their size
+// does not matter, and a box would only add noise at every use.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Record {
     /// A member that ran (complete or diverged).
@@ -281,6 +288,7 @@ pub fn result_from_summary(index: usize, o: &RunOptions, sum: &Summary) -> Membe
         diverged: matches!(sum.end, plant::end::RunEnd::Diverged { .. }),
         recoveries: sum.recoveries,
         recovery_triggers: sum.recovery_triggers.clone(),
+        declaration: Some(sum.declaration),
         ensemble: None,
         inputs: None,
     }
@@ -426,6 +434,11 @@ pub struct Stats {
     pub x_median_s: Option<f64>,
     /// Members whose simulated state went non-finite (counted in `runs`, never as detumbled).
     pub diverged: usize,
+    /// Members that detumbled whose flight software declared it within 5 min of the truth
+    /// (`declaration.verdict` = agrees; of `detumbled`).
+    pub declared_agreeing: usize,
+    /// Members with a declaration made while some true rate was above 0.2 deg/s.
+    pub declared_unfounded: usize,
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
@@ -461,6 +474,17 @@ pub fn stats(results: &[MemberResult]) -> Stats {
         x_detumbled: x.len(),
         x_median_s: median(&mut x),
         diverged: results.iter().filter(|r| r.diverged).count(),
+        declared_agreeing: ok()
+            .filter(|r| r.detumble_all_s.is_some())
+            .filter(|r| {
+                r.declaration
+                    .is_some_and(|d| d.verdict == plant::node::Verdict::Agrees)
+            })
+            .count(),
+        declared_unfounded: results
+            .iter()
+            .filter(|r| r.declaration.is_some_and(|d| d.unfounded_reports > 0))
+            .count(),
     }
 }
 
@@ -504,6 +528,7 @@ mod tests {
             diverged: false,
             recoveries: 0,
             recovery_triggers: Default::default(),
+            declaration: None,
             ensemble: None,
             inputs: None,
         };

@@ -71,6 +71,9 @@ pub struct Stats {
     pub mode: Option<protocol::FlightMode>,
     /// Faults of the last FlightStatus.
     pub faults: u8,
+    /// The last FlightStatus declared the spacecraft detumbled (the flight software's own
+    /// decision).
+    pub detumbled: bool,
     /// ||F|| of the last MpcStatus, and the largest seen.
     pub f_norm: Option<f32>,
     /// The largest ||F|| seen.
@@ -157,6 +160,7 @@ impl Stats {
             Message::FlightStatus(s) => {
                 self.mode = Some(s.mode);
                 self.faults = s.faults;
+                self.detumbled = s.detumbled;
             }
             Message::MpcStatus(s) => {
                 self.f_norm = Some(s.f_norm);
@@ -229,8 +233,13 @@ impl Stats {
                 if self.enabled { "" } else { " (torquer off)" }
             ),
             format!(
-                "mode          {}",
-                self.mode.map(|m| format!("{m:?}")).unwrap_or("-".into())
+                "mode          {}{}",
+                self.mode.map(|m| format!("{m:?}")).unwrap_or("-".into()),
+                if self.detumbled {
+                    " (flight declares: detumbled)"
+                } else {
+                    ""
+                }
             ),
             format!(
                 "||F||         {} (max {:.3})",
@@ -558,6 +567,7 @@ mod tests {
                     compute_time_s: 0.0,
                     compute_time_saturated: false,
                     measuring: false,
+                    detumbled: false,
                 }),
                 (tick % 16) as u8,
             ));

@@ -27,6 +27,7 @@
 //! `step_timing.rs`); rejected commands in `rejected.rs`; the log of
 //! the gaps in the commands in `gaps.rs`.
 
+mod declaration;
 mod gaps;
 mod publish;
 mod rejected;
@@ -34,6 +35,9 @@ mod report;
 mod step_timing;
 mod wait;
 
+pub use declaration::{
+    Declaration, DeclarationStats, Verdict, DECLARATION_TOLERANCE_S, UNFOUNDED_FACTOR,
+};
 pub use report::{DetumbleStats, PlantReport};
 pub use step_timing::{Percentiles, StepTiming};
 
@@ -274,6 +278,14 @@ impl PlantNode {
             Some(d) => match d.message {
                 Message::DipoleCommand(c) => {
                     Ok(Some((c.tick, if c.enable { c.m_x_am2 } else { 0.0 })))
+                }
+                Message::FlightStatus(s) => {
+                    // The true rates of the step being answered (logged at its start).
+                    let d = &self.report.detumble;
+                    let (w, thr) = (d.final_rad_s, d.threshold_rad_s);
+                    let t = self.sim.time_s();
+                    self.report.declaration.note(t, s.detumbled, w, thr);
+                    Ok(None)
                 }
                 _ => Ok(None),
             },

@@ -69,6 +69,8 @@ pub struct PlantReport {
     pub bus_errors: u64,
     /// Detumble statistics from the true rates.
     pub detumble: DetumbleStats,
+    /// The flight software's own detumble decisions (FlightStatus), beside the true rates.
+    pub declaration: super::DeclarationStats,
     /// Wall time of the run, s.
     pub wall_time_s: f64,
     /// The steps' wall-clock timing: Sync lateness (real time) and answer latency.
@@ -102,6 +104,8 @@ struct ReportJson {
     bus_errors: u64,
     detumble_x_s: Option<f64>,
     detumble_all_s: Option<f64>,
+    /// The flight software's declaration against the truth.
+    declaration: super::Declaration,
     wall_time_s: f64,
     /// Real time: how late each Sync left against its schedule (null in lockstep).
     sync_lateness_us: Option<super::Percentiles>,
@@ -110,6 +114,11 @@ struct ReportJson {
 }
 
 impl PlantReport {
+    /// The flight software's declaration judged against the true detumble time.
+    pub fn declaration(&self) -> super::Declaration {
+        self.declaration.judge(self.detumble.all_below_since_s)
+    }
+
     /// `plant_report.json`: one JSON object, with the rejected frames also split by the
     /// checker's verdict (`frames_rejected_by_reason`).
     pub fn to_json(&self) -> String {
@@ -137,6 +146,7 @@ impl PlantReport {
             bus_errors: self.bus_errors,
             detumble_x_s: self.detumble.x_below_since_s,
             detumble_all_s: self.detumble.all_below_since_s,
+            declaration: self.declaration(),
             wall_time_s: self.wall_time_s,
             sync_lateness_us: self.timing.sync_lateness(),
             answer_latency_us: self.timing.answer_latency(),
