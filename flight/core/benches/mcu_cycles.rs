@@ -8,7 +8,11 @@
 //! at 10 Hz and quantised to the protocol's LSBs, drives `DefaultMpc` (= `Mpc<20, 10>`); B-dot
 //! and the f32 MPC (`DefaultMpcF32`, analytic Jacobians; its commands are not applied) are fed
 //! the same samples. Every 15th step a commanded recovery (`recover`) of both MPCs runs on
-//! copies, so the loop itself is not disturbed.
+//! copies, so the loop itself is not disturbed. Before the controllers, each step runs the
+//! on-board attitude and gyro-bias estimator (f32, as the flight software by default, IGRF to
+//! degree 8, the test plant's orbit) on the same gyro sample and, on the steps the
+//! measure/actuate schedule of `scenarios/realistic_pwm.toml` takes one, the magnetometer's
+//! (`benches/mcu/estimator.rs`); its estimate is reported, not fed back.
 //!
 //! Counting: QEMU runs with `-icount shift=8` (every guest instruction advances the virtual
 //! clock by exactly 256 ns) and the guest reads the CMSDK APB timer 0 (25 MHz, 32 bit) right
@@ -25,6 +29,9 @@
 //! U <k> <ticks> <recovered> <gmres iters> <phase> <m_x bits> <v bits> <bdot ticks> <bdot m_x bits>
 //!   <evals> <f32 ticks> <f32 m_x bits> <f32 v bits> <f32 recovered> <f32 evals> <f32 iters>
 //! R <k> <ticks> <||F|| bits> <f32 ticks> <f32 ||F|| bits>       (commanded recoveries on copies)
+//! N <ticks>                                          (the estimator's construction, once)
+//! S <k> <ticks> <mag given> <running> <updates> <refused> <restarts> <omega x3 bits>
+//!   <bias x3 bits> <bias sigma x3 bits> <q wxyz bits>               (estimator step, every k)
 //! E <steps>
 //! ```
 //!
@@ -34,10 +41,11 @@
 //! rounded + - * / sqrt, no FMA contraction, and the same pure-Rust `libm`) and prints the statistics as
 //! `BENCH mcu.insn.* / mcu.cycles.*` lines. Without arguments it prints how to use it.
 //!
-//! Cycles: with the semihosting argument `profile` (`profile32`) the image runs 3 steps only and
-//! calls two marker functions (`bx lr`) around updates 1 and 2 of the f64 (f32) MPC (outside
-//! the timed region). QEMU's
-//! `-d in_asm,exec,nochain` log of that run, read by `--profile LOG BEGIN END`, gives the
+//! Cycles: with the semihosting argument `profile` (`profile32`, `profile_est`) the image runs
+//! 3 steps only and calls two marker functions (`bx lr`) around updates 1 and 2 of the f64
+//! (f32) MPC (the estimator's steps 1 and 2, both with a magnetometer update) outside the
+//! timed region. QEMU's
+//! `-d in_asm,exec,nochain` log of that run, read by `--profile LOG BEGIN END [WHAT]`, gives the
 //! executed instruction mix and taken/not-taken branches, which a Cortex-M4 timing model (TRM
 //! cycle counts, low: pipeline refill P = 1, pipelined neighbouring loads/stores, IT folded;
 //! high: P = 3, no pipelining, IT 1 cycle) turns into a CPI range. It assumes 0-wait-state
@@ -46,15 +54,18 @@
 //! `scripts/mcu-cycles` builds both, runs QEMU and the analysis.
 //!
 //! The bare-metal harness lives in `benches/mcu/`: `rt.rs` (startup, semihosting, panic and
-//! fault handlers, timer, calibration block, profile markers), `line.rs` (the output lines)
-//! and, for the host only, `analysis.rs` (the reference run, the comparison with the MCU log
-//! and its statistics) and `m4_timing.rs` (the Cortex-M4 cycle model of `--profile`). This
+//! fault handlers, timer, calibration block, profile markers), `line.rs` (the output lines),
+//! `estimator.rs` (the estimator's settings, schedule and line) and, for the host only,
+//! `analysis.rs` (the reference run, the comparison with the MCU log and its statistics),
+//! `estimator_report.rs` (the same for the estimator's lines) and `m4_timing.rs` (the
+//! Cortex-M4 cycle model of `--profile`). This
 //! file is what the image runs: the plant as the flight software sees it and the driver, the
 //! same on the host.
 #![cfg_attr(target_os = "none", no_std, no_main)]
 #![allow(clippy::needless_range_loop)]
 
 use flight_core::bdot::Bdot;
+use flight_core::estimator::{AnyEstimator, Estimate};
 use flight_core::mpc::{DefaultMpc, DefaultMpcF32, MpcSettings};
 use flight_core::{Controller, Measurement};
 
@@ -124,6 +135,10 @@ mod plant {
 mod line;
 use line::Line;
 
+/// The on-board estimator's settings, magnetometer schedule and output line.
+#[path = "mcu/estimator.rs"]
+mod estimator;
+
 // ---------------------------------------------------------------- the driver (MCU and host)
 
 /// One timed region: clock, fence, `f`, fence, clock. Returns `f`'s result and the ticks of the
@@ -149,8 +164,8 @@ fn mpc_f32() -> DefaultMpcF32 {
 
 /// Runs `steps` steps of the closed loop; `now` reads a down-counting clock, `nops` executes
 /// 1000 `nop`s, `mark(p, true)` / `mark(p, false)` is called (outside the timed region) before
-/// and after each update but the first of the f64 (`p = 64`) and the f32 (`p = 32`) MPC,
-/// `emit` gets each NUL-terminated line.
+/// and after each update but the first of the f64 (`p = 64`) and the f32 (`p = 32`) MPC and
+/// of the estimator (`p = 1`), `emit` gets each NUL-terminated line.
 // Long: the bench image's closed loop in the order the QEMU run reports it; the host replays
 // the same sequence.
 fn drive(
@@ -173,8 +188,16 @@ fn drive(
     let mut mpc = DefaultMpc::default();
     let mut mpc32 = mpc_f32();
     let mut bdot = Bdot::default();
+    // The flight software builds its estimator at start-up (parsing the IGRF table): timed
+    // once, apart from the steps.
+    let (mut est, new_ticks) = timed(&now, estimator::new);
+    emit(Line::new(b'N').dec(new_ticks).finish());
     for k in 0..steps {
         let m = black_box(plant.measure(k as f64 * plant::DT));
+
+        // The estimator first, as in the flight step (its rates would feed the law; here
+        // they are only reported).
+        estimator_step(&mut est, k, &m, &now, &mark, &mut emit);
 
         if k > 0 {
             mark(64, true);
@@ -257,6 +280,33 @@ fn drive(
     emit(Line::new(b'E').dec(steps as u64).finish());
 }
 
+/// Step `k` of the estimator on the sample `m` (the magnetometer's if the schedule takes it),
+/// timed and marked (`p = 1`) as `drive`'s updates, and its `S` line.
+fn estimator_step(
+    est: &mut AnyEstimator,
+    k: usize,
+    m: &Measurement,
+    now: &impl Fn() -> u32,
+    mark: &impl Fn(u8, bool),
+    emit: &mut impl FnMut(&[u8]),
+) {
+    let mag = estimator::mag_taken(k);
+    let mag_b = mag.then_some(m.b_body_t);
+    let mut e = Estimate::default();
+    if k > 0 {
+        mark(1, true);
+    }
+    // The estimate is stored inside the timed region: moved out of `timed`'s result it is a
+    // 136-byte copy between the timer read and the profile marker.
+    let ((), ticks) = timed(now, || e = est.step(m.t_s, Some(m.omega_rad_s), mag_b));
+    if k > 0 {
+        mark(1, false);
+    }
+    let mut l = Line::new(b'S');
+    estimator::step_line(&mut l, k, ticks, mag, &e);
+    emit(l.finish());
+}
+
 // ---------------------------------------------------------------- MCU (QEMU mps2-an386)
 
 /// Startup, semihosting, panic/fault handlers, timer (see the module).
@@ -290,6 +340,11 @@ pub extern "C" fn mcu_main() -> ! {
 #[cfg(not(target_os = "none"))]
 #[path = "mcu/analysis.rs"]
 mod analysis;
+
+/// The host side of the estimator's lines: comparison and statistics.
+#[cfg(not(target_os = "none"))]
+#[path = "mcu/estimator_report.rs"]
+mod estimator_report;
 
 // ---------------------------------------------------------------- instruction-mix profile
 

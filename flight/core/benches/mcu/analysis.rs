@@ -1,9 +1,11 @@
 //! The host side of the MCU cycle bench (`benches/mcu_cycles.rs`): the reference run of the
 //! same driver (`--reference`), the comparison with the MCU log and its statistics
 //! (`--analyze LOG`: bit-identity check, instructions per call, cycles, the cost model and the
-//! whole runs), and the instruction-mix profile (`--profile LOG BEGIN END`, `m4_timing`).
+//! whole runs), and the instruction-mix profile (`--profile LOG BEGIN END [WHAT]`,
+//! `m4_timing`).
 //! Nothing here is in the MCU image.
 
+use super::estimator_report::{self, is_estimator_line};
 use super::{drive, m4_timing, mpc_f32, plant, STEPS};
 use flight_core::mpc::DefaultMpc;
 use flight_core::Controller;
@@ -22,8 +24,9 @@ fn reference() -> Vec<String> {
 }
 
 // Long: the report of the QEMU run, section by section in print order (per-update counts, the
-// CPI model, the whole-run worst case, the budget bound); later sections use earlier totals.
-fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
+// CPI model, the whole-run worst case, the budget bound, the estimator's section); later
+// sections use earlier totals.
+fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi, cpi_est: Cpi) -> Result<(), String> {
     let Cpi {
         lo: cpi_lo,
         hi: cpi_hi,
@@ -43,7 +46,11 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
     if mcu.iter().any(|l| *l == "PANIC" || *l == "FAULT") {
         return Err("the MCU image panicked or faulted".into());
     }
-    let host = reference();
+    // The estimator's lines are checked and counted on their own (estimator_report), so the
+    // controllers' comparison and its counts are what they were without it.
+    let mcu_est: Vec<&str> = text.lines().filter(|l| is_estimator_line(l)).collect();
+    let (host_est, host): (Vec<String>, Vec<String>) =
+        reference().into_iter().partition(|l| is_estimator_line(l));
     if mcu.len() != host.len() {
         return Err(format!(
             "{} lines from the MCU, {} from the host run (incomplete log?)",
@@ -83,6 +90,8 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
     let mut per_eval32: Vec<(f64, f64)> = vec![];
     let mut initial32 = 0.0;
     let mut first_updates32 = [0.0; 2];
+    // (step, instructions) of every f32 MPC update (the initial solve at 0), for the estimator.
+    let mut by_step32: Vec<(usize, f64)> = vec![];
     let (mut compared, mut identical, mut max_rel) = (0usize, 0usize, 0.0f64);
     // Columns holding outputs (hex f64 bits) and exact integers; the others are clock ticks.
     for (m, h) in mcu.iter().zip(&host) {
@@ -122,14 +131,17 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
             "I" => {
                 initial = insn(num(mf[1])?);
                 initial32 = insn(num(mf[4])?);
+                by_step32.push((0, initial32));
             }
             "U" => {
                 let v = insn(num(mf[2])?);
                 let v32 = insn(num(mf[11])?);
-                if let Ok(k @ 1..=2) = mf[1].parse::<usize>() {
+                let k = mf[1].parse::<usize>().map_err(|e| format!("{m}: {e}"))?;
+                if let 1..=2 = k {
                     first_updates[k - 1] = v;
                     first_updates32[k - 1] = v32;
                 }
+                by_step32.push((k, v32));
                 if mf[14] == "1" {
                     rec32.push(v32)
                 } else {
@@ -415,7 +427,18 @@ fn analyze(path: &str, cpi64: Cpi, cpi32: Cpi) -> Result<(), String> {
             worst * cpi_hi / mhz * 1e3
         );
     }
-    Ok(())
+    estimator_report::report(
+        &mcu_est,
+        &host_est,
+        &estimator_report::Context {
+            insn: &insn,
+            mpc32: &by_step32,
+            mpc32_bound: est32(budget),
+            cpi32: (cpi32.lo, cpi32.hi),
+            cpi_est: (cpi_est.lo, cpi_est.hi, cpi_est.source),
+            profiled: cpi_est.profiled,
+        },
+    )
 }
 
 /// Prints the whole runs `whole` (seed, most F evaluations of one update, updates in a
@@ -532,10 +555,13 @@ pub fn main() {
         let arg = |k: usize| args.get(i + k).cloned().unwrap_or_default();
         let addr = |s: String| u32::from_str_radix(s.trim_start_matches("0x"), 16).ok();
         let (Some(begin), Some(end)) = (addr(arg(2)), addr(arg(3))) else {
-            eprintln!("mcu_cycles: --profile LOG BEGIN END (marker addresses, hex)");
+            eprintln!("mcu_cycles: --profile LOG BEGIN END [WHAT] (marker addresses, hex)");
             std::process::exit(2);
         };
-        if let Err(e) = m4_timing::profile(&arg(1), begin & !1, end & !1) {
+        // What the marked regions are, for the report (the MPC's profile runs name none).
+        let what = Some(arg(4)).filter(|w| !w.is_empty());
+        let what = what.as_deref().unwrap_or("MPC updates");
+        if let Err(e) = m4_timing::profile(&arg(1), begin & !1, end & !1, what) {
             eprintln!("mcu_cycles: {e}");
             std::process::exit(1);
         }
@@ -560,11 +586,12 @@ pub fn main() {
             source: "default range, no profile",
             profiled: None,
         };
-        let (c64, c32) = (
+        let (c64, c32, c_est) = (
             cpi_of("--cpi").unwrap_or(default),
             cpi_of("--cpi32").unwrap_or(default),
+            cpi_of("--cpi-est").unwrap_or(default),
         );
-        if let Err(e) = analyze(path, c64, c32) {
+        if let Err(e) = analyze(path, c64, c32, c_est) {
             eprintln!("mcu_cycles: {e}");
             std::process::exit(1);
         }

@@ -3,16 +3,19 @@
 //! by `\n` and a NUL (for semihosting `SYS_WRITE0`). Used on the MCU and on the host (which
 //! produces the same lines for the comparison).
 
+/// Longest line, terminators included: the estimator's `S` line (13 hex fields) is ~250.
+const CAP: usize = 320;
+
 /// A text line built without `core::fmt` (keeps the image small and the harness cheap).
 pub struct Line {
-    buf: [u8; 200],
+    buf: [u8; CAP],
     len: usize,
 }
 
 impl Line {
     pub fn new(tag: u8) -> Self {
         let mut l = Line {
-            buf: [0; 200],
+            buf: [0; CAP],
             len: 0,
         };
         l.byte(tag);

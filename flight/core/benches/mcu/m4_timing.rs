@@ -132,10 +132,11 @@ fn classify(mnemonic: &str, ops: &str) -> Class {
 }
 
 /// Reads QEMU's `-d in_asm,exec,nochain` log (a file or a FIFO) of a `profile` run and counts,
-/// between the markers, the instructions per class and the cycles of the low and high model.
+/// between the markers, the instructions per class and the cycles of the low and high model;
+/// `what` names the marked regions in the report.
 // Long: one pass over QEMU's instruction trace, classifying each instruction for the timing
 // model.
-pub fn profile(path: &str, begin: u32, end: u32) -> Result<(), String> {
+pub fn profile(path: &str, begin: u32, end: u32, what: &str) -> Result<(), String> {
     use std::collections::HashMap;
     use std::io::BufRead;
     struct Tb {
@@ -251,7 +252,7 @@ pub fn profile(path: &str, begin: u32, end: u32) -> Result<(), String> {
         return Err("no instructions between the profile markers (wrong log?)".into());
     }
     println!(
-        "instruction mix of {} MPC updates ({total} instructions, {:.0} per update):",
+        "instruction mix of {} {what} ({total} instructions, {:.0} per update):",
         regions,
         total as f64 / regions as f64
     );

@@ -77,11 +77,14 @@ extern "C" {
 }
 
 /// The profile run the semihosting command line (QEMU `-append`) asks for: `profile` marks
-/// the f64 MPC's updates (64), `profile32` the f32 MPC's (32); otherwise `None`.
+/// the f64 MPC's updates (64), `profile32` the f32 MPC's (32), `profile_est` the estimator's
+/// steps (1); otherwise `None`.
 pub fn profile_mode() -> Option<u8> {
     let mut buf = [0u8; 64];
     let line = semihosting::cmdline(&mut buf);
-    if line.starts_with(b"profile32") {
+    if line.starts_with(b"profile_est") {
+        Some(1)
+    } else if line.starts_with(b"profile32") {
         Some(32)
     } else if line.starts_with(b"profile") {
         Some(64)
