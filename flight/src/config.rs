@@ -54,6 +54,21 @@ pub struct FlightToml {
     pub estimator: EstimatorToml,
     /// `[flight.declare]`: when the node declares itself detumbled.
     pub declare: DeclareToml,
+    /// What the MPC does while its gyro is lost and the magnetometer is not: `"bdot"`
+    /// (default: B-dot on the magnetometer, with `[flight.bdot]`'s settings) or `"off"`
+    /// (safe mode, torquer off).
+    pub gyro_fallback: GyroFallback,
+}
+
+/// `flight.gyro_fallback`: the law the MPC falls back on while its gyro is lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum GyroFallback {
+    /// B-dot on the magnetometer (it damps y and z and needs no gyro).
+    #[default]
+    Bdot,
+    /// Safe mode: the torquer off until the gyro is back.
+    Off,
 }
 
 impl Default for FlightToml {
@@ -70,6 +85,7 @@ impl Default for FlightToml {
             schedule: None,
             estimator: EstimatorToml::default(),
             declare: DeclareToml::default(),
+            gyro_fallback: GyroFallback::default(),
         }
     }
 }
@@ -408,6 +424,8 @@ pub struct FlightConfig {
     pub estimator: Option<EstimatorConfig>,
     /// When the node declares itself detumbled (`[flight.declare]`).
     pub declare: DeclareSettings,
+    /// The MPC's law while its gyro is lost (`flight.gyro_fallback`).
+    pub gyro_fallback: GyroFallback,
 }
 
 /// Default of `flight.step_deadline_ms`: generous for a loaded 2-core machine; only waited
@@ -432,6 +450,7 @@ impl Default for FlightConfig {
             schedule: None,
             estimator: None,
             declare: DeclareSettings::default(),
+            gyro_fallback: GyroFallback::Bdot,
         }
     }
 }
@@ -926,6 +945,7 @@ impl FlightConfig {
             }),
             estimator: t.estimator.config()?,
             declare: t.declare.settings()?,
+            gyro_fallback: t.gyro_fallback,
         })
     }
 
@@ -935,6 +955,19 @@ impl FlightConfig {
             self.wait_start_s = check("flight.wait_start_s", x, limits::WAIT_START)?;
         }
         Ok(())
+    }
+
+    /// The B-dot that runs while the MPC's gyro is lost (`None`: MPC with the fallback off,
+    /// or B-dot itself, which needs no gyro); its limit as [`Self::build_controller`]'s.
+    pub fn build_fallback(&self) -> Option<flight_core::bdot::Bdot> {
+        if self.controller != ControllerChoice::Mpc || self.gyro_fallback == GyroFallback::Off {
+            return None;
+        }
+        let mut b = self.bdot;
+        if let Some(s) = self.schedule {
+            b.m_max *= s.duty();
+        }
+        Some(flight_core::bdot::Bdot::new(b))
     }
 
     /// The configured controller, sized by (N, k_max), in the configured precision. With a

@@ -182,6 +182,8 @@ pub struct FlightReport {
     pub last_f_norm_over_bound_s: Option<f64>,
     /// Smallest v seen (MPC).
     pub min_v: f64,
+    /// Steps in which the MPC's gyro was lost and the fallback B-dot ran.
+    pub fallback_steps: u64,
     /// Largest |m_x| commanded.
     pub max_abs_m_x: f64,
 }
@@ -255,6 +257,8 @@ pub struct FlightNode {
     step_log: Option<Box<dyn Write + Send>>,
     bus_log: Option<BusLog>,
     last_switch_tick: Option<u64>,
+    /// The last answer ran the fallback B-dot (for the log's enter/leave lines).
+    falling_back: bool,
     report: FlightReport,
     quiet: bool,
 }
@@ -284,16 +288,20 @@ impl FlightNode {
             compute_time: ComputeTime::Update,
             declare: cfg.declare,
         };
-        let core = match cfg.estimator {
+        let mut core = match cfg.estimator {
             Some(e) => StepCore::new(settings, controller).with_estimator(e.build()),
             None => StepCore::new(settings, controller),
         };
+        if let Some(b) = cfg.build_fallback() {
+            core = core.with_fallback(b);
+        }
         Self {
             cfg,
             core,
             step_log: None,
             bus_log: None,
             last_switch_tick: None,
+            falling_back: false,
             report: FlightReport {
                 min_v: f64::INFINITY,
                 ..Default::default()
@@ -597,6 +605,14 @@ impl FlightNode {
             }
             None => {}
         }
+        if a.fallback != self.falling_back {
+            self.falling_back = a.fallback;
+            self.log(&if a.fallback {
+                format!("t={t:.1} s: gyro lost: B-dot on the magnetometer until it is back")
+            } else {
+                format!("t={t:.1} s: gyro back: the MPC again")
+            });
+        }
         if mpc_triggered(a) {
             self.log(&format!(
                 "t={t:.1} s: MPC recovery trigger: {} (||F|| = {:.3e}){}",
@@ -624,6 +640,9 @@ impl FlightNode {
         if a.safe_change == Some(true) {
             r.safe_entries += 1;
         }
+        if a.fallback {
+            r.fallback_steps += 1;
+        }
         if mpc_triggered(a) {
             let k = usize::from(output.trigger).min(r.recovery_triggers.len() - 1);
             r.recovery_triggers[k] += 1;
@@ -650,7 +669,8 @@ impl FlightNode {
                 r.last_f_norm_over_bound_s = Some(t);
             }
         }
-        if valid && self.cfg.controller == ControllerChoice::Mpc {
+        // The MPC's v, not the fallback B-dot's 0.
+        if valid && !a.fallback && self.cfg.controller == ControllerChoice::Mpc {
             r.min_v = r.min_v.min(output.v);
         }
         r.max_abs_m_x = r.max_abs_m_x.max(a.m_x_am2.abs());

@@ -26,7 +26,7 @@ use flight::{ControllerChoice, FlightReport};
 use plant::node::{Outputs, PlantNode, Timing};
 use plant::output::create_log;
 use plant::simulation::Simulation;
-use protocol::{decode, FlightMode, Message};
+use protocol::{decode, fault, ControllerKind, FlightMode, Message};
 use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -246,7 +246,7 @@ pub fn serve(o: &ServeOptions, stop: &plant::end::StopFlag) -> Result<(), String
 }
 
 /// The firmware keeps its own counts; the summary's flight fields come from its frames.
-const FLIGHT_FIELDS: &str = "from the firmware's frames on the bus: steps, safe_steps, max_abs_m_x, max_f_norm, min_v, recoveries; not reported by the firmware (0 here): flight_checker, safe_entries, recovery_triggers, max_residual_evals, max_f_norm_no_switch";
+const FLIGHT_FIELDS: &str = "from the firmware's frames on the bus: steps, safe_steps, fallback_steps, max_abs_m_x, max_f_norm, min_v, recoveries; not reported by the firmware (0 here): flight_checker, safe_entries, recovery_triggers, max_residual_evals, max_f_norm_no_switch";
 
 /// Per-step compute of the firmware, and what it means at the clocks checked.
 #[derive(Debug, Clone, Serialize)]
@@ -380,6 +380,10 @@ impl Watch {
                 if s.mode == FlightMode::Safe {
                     r.safe_steps += 1;
                 }
+                // An MPC firmware reporting B-dot with a stale gyro ran its fallback.
+                if s.controller == ControllerKind::Bdot && s.faults & fault::GYRO_STALE != 0 {
+                    r.fallback_steps += 1;
+                }
             }
             Message::MpcStatus(m) => {
                 r.frames_sent += 1;
@@ -402,6 +406,9 @@ fn check_settings(opts: &RunOptions) -> Result<(), String> {
         || f.mpc_precision != d.mpc_precision
         || f.max_sample_age_s != d.max_sample_age_s
         || f.schedule != d.schedule
+        || f.estimator != d.estimator
+        || f.declare != d.declare
+        || f.gyro_fallback != d.gyro_fallback
     {
         return Err("--flight mcu runs the firmware's built-in settings (the defaults of FlightConfig): this run's [flight] settings differ; drop them, or change flight/firmware".into());
     }

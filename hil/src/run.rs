@@ -237,6 +237,9 @@ pub struct Summary {
     pub max_residual_evals: u16,
     /// Steps in safe mode.
     pub safe_steps: u64,
+    /// Steps in which the MPC's gyro was lost and the fallback B-dot ran on the
+    /// magnetometer (`flight.gyro_fallback`; 0 for B-dot).
+    pub fallback_steps: u64,
     /// Frames sent by the plant and the flight software.
     pub frames_sent: u64,
     /// Frames rejected by either receiver.
@@ -352,6 +355,7 @@ impl Summary {
                 .collect(),
             max_residual_evals: f.max_residual_evals,
             safe_steps: f.safe_steps,
+            fallback_steps: f.fallback_steps,
             frames_sent: p.frames_sent + f.frames_sent,
             frames_rejected: (p.checker.rejected() + f.checker.rejected()) as u64,
             commands_missed: p.commands_missed,

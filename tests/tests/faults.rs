@@ -82,10 +82,12 @@ fn mpc_detumbles_with_5_percent_frame_loss() {
     assert_eq!(st.detumbled, 8, "{st:?}");
 }
 
-/// The flight software goes to safe mode while the gyro is dead, and comes back after.
+/// With `gyro_fallback = "off"` the flight software goes to safe mode while the gyro is dead,
+/// and comes back after.
 #[test]
 fn safe_mode_while_a_sensor_is_dead() {
     let mut o = paper(ControllerChoice::Mpc, 1.0);
+    o.flight.gyro_fallback = flight::config::GyroFallback::Off;
     o.scenario.faults.gyro.dead_s = Some([30.0, 40.0]);
     let dir = std::env::temp_dir().join(format!("hil-safe-{}", std::process::id()));
     o.out_dir = Some(dir.clone());
@@ -115,6 +117,64 @@ fn safe_mode_while_a_sensor_is_dead() {
             assert_eq!(*mx, 0.0, "t = {t}: torquer must be off in safe mode");
         }
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The default: while the MPC's gyro is dead, the fallback B-dot commands from the
+/// magnetometer (FlightStatus: controller B-dot, mode Detumble, the gyro-stale fault), never
+/// safe mode; the MPC is back once the gyro is (one step after its first frame, which the
+/// E2E checker rejects as a counter jump).
+#[test]
+fn bdot_on_the_magnetometer_while_the_gyro_is_dead() {
+    let mut o = paper(ControllerChoice::Mpc, 1.0);
+    o.scenario.faults.gyro.dead_s = Some([30.0, 40.0]);
+    let dir = std::env::temp_dir().join(format!("hil-fallback-{}", std::process::id()));
+    o.out_dir = Some(dir.clone());
+    let s = run_in_process(&o).unwrap();
+    assert_eq!(s.safe_entries, 0, "{}", s.table());
+    // 30.2 s (the last sample too old) to 40.0 s inclusive.
+    assert_eq!(s.fallback_steps, 99, "{}", s.table());
+    assert!(s.min_v_am2 > 0.0, "the MPC's v, not the fallback's 0");
+    let bus = std::fs::read_to_string(dir.join("bus.log")).unwrap();
+    let mut commanding = 0;
+    for line in bus.lines() {
+        let Ok(r) = bus::candump::parse_line(line, 0) else {
+            continue;
+        };
+        let Ok(d) = protocol::decode(&r.frame) else {
+            continue;
+        };
+        if let protocol::Message::FlightStatus(st) = d.message {
+            let t = st.tick as f64 * 0.1;
+            let lost = t > 29.9 + 0.25 + 1e-9 && t < 40.1 - 1e-9;
+            let want = if lost {
+                protocol::ControllerKind::Bdot
+            } else {
+                protocol::ControllerKind::Mpc
+            };
+            assert_eq!(st.controller, want, "t = {t}: {st:?}");
+            assert_eq!(
+                st.faults & protocol::fault::GYRO_STALE != 0,
+                lost,
+                "t = {t}: {st:?}"
+            );
+            assert_ne!(st.mode, protocol::FlightMode::Safe, "t = {t}");
+            if lost {
+                assert_eq!(st.mode, protocol::FlightMode::Detumble, "t = {t}");
+            }
+        }
+        if let protocol::Message::DipoleCommand(c) = d.message {
+            let t = c.tick as f64 * 0.1;
+            if t > 30.3 && t < 40.0 && c.enable && c.m_x_am2 != 0.0 {
+                commanding += 1;
+            }
+        }
+    }
+    // B-dot's first step only primes its difference; it commands from the second on.
+    assert!(
+        commanding > 90,
+        "only {commanding} non-zero commands during the fallback"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

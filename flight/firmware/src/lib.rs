@@ -178,8 +178,14 @@ impl Node {
             },
             declare: DeclareSettings::default(),
         };
+        // As the host's default (`gyro_fallback = "bdot"`): B-dot while the MPC's gyro is lost.
+        let core = match law {
+            Law::Mpc => StepCore::new(settings, controller)
+                .with_fallback(Bdot::new(BdotSettings::default())),
+            Law::Bdot => StepCore::new(settings, controller),
+        };
         Self {
-            core: StepCore::new(settings, controller),
+            core,
             ticks_per_s,
             counts: Counts::default(),
         }

@@ -55,7 +55,12 @@ impl<C: Controller> StepCore<C> {
             .is_some_and(|s| s.measuring(self.cycle_pos));
         let mag_taken = self.take_samples(&step);
         let mut faults = self.sample_faults(t);
-        let stale = faults & (fault::GYRO_STALE | fault::MAG_STALE) != 0;
+        // The MPC's gyro is lost but the magnetometer is not: the fallback law, if any, runs
+        // (the fault bit still says the gyro is stale).
+        let fallback = self.fallback.is_some()
+            && faults & fault::MAG_STALE == 0
+            && faults & fault::GYRO_STALE != 0;
+        let stale = !fallback && faults & (fault::GYRO_STALE | fault::MAG_STALE) != 0;
         let run = if stale {
             LawRun {
                 output: Output::ZERO,
@@ -66,7 +71,7 @@ impl<C: Controller> StepCore<C> {
                 rates_rad_s: None,
             }
         } else {
-            self.run_law(&step, mag_taken, clock)
+            self.run_law(&step, mag_taken, fallback, clock)
         };
         if !run.valid() {
             // No command from the law: say so rather than send a 0 as if it were one.
@@ -78,7 +83,12 @@ impl<C: Controller> StepCore<C> {
         if run.output.recovered {
             faults |= fault::SOLVER_RECOVERED;
         }
-        let mode = self.mode(valid, &run.output);
+        let law = if fallback {
+            ControllerKind::Bdot
+        } else {
+            self.settings.law
+        };
+        let mode = self.mode(valid, law, &run.output);
         let m_x = self.command(valid, measuring, &run.output);
         let detumbled = self.declare_detumbled(t, valid, run.rates_rad_s);
         let mut a = StepAnswer {
@@ -98,6 +108,7 @@ impl<C: Controller> StepCore<C> {
             started,
             estimate: run.estimate,
             detumbled,
+            fallback,
             messages: [None; 4],
         };
         let compute_s = match self.settings.compute_time {
@@ -169,12 +180,24 @@ impl<C: Controller> StepCore<C> {
     }
 
     /// Runs the law on the held samples (fresh ones present), or holds its last output
-    /// (B-dot: until the next fresh magnetometer sample), and judges the output.
-    fn run_law<K: Clock>(&mut self, step: &OpenStep, mag_taken: bool, clock: &K) -> LawRun {
+    /// (B-dot: until the next fresh magnetometer sample), and judges the output. With
+    /// `fallback`, the MPC's gyro is lost: the fallback B-dot runs on the magnetometer, and the
+    /// estimator gets no rate (it holds the last one).
+    fn run_law<K: Clock>(
+        &mut self,
+        step: &OpenStep,
+        mag_taken: bool,
+        fallback: bool,
+        clock: &K,
+    ) -> LawRun {
         let t = step.sync.time_s;
-        let law = self.settings.law;
+        let law = if fallback {
+            ControllerKind::Bdot
+        } else {
+            self.settings.law
+        };
         let schedule = self.settings.schedule;
-        let measured = self.last_gyro.map(|g| g.1.rate_rad_s);
+        let measured = self.last_gyro.map(|g| g.1.rate_rad_s).filter(|_| !fallback);
         let mut b_body_t = self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]);
         // The estimator takes the magnetometer only on the steps that took a valid sample.
         let estimate = self
@@ -208,7 +231,10 @@ impl<C: Controller> StepCore<C> {
         let mut update_s = 0.0;
         if !bdot_held {
             let from = clock.now();
-            output = self.controller.update(&meas);
+            output = match self.fallback.as_mut() {
+                Some(b) if fallback => b.update(&meas),
+                _ => self.controller.update(&meas),
+            };
             update_s = clock.seconds(from, clock.now());
             if bdot {
                 self.held_output = output;
@@ -266,12 +292,12 @@ impl<C: Controller> StepCore<C> {
         }
     }
 
-    /// The mode reported: safe without a command, else the law's.
-    fn mode(&self, valid: bool, output: &Output) -> FlightMode {
+    /// The mode reported: safe without a command, else that of the law that ran.
+    fn mode(&self, valid: bool, law: ControllerKind, output: &Output) -> FlightMode {
         if !valid {
             return FlightMode::Safe;
         }
-        match (self.settings.law, output.phase) {
+        match (law, output.phase) {
             (ControllerKind::Mpc, 1) => FlightMode::MpcCondition1,
             (ControllerKind::Mpc, 2) => FlightMode::MpcCondition2,
             _ => FlightMode::Detumble,
@@ -326,7 +352,11 @@ impl<C: Controller> StepCore<C> {
             Message::FlightStatus(FlightStatus {
                 tick: a.tick,
                 mode: a.mode,
-                controller: law,
+                controller: if a.fallback {
+                    ControllerKind::Bdot
+                } else {
+                    law
+                },
                 faults: a.faults,
                 compute_time_s: compute_s,
                 compute_time_saturated: false,
@@ -335,7 +365,7 @@ impl<C: Controller> StepCore<C> {
             }),
             counter,
         ));
-        if law == ControllerKind::Mpc {
+        if law == ControllerKind::Mpc && !a.fallback {
             a.messages[2] = Some((
                 Message::MpcStatus(MpcStatus {
                     f_norm: a.output.f_norm as f32,

@@ -18,6 +18,7 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(missing_docs)]
 
+use flight_core::bdot::Bdot;
 use flight_core::estimator::{AnyEstimator, Estimate};
 use flight_core::{Controller, Output};
 use protocol::checker::Checker;
@@ -227,6 +228,9 @@ pub struct StepAnswer<S> {
     pub estimate: Option<Estimate>,
     /// The node's own detumble decision at this step (FlightStatus `detumbled`).
     pub detumbled: bool,
+    /// The MPC's gyro was stale and the fallback B-dot ran on the magnetometer (FlightStatus
+    /// then says controller B-dot, mode Detumble, fault gyro stale; no MpcStatus).
+    pub fallback: bool,
     messages: [Option<(Message, u8)>; 4],
 }
 
@@ -267,6 +271,8 @@ pub struct StepCore<C> {
     estimator: Option<AnyEstimator>,
     /// The detumble decision, on the rates the law used.
     declare: DetumbleWatch,
+    /// The law that runs while the MPC's gyro is lost (B-dot on the magnetometer alone).
+    fallback: Option<Bdot>,
 }
 
 impl<C: Controller> StepCore<C> {
@@ -295,6 +301,7 @@ impl<C: Controller> StepCore<C> {
             field_estimate: None,
             estimator: None,
             declare: DetumbleWatch::default(),
+            fallback: None,
         }
     }
 
@@ -304,6 +311,15 @@ impl<C: Controller> StepCore<C> {
     /// whole period with the torquer off).
     pub fn with_estimator(mut self, estimator: AnyEstimator) -> Self {
         self.estimator = Some(estimator);
+        self
+    }
+
+    /// The same core with a fallback law for a lost gyro: while the MPC's gyro is stale and
+    /// the magnetometer is not, `bdot` runs on the magnetometer instead of safe mode (B-dot
+    /// damps y and z, not x: it keeps the spacecraft from spinning up until the gyro is back;
+    /// the MPC then re-solves after the gap). Without one, a stale gyro means safe mode.
+    pub fn with_fallback(mut self, bdot: Bdot) -> Self {
+        self.fallback = Some(bdot);
         self
     }
 
@@ -433,6 +449,9 @@ impl<C: Controller> StepCore<C> {
             e.reset();
         }
         self.declare.forget();
+        if let Some(b) = self.fallback.as_mut() {
+            b.reset();
+        }
     }
 }
 
