@@ -71,7 +71,8 @@
 //!   ([`Controller::update`](crate::Controller::update));
 //! * `problem.rs`: the discretised optimal control problem (dynamics, costate, `F(U)`, cost);
 //! * `tangent.rs`: the exact directional derivative `F'(U, x, t) (dU, dx, dt)`
-//!   ([`Jacobian::Analytic`]);
+//!   ([`Jacobian::Analytic`]); `sweep4.rs`: its predicted-field sweeps in a four-lane vector
+//!   form for x86_64 (the same values; the MCU keeps the scalar form);
 //! * `continuation.rs`: one C/GMRES continuation step ([`Mpc::continuation_step`]);
 //! * `recovery.rs`: the triggers ([`Mpc::check_u`]) and the re-solve of `F = 0`
 //!   ([`Mpc::recover`]).
@@ -90,6 +91,8 @@ mod continuation;
 mod controller;
 mod problem;
 mod recovery;
+#[cfg(target_arch = "x86_64")]
+mod sweep4;
 mod tangent;
 
 pub use controller::{Mpc, UVec};

@@ -15,10 +15,16 @@
 //! rows of `f` and `H_x` are zero, so it is the 3-state problem of `residual_held` with the
 //! field carried along).
 //!
+//! On x86_64 the predicted field's sweeps run in the vector form of `sweep4.rs` (the same
+//! operations per value, laid out for SSE; [`Problem::residual_keep`] also lays the
+//! trajectory out for it).
+//!
 //! [`Jacobian::Analytic`]: super::Jacobian::Analytic
 //! [`FieldModel::Hold`]: super::FieldModel::Hold
 
 use super::problem::Problem;
+#[cfg(target_arch = "x86_64")]
+use super::sweep4::Lanes;
 use super::UVec;
 use crate::linalg::vector::cross;
 use crate::real::{lit, Real};
@@ -27,9 +33,13 @@ use crate::real::{lit, Real};
 /// every horizon step, and the step `dtau` (what the tangent sweep linearises around).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Trajectory<const N: usize, R> {
-    xs: [[R; 6]; N],
-    ls: [[R; 6]; N],
-    dtau: R,
+    pub(super) xs: [[R; 6]; N],
+    pub(super) ls: [[R; 6]; N],
+    pub(super) dtau: R,
+    /// The trajectory laid out for the vector form of the sweeps (predicted field, x86_64:
+    /// `sweep4.rs`).
+    #[cfg(target_arch = "x86_64")]
+    pub(super) lanes: Lanes<N, R>,
 }
 
 impl<const N: usize, R: Real> Trajectory<N, R> {
@@ -39,6 +49,8 @@ impl<const N: usize, R: Real> Trajectory<N, R> {
             xs: [[R::ZERO; 6]; N],
             ls: [[R::ZERO; 6]; N],
             dtau: R::ZERO,
+            #[cfg(target_arch = "x86_64")]
+            lanes: Lanes::new(),
         }
     }
 }
@@ -70,12 +82,24 @@ impl<R: Real> Problem<R> {
         traj: &mut Trajectory<N, R>,
     ) {
         traj.dtau = dtau;
+        // The predicted field's trajectory also in the vector form's layout (`sweep4.rs`).
+        #[cfg(target_arch = "x86_64")]
+        let xn = if self.predict {
+            self.forward_keep(u, x0, dtau, traj)
+        } else {
+            self.forward(u, x0, dtau, &mut traj.xs)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
         let xn = self.forward(u, x0, dtau, &mut traj.xs);
         let mut l = Self::terminal_costate(&xn);
         for i in (0..N).rev() {
             traj.ls[i] = l;
             out[i] = self.hu_c(&traj.xs[i], &u[i], &l);
             let g = self.hx(&traj.xs[i], &u[i], &l);
+            #[cfg(target_arch = "x86_64")]
+            if self.predict {
+                traj.lanes.set_costate(i, &l, &g);
+            }
             for k in 0..6 {
                 l[k] += g[k] * dtau;
             }
@@ -198,6 +222,12 @@ impl<R: Real> Problem<R> {
         ddtau: [R; L],
         out: [&mut UVec<N, R>; L],
     ) {
+        // The predicted field in the vector form on x86_64 (`sweep4.rs`); the crate's unit
+        // tests keep this scalar form, their reference for the vector one.
+        #[cfg(all(target_arch = "x86_64", not(test)))]
+        if self.predict {
+            return self.sweep4::<N, L>(traj, u, du, dx0, ddtau, out);
+        }
         let dtau = traj.dtau;
         let mut dxs = [[[R::ZERO; 6]; L]; N];
         let mut dx = dx0;
