@@ -117,6 +117,8 @@ pub(super) struct Step<R> {
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Lanes<const N: usize, R> {
     steps: [Step<R>; N],
+    /// `B_y`, `B_z`, `l_y`, `l_z` by step (the outputs' pass vectorises over steps).
+    out: [[R; N]; 4],
 }
 
 impl<const N: usize, R: Real> Lanes<N, R> {
@@ -142,7 +144,10 @@ impl<const N: usize, R: Real> Lanes<N, R> {
             h_w: z,
             h_b: z,
         };
-        Self { steps: [s; N] }
+        Self {
+            steps: [s; N],
+            out: [[R::ZERO; N]; 4],
+        }
     }
 
     /// Lays out step `i`'s state `x`, input `u` and `f(x, u)` (copies).
@@ -161,6 +166,7 @@ impl<const N: usize, R: Real> Lanes<N, R> {
         s.mx = V4::v3(z, u[0], u[0]);
         s.f_w = V4::v3(f[0], f[1], f[2]);
         s.f_b = V4::v3(f[3], f[4], f[5]);
+        (self.out[0][i], self.out[1][i]) = (x[4], x[5]);
     }
 
     /// Lays out step `i`'s costate `l = lambda_{i+1}` and `H_x` (copies).
@@ -175,6 +181,7 @@ impl<const N: usize, R: Real> Lanes<N, R> {
         s.l_t = V4::v3(R::ZERO, l[2], l[1]);
         s.h_w = V4::v3(h[0], h[1], h[2]);
         s.h_b = V4::v3(h[3], h[4], h[5]);
+        (self.out[2][i], self.out[3][i]) = (l[1], l[2]);
     }
 }
 
@@ -350,9 +357,9 @@ impl<R: Real> Problem<R> {
         for i in 0..N {
             let ([mx, v, rho], [dmx, dv, drho]) = (u[i], du[i]);
             let (dl1, dl2) = (tan.dl[i].0[1], tan.dl[i].0[2]);
-            let (x4, x5) = (t.xs[i][4], t.xs[i][5]);
+            let o = &t.lanes.out;
+            let (x4, x5, l1, l2) = (o[0][i], o[1][i], o[2][i], o[3][i]);
             let (dx4, dx5) = (tan.db[i].0[1], tan.db[i].0[2]);
-            let (l1, l2) = (t.ls[i][1], t.ls[i][2]);
             let dgain = -(dl1 * x5 + l1 * dx5) / j[1] + (dl2 * x4 + l2 * dx4) / j[2];
             out[i] = [
                 self.r1 * dmx + lit!(2.0) * (drho * mx + rho * dmx) + dgain,
