@@ -98,12 +98,12 @@ impl Default for FlightToml {
 pub struct DeclareToml {
     /// Threshold on every smoothed |w_i|, deg/s (default 0.1, the paper's).
     pub threshold_deg_s: f64,
-    /// Time constant of the rates' first-order smoothing, s (default 2; 0: none).
+    /// Time constant of the rates' first-order smoothing, s (default 60; 0: none).
     pub smoothing_s: f64,
     /// Time below the threshold before the declaration, s (default 60).
     pub dwell_s: f64,
-    /// Once declared, withdrawn only when a smoothed |w_i| reaches this, deg/s (default
-    /// 0.15; at least `threshold_deg_s`).
+    /// Once declared, withdrawn only when a smoothed |w_i| reaches this, deg/s (at least
+    /// `threshold_deg_s`; default 0.1, the threshold: no hysteresis).
     pub withdraw_deg_s: f64,
 }
 

@@ -4,15 +4,19 @@
 //! Why smoothed and dwelled: one gyro sample carries noise of the order of the margin
 //! (a MEMS gyro's 0.005-0.01 deg/s against a 0.1 deg/s threshold), so a raw sample would
 //! clear and set the flag many times near the threshold. A first-order low-pass of
-//! `smoothing_s` on each axis's signed rate takes the noise down by sqrt(2 tau / dt) (6x for
-//! 2 s at 10 Hz) while the rates of a detumbling spacecraft, which change over minutes, pass
-//! it unchanged; the dwell then asks for a whole stretch below the threshold, as the truth's
-//! own "fell and stayed below" does. Smoothing the signed rate, not its magnitude, keeps the
-//! noise from biasing it upwards. Once made, the declaration holds until a smoothed rate
-//! rises above a second, higher threshold (`withdraw_rad_s`): the bias estimate's own error
-//! (0.01-0.02 deg/s after an orbit) must not take back a decision about rates that stay below
-//! 0.1 deg/s, as a mode change on board would not be taken back either. All of it costs a few
-//! f64 operations per step, no allocation.
+//! `smoothing_s` on each axis's signed rate takes the noise down by sqrt(2 tau / dt) (35x for
+//! 60 s at 10 Hz) and lags the slowly falling rates of a detumbling spacecraft by about tau;
+//! the dwell then asks for a whole stretch below the threshold, as the truth's own "fell and
+//! stayed below" does. Smoothing the signed rate, not its magnitude, keeps the noise from
+//! biasing it upwards. Once made, the declaration holds until a smoothed rate reaches
+//! `withdraw_rad_s` (a hysteresis band, none by default).
+//!
+//! The defaults come from a sweep of 24-member ensembles on the realistic hardware with the
+//! estimator and on ideal sensors (docs/ESTIMATOR.md, "The detumble declaration"): the true
+//! rates hover near 0.1 deg/s for tens of minutes (the MPC's weight switch sits there), so a
+//! hysteresis band declares too early, and a short smoothing lets the noise and the bias
+//! estimate's error hold the declaration back. All of it costs a few f64 operations per step,
+//! no allocation.
 
 /// `[flight.declare]`: when the flight software says it has detumbled.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,7 +30,7 @@ pub struct DeclareSettings {
     /// How long the smoothed rates must stay below the threshold, s.
     pub dwell_s: f64,
     /// Once declared, the declaration is withdrawn only when a smoothed |w_i| reaches this,
-    /// rad/s (>= `threshold_rad_s`; default 0.15 deg/s).
+    /// rad/s (>= `threshold_rad_s`; default equal to it: no hysteresis).
     pub withdraw_rad_s: f64,
 }
 
@@ -34,9 +38,9 @@ impl Default for DeclareSettings {
     fn default() -> Self {
         Self {
             threshold_rad_s: 0.1f64.to_radians(),
-            smoothing_s: 2.0,
+            smoothing_s: 60.0,
             dwell_s: 60.0,
-            withdraw_rad_s: 0.15f64.to_radians(),
+            withdraw_rad_s: 0.1f64.to_radians(),
         }
     }
 }
@@ -115,8 +119,31 @@ mod tests {
         }
     }
 
+    /// A short smoothing and a hysteresis band, so that the cases below take a few steps.
     fn watch() -> Watch {
-        Watch(DetumbleWatch::default(), DeclareSettings::default())
+        let s = DeclareSettings {
+            smoothing_s: 2.0,
+            withdraw_rad_s: 0.105 * DEG,
+            ..DeclareSettings::default()
+        };
+        Watch(DetumbleWatch::default(), s)
+    }
+
+    #[test]
+    fn by_default_a_smoothed_rate_at_the_threshold_withdraws_it() {
+        let mut d = Watch(DetumbleWatch::default(), DeclareSettings::default());
+        for k in 0..700 {
+            d.step(k as f64 * 0.1, Some([0.05 * DEG; 3]));
+        }
+        assert!(d.step(70.0, Some([0.05 * DEG; 3])));
+        // 0.2 deg/s from 70 s: the 60-s smoothing reaches 0.1 after 60 ln(1.5) = 24.3 s.
+        let first_false = (1..1000)
+            .map(|k| 70.0 + k as f64 * 0.1)
+            .find(|&t| !d.step(t, Some([0.2 * DEG, 0.0, 0.0])));
+        assert!(
+            first_false.is_some_and(|t| (t - 94.4).abs() < 0.5),
+            "{first_false:?}"
+        );
     }
 
     #[test]
@@ -160,17 +187,17 @@ mod tests {
         for k in 0..700 {
             d.step(k as f64 * 0.1, Some([0.05 * DEG; 3]));
         }
-        // 0.12 deg/s: above the threshold, below the withdrawal's 0.15.
+        // 0.103 deg/s: above the threshold, below the withdrawal's 0.105.
         for k in 700..3000 {
             assert!(
-                d.step(k as f64 * 0.1, Some([0.12 * DEG, 0.0, 0.0])),
+                d.step(k as f64 * 0.1, Some([0.103 * DEG, 0.0, 0.0])),
                 "step {k}"
             );
         }
         let mut t = 300.0;
-        while d.step(t, Some([0.16 * DEG, 0.0, 0.0])) {
+        while d.step(t, Some([0.11 * DEG, 0.0, 0.0])) {
             t += 0.1;
-            assert!(t < 320.0, "not withdrawn at 0.16 deg/s");
+            assert!(t < 320.0, "not withdrawn at 0.11 deg/s");
         }
         // Below 0.1 again: a whole new dwell.
         assert!(!d.step(t + 0.1, Some([0.05 * DEG; 3])));
