@@ -297,7 +297,7 @@ fn estimator_step(
         mark(1, true);
     }
     // The estimate is stored inside the timed region: moved out of `timed`'s result it is a
-    // 136-byte copy between the timer read and the profile marker.
+    // copy of the whole `Estimate` between the timer read and the profile marker.
     let ((), ticks) = timed(now, || e = est.step(m.t_s, Some(m.omega_rad_s), mag_b));
     if k > 0 {
         mark(1, false);

@@ -72,7 +72,8 @@ pub fn step_line(line: &mut Line, k: usize, ticks: u64, mag: bool, e: &Estimate)
         .dec(e.refused.into())
         .dec(e.restarts.into());
     let fields = [e.omega_rad_s, e.bias_rad_s, e.bias_sigma_rad_s];
-    for x in fields.iter().flatten().chain(&e.q_wxyz) {
+    let tail = [e.attitude_sigma_rad, e.innovation_rad];
+    for x in fields.iter().flatten().chain(&e.q_wxyz).chain(&tail) {
         line.hex(x.to_bits());
     }
 }

@@ -42,9 +42,9 @@ pub struct Context<'a> {
 }
 
 /// Columns of an `S` line: exact integers (step, magnetometer given, running, the three
-/// counters) and the estimate's 13 `f64`s as bits; column 2 holds the ticks.
+/// counters) and the estimate's 15 `f64`s as bits; column 2 holds the ticks.
 const S_INT: [usize; 6] = [1, 3, 4, 5, 6, 7];
-const S_HEX: core::ops::RangeInclusive<usize> = 8..=20;
+const S_HEX: core::ops::RangeInclusive<usize> = 8..=22;
 
 /// Compares the estimator's lines of the MCU (`mcu`) with the host's (`host`), all outputs
 /// bit for bit, and reads its instructions per step.
@@ -69,8 +69,8 @@ fn compare(
         let disagree = || format!("MCU and host disagree: '{m}' vs '{h}'");
         match (mf[0], hf[0]) {
             ("N", "N") if mf.len() == 2 && hf.len() == 2 => new = insn(num(mf[1])?),
-            // 21 columns: a line cut short by the line buffer would fail here.
-            ("S", "S") if mf.len() == 21 && hf.len() == 21 => {
+            // 23 columns: a line cut short by the line buffer would fail here.
+            ("S", "S") if mf.len() == 23 && hf.len() == 23 => {
                 if S_INT.iter().any(|&i| mf[i] != hf[i]) {
                     return Err(disagree());
                 }
@@ -139,7 +139,7 @@ pub fn report(mcu: &[&str], host: &[String], cx: &Context) -> Result<(), String>
          torquer-off period of realistic_pwm.toml's 10-period cycle):"
     );
     println!(
-        "  MCU vs host: {compared} of {compared} estimator outputs bit-identical (13 f64 per \
+        "  MCU vs host: {compared} of {compared} estimator outputs bit-identical (15 f64 per \
          step and its counters; required: all)"
     );
     println!("  construction (parses the IGRF-14 table, once at start-up): {new:.0} instructions");

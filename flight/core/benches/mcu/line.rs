@@ -3,8 +3,8 @@
 //! by `\n` and a NUL (for semihosting `SYS_WRITE0`). Used on the MCU and on the host (which
 //! produces the same lines for the comparison).
 
-/// Longest line, terminators included: the estimator's `S` line (13 hex fields) is ~250.
-const CAP: usize = 320;
+/// Longest line, terminators included: the estimator's `S` line (15 hex fields) is ~290.
+const CAP: usize = 352;
 
 /// A text line built without `core::fmt` (keeps the image small and the harness cheap).
 pub struct Line {

@@ -95,6 +95,15 @@ pub struct Estimate {
     pub bias_sigma_rad_s: [f64; 3],
     /// Attitude estimate, body to inertial, `[w, x, y, z]`.
     pub q_wxyz: [f64; 4],
+    /// One-sigma attitude uncertainty, rad: the square root of the trace of the covariance's
+    /// attitude block (the RMS rotation error about all three axes together); 0 while the
+    /// filter does not run.
+    pub attitude_sigma_rad: f64,
+    /// The last magnetometer update's innovation as an angle, rad: between the measured field
+    /// direction and the one predicted from the attitude before that update
+    /// (`2 asin(|nu| / 2)` of the innovation vector `nu` of unit directions, whose squared
+    /// norm [`Mekf::update`] returns). 0 until the first update since the filter (re)started.
+    pub innovation_rad: f64,
     /// The filter runs (started from a valid magnetometer sample).
     pub running: bool,
     /// Magnetometer updates so far.
@@ -114,6 +123,8 @@ pub struct Estimator<R> {
     noise: Noise<R>,
     filter: Option<Mekf<R>>,
     last: Option<(f64, [f64; 3])>,
+    /// The last update's innovation angle, rad (see [`Estimate::innovation_rad`]).
+    innovation_rad: f64,
     updates: u32,
     refused: u32,
     restarts: u32,
@@ -138,6 +149,7 @@ impl<R: Real> Estimator<R> {
             },
             filter: None,
             last: None,
+            innovation_rad: 0.0,
             updates: 0,
             refused: 0,
             restarts: 0,
@@ -212,7 +224,10 @@ impl<R: Real> Estimator<R> {
         };
         match self.filter.as_mut() {
             Some(f) => {
-                f.update(meas, model, &self.noise);
+                let nu2 = f.update(meas, model, &self.noise).to_f64();
+                // Of unit vectors: |nu| = 2 sin(angle / 2), at most 2 (clamped for rounding).
+                // In f64 once per update, not per step, to spare the MCU's soft-float.
+                self.innovation_rad = 2.0 * libm::asin((0.5 * libm::sqrt(nu2)).min(1.0));
                 self.updates += 1;
             }
             None => {
@@ -230,6 +245,7 @@ impl<R: Real> Estimator<R> {
                     );
                 }
                 self.filter = Some(Mekf::new(align(meas, model), p));
+                self.innovation_rad = 0.0;
             }
         }
     }
@@ -249,6 +265,9 @@ impl<R: Real> Estimator<R> {
             e.bias_rad_s = f.bias.map(R::to_f64);
             e.bias_sigma_rad_s = core::array::from_fn(|i| libm::sqrt(f.p[i + 3][i + 3].to_f64()));
             e.q_wxyz = f.q.map(R::to_f64);
+            let trace = f.p[0][0] + f.p[1][1] + f.p[2][2];
+            e.attitude_sigma_rad = libm::sqrt(trace.to_f64());
+            e.innovation_rad = self.innovation_rad;
             e.omega_rad_s = core::array::from_fn(|i| w[i] - e.bias_rad_s[i]);
         }
         e
