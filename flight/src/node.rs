@@ -83,8 +83,12 @@ pub struct StepRecord {
 
 /// Columns the per-step CSV adds with the estimator on: the bias estimate and its one-sigma
 /// uncertainty per axis (deg/s), the rates the controllers got (deg/s), the magnetometer
-/// updates so far, and whether the filter runs.
-pub const ESTIMATOR_CSV_HEADER: &str = "bias_x_deg_s,bias_y_deg_s,bias_z_deg_s,bias_sigma_x_deg_s,bias_sigma_y_deg_s,bias_sigma_z_deg_s,est_wx_deg_s,est_wy_deg_s,est_wz_deg_s,est_updates,est_running";
+/// updates so far, whether the filter runs, the attitude estimate (body to ECI, scalar first),
+/// its one-sigma uncertainty (deg) and the last magnetometer innovation (deg).
+pub const ESTIMATOR_CSV_HEADER: &str = "bias_x_deg_s,bias_y_deg_s,bias_z_deg_s,bias_sigma_x_deg_s,bias_sigma_y_deg_s,bias_sigma_z_deg_s,est_wx_deg_s,est_wy_deg_s,est_wz_deg_s,est_updates,est_running,est_qw,est_qx,est_qy,est_qz,est_att_sigma_deg,est_innovation_deg";
+
+/// Fields of [`ESTIMATOR_CSV_HEADER`].
+const ESTIMATOR_CSV_FIELDS: usize = 17;
 
 /// Header of the per-step CSV.
 pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,residual_evals,trigger,faults,compute_time_us,detumbled";
@@ -116,11 +120,12 @@ impl StepRecord {
     /// fields on a step where it did not run (stale samples).
     pub fn estimator_csv(&self) -> String {
         let Some(e) = self.estimate else {
-            return ",".repeat(11);
+            return ",".repeat(ESTIMATOR_CSV_FIELDS);
         };
         let d = |x: f64| x.to_degrees();
+        let q = e.q_wxyz;
         format!(
-            ",{},{},{},{},{},{},{},{},{},{},{}",
+            ",{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             d(e.bias_rad_s[0]),
             d(e.bias_rad_s[1]),
             d(e.bias_rad_s[2]),
@@ -131,7 +136,13 @@ impl StepRecord {
             d(e.omega_rad_s[1]),
             d(e.omega_rad_s[2]),
             e.updates,
-            e.running as u8
+            e.running as u8,
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            d(e.attitude_sigma_rad),
+            d(e.innovation_rad)
         )
     }
 }
@@ -730,6 +741,38 @@ mod tests {
             mag_follows: true,
             last: false,
         }
+    }
+
+    #[test]
+    fn estimator_columns_match_their_header() {
+        let mut rec = StepRecord {
+            tick: 1,
+            t_s: 0.1,
+            m_x_am2: 0.0,
+            output: Output::default(),
+            mode: FlightMode::Init,
+            faults: 0,
+            compute_time_s: 0.0,
+            detumbled: false,
+            estimate: None,
+        };
+        let names: Vec<&str> = ESTIMATOR_CSV_HEADER.split(',').collect();
+        let fields = |r: &StepRecord| r.estimator_csv().split(',').skip(1).count();
+        assert_eq!(fields(&rec), names.len(), "a step without an estimate");
+        rec.estimate = Some(flight_core::estimator::Estimate {
+            q_wxyz: [0.5, 0.5, -0.5, 0.5],
+            attitude_sigma_rad: 0.5_f64.to_radians(),
+            innovation_rad: 2.0_f64.to_radians(),
+            ..Default::default()
+        });
+        let row = rec.estimator_csv();
+        let v: Vec<&str> = row.split(',').skip(1).collect();
+        assert_eq!(v.len(), names.len());
+        let at = |n: &str| v[names.iter().position(|c| *c == n).unwrap()];
+        assert_eq!(at("est_qy"), "-0.5");
+        let deg = |n: &str| at(n).parse::<f64>().unwrap();
+        assert!((deg("est_att_sigma_deg") - 0.5).abs() < 1e-12, "{row}");
+        assert!((deg("est_innovation_deg") - 2.0).abs() < 1e-12, "{row}");
     }
 
     #[test]
