@@ -75,6 +75,7 @@ pub fn plot_detumble_cdf(curves: &[CdfCurve], out_dir: &Path) -> Result<Vec<Path
                     name: c.name.clone(),
                     color: COLORS[i % COLORS.len()],
                     pts: c.steps(),
+                    dashed: false,
                 })
                 .collect(),
             hlines: vec![0.5],

@@ -77,11 +77,27 @@ pub(crate) fn read_table(path: &Path, wanted: &[&str]) -> Result<Table, PlotErro
         path: path.to_path_buf(),
         source,
     })?;
-    parse_table(path, &text, wanted)
+    parse_table(path, &text, wanted, false)
 }
 
-/// Parse CSV text (see [`read_table`]); `path` is only used in errors.
-pub(crate) fn parse_table(path: &Path, text: &str, wanted: &[&str]) -> Result<Table, PlotError> {
+/// [`read_table`], except that an empty field reads as NaN: the estimator's columns of
+/// `flight_status.csv` are empty on a step where the law did not run.
+pub(crate) fn read_table_with_gaps(path: &Path, wanted: &[&str]) -> Result<Table, PlotError> {
+    let text = std::fs::read_to_string(path).map_err(|source| PlotError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_table(path, &text, wanted, true)
+}
+
+/// Parse CSV text (see [`read_table`]; `gaps`: an empty field is NaN, see
+/// [`read_table_with_gaps`]); `path` is only used in errors.
+pub(crate) fn parse_table(
+    path: &Path,
+    text: &str,
+    wanted: &[&str],
+    gaps: bool,
+) -> Result<Table, PlotError> {
     let bad = |line: usize, msg: String| PlotError::Parse {
         path: path.to_path_buf(),
         line,
@@ -123,6 +139,10 @@ pub(crate) fn parse_table(path: &Path, text: &str, wanted: &[&str]) -> Result<Ta
         }
         for (k, (idx, col)) in picks.iter_mut().enumerate() {
             let raw = &fields[*idx];
+            if gaps && raw.trim().is_empty() {
+                col.push(f64::NAN);
+                continue;
+            }
             let v = parse_value(raw).ok_or_else(|| {
                 bad(
                     lineno,
@@ -161,7 +181,7 @@ mod tests {
     #[test]
     fn picks_by_name_and_ignores_others() {
         let text = "b,mode,a\r\n1,Safe,2\n\n3,MpcCondition1,4\n";
-        let mut t = parse_table(Path::new("x.csv"), text, &["a", "b", "zz"]).unwrap();
+        let mut t = parse_table(Path::new("x.csv"), text, &["a", "b", "zz"], false).unwrap();
         assert_eq!(t.rows, 2);
         assert_eq!(t.take("a").unwrap(), vec![2.0, 4.0]);
         assert_eq!(t.take("b").unwrap(), vec![1.0, 3.0]);
@@ -171,17 +191,26 @@ mod tests {
     #[test]
     fn bad_field_names_line() {
         let text = "a,b\n1,2\n\n3,oops\n";
-        let e = parse_table(Path::new("x.csv"), text, &["a", "b"]).unwrap_err();
+        let e = parse_table(Path::new("x.csv"), text, &["a", "b"], false).unwrap_err();
         let s = e.to_string();
         assert!(s.contains("line 4"), "{s}");
         assert!(s.contains("oops"), "{s}");
-        let e = parse_table(Path::new("x.csv"), "a,b\n1\n", &["a"]).unwrap_err();
+        let e = parse_table(Path::new("x.csv"), "a,b\n1\n", &["a"], false).unwrap_err();
         assert!(e.to_string().contains("line 2"), "{e}");
     }
 
     #[test]
+    fn gaps_read_as_nan_only_when_asked() {
+        let text = "a,b\n1,\n2,3\n";
+        let mut t = parse_table(Path::new("x"), text, &["a", "b"], true).unwrap();
+        let b = t.take("b").unwrap();
+        assert!(b[0].is_nan() && b[1] == 3.0, "{b:?}");
+        assert!(parse_table(Path::new("x"), text, &["b"], false).is_err());
+    }
+
+    #[test]
     fn bools_parse() {
-        let mut t = parse_table(Path::new("x"), "s\ntrue\n0\nFALSE\n1\n", &["s"]).unwrap();
+        let mut t = parse_table(Path::new("x"), "s\ntrue\n0\nFALSE\n1\n", &["s"], false).unwrap();
         assert_eq!(t.take("s").unwrap(), vec![1.0, 0.0, 0.0, 1.0]);
     }
 }

@@ -33,6 +33,8 @@ pub(crate) struct Series {
     pub color: RGBColor,
     /// Points (minutes, value), already decimated.
     pub pts: Vec<(f64, f64)>,
+    /// Drawn dashed (a reference beside a solid line of the same colour).
+    pub dashed: bool,
 }
 
 /// Y axis of a panel.
@@ -97,7 +99,12 @@ impl Figure {
         let areas = root.split_evenly((self.panels.len().max(1), 1));
         for (p, area) in self.panels.iter().zip(areas.iter()) {
             match p.y {
-                YAxis::Linear(a, b) => draw_panel(area, p, a..b, (a, b), |v| fmt_linear(*v))?,
+                YAxis::Linear(a, b) => {
+                    // A tick at zero computed as lo + k step can be off by rounding (-2.8e-17).
+                    let tiny = (b - a).abs() * 1e-9;
+                    let label = |v: &f64| fmt_linear(if v.abs() < tiny { 0.0 } else { *v });
+                    draw_panel(area, p, a..b, (a, b), label)?
+                }
                 YAxis::Log(a, b) => {
                     // Nudge the start below the decade so that plotters labels it.
                     let a = a * (1.0 - 1e-9);
@@ -218,6 +225,17 @@ where
     }
     for s in &p.series {
         let color = s.color;
+        if s.dashed {
+            let style = color.stroke_width(2);
+            chart
+                .draw_series(DashedLineSeries::new(s.pts.iter().copied(), 8, 5, style))
+                .map_err(de)?
+                .label(s.name.as_str())
+                .legend(move |(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 20, y)], 5, 3, style)
+                });
+            continue;
+        }
         chart
             .draw_series(LineSeries::new(
                 s.pts.iter().copied(),

@@ -10,17 +10,22 @@
 //! `assets/LICENSE_DEJAVU`), so no system font library is needed.
 //!
 //! Time on every x axis is in minutes since the first row of `truth.csv`.
+//!
+//! With the on-board estimator's columns in `flight_status.csv`, [`plot_run`] also draws its
+//! bias estimate against the true bias and the attitude error (see [`load_estimator`]).
 
 #![deny(missing_docs)]
 
 mod cdf;
 mod csv;
 mod decimate;
+mod estimator;
 mod figure;
 
 use std::path::{Path, PathBuf};
 
 pub use cdf::{plot_detumble_cdf, CdfCurve};
+pub use estimator::{angle_between_deg, load_estimator, EstimatorData};
 use figure::{Figure, Panel, Series, YAxis};
 use plotters::style::RGBColor;
 
@@ -237,6 +242,7 @@ fn abs_rate_series(run: &RunData, span: f64) -> Vec<Series> {
                 name: format!("|ω{}|", AXIS_NAMES[i]),
                 color: AXIS_COLORS[i],
                 pts: decimate::envelope(&tm, &y, 0.0, span, BUCKETS),
+                dashed: false,
             }
         })
         .collect()
@@ -259,6 +265,7 @@ fn rates_figure(run: &RunData, label: &str) -> Figure {
             name: format!("ω{}", AXIS_NAMES[i]),
             color: AXIS_COLORS[i],
             pts: decimate::envelope(&tm, &run.truth.w_deg_s[i], 0.0, span, BUCKETS),
+            dashed: false,
         })
         .collect();
     let (mut lo, mut hi) = (-RATE_LIMIT, RATE_LIMIT);
@@ -347,6 +354,7 @@ fn inputs_figure(run: &RunData, status: &StatusData, label: &str) -> Figure {
             name: "m_x".into(),
             color: AXIS_COLORS[2],
             pts: mx,
+            dashed: false,
         }],
         hlines: vec![],
         hline_name: String::new(),
@@ -367,6 +375,7 @@ fn inputs_figure(run: &RunData, status: &StatusData, label: &str) -> Figure {
                     name: "v".into(),
                     color: AXIS_COLORS[0],
                     pts: vp,
+                    dashed: false,
                 }],
                 hlines: vec![],
                 hline_name: String::new(),
@@ -422,6 +431,7 @@ fn residual_figure(run: &RunData, status: &StatusData, f: &[f64], label: &str) -
                 name: "||F||".into(),
                 color: AXIS_COLORS[2],
                 pts: decimate::envelope(&tm, &y, 0.0, span, BUCKETS),
+                dashed: false,
             }],
             hlines: vec![],
             hline_name: String::new(),
@@ -431,11 +441,102 @@ fn residual_figure(run: &RunData, status: &StatusData, f: &[f64], label: &str) -
     })
 }
 
+/// The estimator's figure: its bias estimate per axis (solid) against the true bias (dashed,
+/// same colour) on top, and the attitude error with the filter's one-sigma below (log scale;
+/// the panel is left out when neither has a value).
+fn estimator_figure(run: &RunData, est: &EstimatorData, label: &str) -> Figure {
+    let (span, t0) = (run.span_min(), run.t0_s());
+    let tm = minutes(&est.t_s, t0);
+    let mut bias: Vec<Series> = (0..3)
+        .map(|i| Series {
+            name: format!("estimate {}", AXIS_NAMES[i]),
+            color: AXIS_COLORS[i],
+            pts: decimate::envelope(&tm, &est.bias_deg_s[i], 0.0, span, BUCKETS),
+            dashed: false,
+        })
+        .collect();
+    if let Some((t, b)) = &est.true_bias {
+        let tt = minutes(t, t0);
+        bias.extend((0..3).map(|i| Series {
+            name: format!("true {}", AXIS_NAMES[i]),
+            color: AXIS_COLORS[i],
+            pts: decimate::envelope(&tt, &b[i], 0.0, span, BUCKETS),
+            dashed: true,
+        }));
+    }
+    let all: Vec<(f64, f64)> = bias.iter().flat_map(|s| s.pts.iter().copied()).collect();
+    let (lo, hi) = linear_range(&all);
+    let mut panels = vec![Panel {
+        title: format!("Gyro bias: estimate and truth — {label}"),
+        x_max: span,
+        y_desc: "Gyro bias [deg/s]".into(),
+        y: YAxis::Linear(lo, hi),
+        series: bias,
+        hlines: vec![],
+        hline_name: String::new(),
+        vlines: vec![],
+        vline_name: String::new(),
+    }];
+    panels.extend(attitude_panel(est, &tm, t0, span));
+    let size = if panels.len() > 1 {
+        SIZE_COMPARISON
+    } else {
+        SIZE
+    };
+    Figure { size, panels }
+}
+
+/// The estimator figure's lower panel: the attitude error and the filter's one sigma (`tm`:
+/// the steps' times, minutes), log scale; `None` when neither has a positive value.
+fn attitude_panel(est: &EstimatorData, tm: &[f64], t0: f64, span: f64) -> Option<Panel> {
+    let mut att = Vec::new();
+    if !est.attitude_error_deg.is_empty() {
+        let (t, e): (Vec<f64>, Vec<f64>) = est.attitude_error_deg.iter().copied().unzip();
+        att.push(Series {
+            name: "error, truth vs estimate".into(),
+            color: AXIS_COLORS[2],
+            pts: decimate::envelope(&minutes(&t, t0), &e, 0.0, span, BUCKETS),
+            dashed: false,
+        });
+    }
+    if let Some(sig) = &est.att_sigma_deg {
+        att.push(Series {
+            name: "filter's one sigma".into(),
+            color: AXIS_COLORS[0],
+            pts: decimate::envelope(tm, sig, 0.0, span, BUCKETS),
+            dashed: true,
+        });
+    }
+    let positive = att.iter().flat_map(|s| s.pts.iter().map(|p| p.1));
+    let (min, max) = positive
+        .filter(|y| *y > 0.0)
+        .fold((f64::INFINITY, 0.0_f64), |(a, b), y| (a.min(y), b.max(y)));
+    if max <= 0.0 {
+        return None;
+    }
+    // Floored so that a near-zero error does not stretch the axis over many decades.
+    let floor = decade_down(min).max(1e-3);
+    for s in &mut att {
+        s.pts.iter_mut().for_each(|p| p.1 = p.1.max(floor));
+    }
+    Some(Panel {
+        title: "Attitude error (truth vs estimate) and the filter's one sigma".into(),
+        x_max: span,
+        y_desc: "Angle [deg]".into(),
+        y: YAxis::Log(floor, decade_up(max * 1.05).max(floor * 10.0)),
+        series: att,
+        hlines: vec![],
+        hline_name: String::new(),
+        vlines: vec![],
+        vline_name: String::new(),
+    })
+}
+
 /// Draw the figures of the run in `dir` into `dir`, with `label` in the titles.
 ///
-/// Writes `rates`, `rates_log` and, when `flight_status.csv` is present, `inputs` and
-/// (unless every `f_norm` is zero or the column is absent) `residual`, each as `.png` and
-/// `.svg`. Returns the paths written.
+/// Writes `rates`, `rates_log` and, when `flight_status.csv` is present, `inputs`, (unless
+/// every `f_norm` is zero or the column is absent) `residual` and, when it has the
+/// estimator's columns, `estimator`, each as `.png` and `.svg`. Returns the paths written.
 pub fn plot_run(dir: &Path, label: &str) -> Result<Vec<PathBuf>, PlotError> {
     let run = load_run(dir)?;
     let mut out = Vec::new();
@@ -447,6 +548,9 @@ pub fn plot_run(dir: &Path, label: &str) -> Result<Vec<PathBuf>, PlotError> {
             if let Some(fig) = residual_figure(&run, status, f, label) {
                 fig.save(dir, "residual", &mut out)?;
             }
+        }
+        if let Some(est) = load_estimator(dir)? {
+            estimator_figure(&run, &est, label).save(dir, "estimator", &mut out)?;
         }
     }
     Ok(out)

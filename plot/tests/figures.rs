@@ -301,3 +301,113 @@ fn malformed_csv_names_line() {
         Err(plot::PlotError::Io { .. })
     ));
 }
+
+/// The estimator's error about z at `t` s in the synthetic run below, deg: 30 deg decaying to
+/// a 1 deg floor.
+fn synthetic_error_deg(t: f64) -> f64 {
+    1.0 + 29.0 * (-t / 600.0).exp()
+}
+
+/// A quaternion `[w, x, y, z]` of `deg` degrees about z.
+fn about_z(deg: f64) -> [f64; 4] {
+    let h = deg.to_radians() / 2.0;
+    [h.cos(), 0.0, 0.0, h.sin()]
+}
+
+/// A 60-minute run with the estimator's columns: the body turns about z, the estimate lags it
+/// by [`synthetic_error_deg`], its bias converges on the true one; the filter does not run
+/// for the first 2 s, and a few steps have no estimate (empty fields).
+fn write_estimator_run(dir: &Path) {
+    let mut s = String::from(TRUTH_HEADER);
+    s.push_str(",gyro_bias_x_deg_s,gyro_bias_y_deg_s,gyro_bias_z_deg_s\n");
+    let true_bias = |t: f64| [0.05, -0.03 + 1e-6 * t, 0.02];
+    for i in 0..=3600 {
+        let t = i as f64;
+        let q = about_z(0.5 * t);
+        let b = true_bias(t);
+        writeln!(
+            s,
+            "{t},0,0,0.0087,0,0,0.5,{},{},{},{},7000,0,0,2e4,1e4,-3e4,2e4,1e4,-3e4,0,{},{},{}",
+            q[0], q[1], q[2], q[3], b[0], b[1], b[2]
+        )
+        .unwrap();
+    }
+    std::fs::write(dir.join("truth.csv"), s).unwrap();
+    let mut s = format!(
+        "{STATUS_HEADER},bias_x_deg_s,bias_y_deg_s,bias_z_deg_s,est_running,est_qw,est_qx,est_qy,est_qz,est_att_sigma_deg\n"
+    );
+    for k in 0..=36_000 {
+        let t = k as f64 * 0.1;
+        write!(s, "{k},{t},0.1,0,0,Detumble,0,0,0,0,0,10").unwrap();
+        if k % 997 == 500 {
+            s.push_str(",,,,,,,,,\n");
+            continue;
+        }
+        if t < 2.0 {
+            s.push_str(",0,0,0,0,1,0,0,0,0\n");
+            continue;
+        }
+        let g = 1.0 - (-t / 900.0).exp();
+        let b = true_bias(t).map(|x| g * x);
+        let e = synthetic_error_deg(t);
+        let q = about_z(0.5 * t - e);
+        writeln!(
+            s,
+            ",{},{},{},1,{},{},{},{},{}",
+            b[0],
+            b[1],
+            b[2],
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            1.5 * e
+        )
+        .unwrap();
+    }
+    std::fs::write(dir.join("flight_status.csv"), s).unwrap();
+}
+
+#[test]
+fn estimator_figure_only_with_its_columns() {
+    let dir = TempDir::new("estimator");
+    write_estimator_run(&dir);
+    let files = plot::plot_run(&dir, "estimator run").unwrap();
+    assert_eq!(
+        names(&files)[4..],
+        ["inputs.png", "inputs.svg", "estimator.png", "estimator.svg"]
+    );
+    check_png(&dir.join("estimator.png"));
+    check_svg(
+        &dir.join("estimator.svg"),
+        &[
+            "Gyro bias [deg/s]",
+            "estimate x",
+            "true z",
+            "Attitude error",
+            "estimator run",
+        ],
+    );
+    let e = plot::load_estimator(&dir).unwrap().expect("the columns");
+    // Every truth row from 2 s on has a step at its time, except those of the empty steps.
+    let err = &e.attitude_error_deg;
+    assert!(err.len() > 3500 && err.len() < 3599, "{}", err.len());
+    assert!(
+        err.iter().all(|p| p.0 >= 2.0),
+        "not running at {:?}",
+        err[0]
+    );
+    for &(t, a) in err {
+        assert!((a - synthetic_error_deg(t)).abs() < 1e-6, "{t}: {a}");
+    }
+    // Steps whose filter does not run are no estimate.
+    assert!(e.bias_deg_s[0][..20].iter().all(|x| x.is_nan()));
+    assert!(e.bias_deg_s[0][20].is_finite());
+
+    // Without the columns: no figure, no data.
+    let plain = TempDir::new("no-estimator");
+    write_run(&plain, true, 10);
+    assert!(plot::load_estimator(&plain).unwrap().is_none());
+    let files = plot::plot_run(&plain, "plain").unwrap();
+    assert!(names(&files).iter().all(|n| !n.starts_with("estimator")));
+}
