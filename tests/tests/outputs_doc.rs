@@ -65,9 +65,22 @@ fn assert_documented(what: &str, missing: Vec<String>) {
 }
 
 fn run_folder(controller: ControllerChoice, name: &str) -> PathBuf {
+    run_folder_with(controller, name, false)
+}
+
+/// [`run_folder`], with `[flight.estimator]` on if `estimator` (its columns and figure).
+fn run_folder_with(controller: ControllerChoice, name: &str, estimator: bool) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("it-outputs-doc-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let mut o = RunOptions::paper(controller);
+    if estimator {
+        let f = flight::FlightConfig::from_toml_str("[estimator]\nenabled = true\n");
+        o.flight = flight::FlightConfig {
+            controller,
+            ..f.expect("the estimator's settings")
+        };
+        assert!(o.flight.estimator.is_some());
+    }
     o.scenario.sim.duration_s = 120.0;
     o.out_dir = Some(dir.clone());
     o.flight_bus_log = true;
@@ -79,12 +92,18 @@ fn run_folder(controller: ControllerChoice, name: &str) -> PathBuf {
 #[test]
 fn every_file_column_and_key_written_is_documented() {
     let doc = doc();
-    for (controller, name) in [
-        (ControllerChoice::Bdot, "bdot"),
-        (ControllerChoice::Mpc, "mpc"),
+    for (controller, name, estimator) in [
+        (ControllerChoice::Bdot, "bdot", false),
+        (ControllerChoice::Mpc, "mpc", false),
+        (ControllerChoice::Mpc, "mpc-estimator", true),
     ] {
-        let dir = run_folder(controller, name);
+        let dir = run_folder_with(controller, name, estimator);
         let figures = plot::plot_run(&dir, name).expect("the figures");
+        let drawn = figures.iter().any(|f| f.ends_with("estimator.png"));
+        assert_eq!(
+            drawn, estimator,
+            "{name}: the estimator figure: {figures:?}"
+        );
         assert!(figures.len() >= 4, "{figures:?}");
         // A figure is named by its stem (each is written as .png and .svg).
         let files: BTreeSet<String> = std::fs::read_dir(&dir)
