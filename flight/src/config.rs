@@ -54,9 +54,10 @@ pub struct FlightToml {
     pub estimator: EstimatorToml,
     /// `[flight.declare]`: when the node declares itself detumbled.
     pub declare: DeclareToml,
-    /// What the MPC does while its gyro is lost and the magnetometer is not: `"bdot"`
-    /// (default: B-dot on the magnetometer, with `[flight.bdot]`'s settings) or `"off"`
-    /// (safe mode, torquer off).
+    /// What the MPC does while its gyro is lost and the magnetometer is not: `"off"`
+    /// (default: safe mode, torquer off) or `"bdot"` (B-dot on the magnetometer, with
+    /// `[flight.bdot]`'s settings). The default is the one that detumbled more members when
+    /// the gyro came back (README, "Realistic hardware").
     pub gyro_fallback: GyroFallback,
 }
 
@@ -65,9 +66,9 @@ pub struct FlightToml {
 #[serde(rename_all = "lowercase")]
 pub enum GyroFallback {
     /// B-dot on the magnetometer (it damps y and z and needs no gyro).
-    #[default]
     Bdot,
     /// Safe mode: the torquer off until the gyro is back.
+    #[default]
     Off,
 }
 
@@ -450,7 +451,7 @@ impl Default for FlightConfig {
             schedule: None,
             estimator: None,
             declare: DeclareSettings::default(),
-            gyro_fallback: GyroFallback::Bdot,
+            gyro_fallback: GyroFallback::Off,
         }
     }
 }

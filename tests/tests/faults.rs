@@ -82,8 +82,8 @@ fn mpc_detumbles_with_5_percent_frame_loss() {
     assert_eq!(st.detumbled, 8, "{st:?}");
 }
 
-/// With `gyro_fallback = "off"` the flight software goes to safe mode while the gyro is dead,
-/// and comes back after.
+/// With `gyro_fallback = "off"` (the default) the flight software goes to safe mode while the
+/// gyro is dead, and comes back after.
 #[test]
 fn safe_mode_while_a_sensor_is_dead() {
     let mut o = paper(ControllerChoice::Mpc, 1.0);
@@ -120,13 +120,14 @@ fn safe_mode_while_a_sensor_is_dead() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The default: while the MPC's gyro is dead, the fallback B-dot commands from the
+/// With `gyro_fallback = "bdot"`: while the MPC's gyro is dead, the fallback B-dot commands from the
 /// magnetometer (FlightStatus: controller B-dot, mode Detumble, the gyro-stale fault), never
 /// safe mode; the MPC is back once the gyro is (one step after its first frame, which the
 /// E2E checker rejects as a counter jump).
 #[test]
 fn bdot_on_the_magnetometer_while_the_gyro_is_dead() {
     let mut o = paper(ControllerChoice::Mpc, 1.0);
+    o.flight.gyro_fallback = flight::config::GyroFallback::Bdot;
     o.scenario.faults.gyro.dead_s = Some([30.0, 40.0]);
     let dir = std::env::temp_dir().join(format!("hil-fallback-{}", std::process::id()));
     o.out_dir = Some(dir.clone());

@@ -178,14 +178,10 @@ impl Node {
             },
             declare: DeclareSettings::default(),
         };
-        // As the host's default (`gyro_fallback = "bdot"`): B-dot while the MPC's gyro is lost.
-        let core = match law {
-            Law::Mpc => StepCore::new(settings, controller)
-                .with_fallback(Bdot::new(BdotSettings::default())),
-            Law::Bdot => StepCore::new(settings, controller),
-        };
+        // As the host's default (`gyro_fallback = "off"`): no fallback law, safe mode while
+        // the MPC's gyro is lost.
         Self {
-            core,
+            core: StepCore::new(settings, controller),
             ticks_per_s,
             counts: Counts::default(),
         }

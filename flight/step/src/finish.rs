@@ -182,7 +182,7 @@ impl<C: Controller> StepCore<C> {
     /// Runs the law on the held samples (fresh ones present), or holds its last output
     /// (B-dot: until the next fresh magnetometer sample), and judges the output. With
     /// `fallback`, the MPC's gyro is lost: the fallback B-dot runs on the magnetometer, and the
-    /// estimator gets no rate (it holds the last one).
+    /// estimator is not stepped (it restarts after the gap, as after safe mode).
     fn run_law<K: Clock>(
         &mut self,
         step: &OpenStep,
@@ -199,10 +199,13 @@ impl<C: Controller> StepCore<C> {
         let schedule = self.settings.schedule;
         let measured = self.last_gyro.map(|g| g.1.rate_rad_s).filter(|_| !fallback);
         let mut b_body_t = self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]);
-        // The estimator takes the magnetometer only on the steps that took a valid sample.
+        // The estimator takes the magnetometer only on the steps that took a valid sample. It
+        // sits out a lost gyro, as in safe mode: propagated with a held rate, its magnetometer
+        // updates would teach it a false bias; after the gap it starts afresh.
         let estimate = self
             .estimator
             .as_mut()
+            .filter(|_| !fallback)
             .map(|e| e.step(t, measured, mag_taken.then_some(b_body_t)));
         let omega = match estimate {
             Some(e) => e.omega_rad_s,
