@@ -91,13 +91,13 @@ pub const ESTIMATOR_CSV_HEADER: &str = "bias_x_deg_s,bias_y_deg_s,bias_z_deg_s,b
 const ESTIMATOR_CSV_FIELDS: usize = 17;
 
 /// Header of the per-step CSV.
-pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,residual_evals,trigger,faults,compute_time_us,detumbled";
+pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,residual_evals,trigger,faults,detumbled,compute_time_us";
 
 impl StepRecord {
     /// The record as a CSV row matching [`STEP_CSV_HEADER`].
     pub fn csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{:?},{},{},{},{},{},{},{},{:.3},{}",
+            "{},{},{},{},{},{:?},{},{},{},{},{},{},{},{},{:.3}",
             self.tick,
             self.t_s,
             self.m_x_am2,
@@ -111,8 +111,9 @@ impl StepRecord {
             self.output.residual_evals,
             RecoveryReason::from_code(self.output.trigger).name(),
             self.faults,
-            self.compute_time_s * 1e6,
-            self.detumbled as u8
+            self.detumbled as u8,
+            // Last: the one measured column, which comparisons of runs strip.
+            self.compute_time_s * 1e6
         )
     }
 
