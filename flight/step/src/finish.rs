@@ -35,6 +35,12 @@ impl LawRun {
     }
 }
 
+/// Whether a sample taken at `sampled_at` is at most `max_age` old at `t`. A sample from
+/// after `t` (a negative age) is no better than a stale one.
+fn young_enough(t: f64, sampled_at: Option<f64>, max_age: f64) -> bool {
+    sampled_at.is_some_and(|ts| (-1e-9..=max_age + 1e-9).contains(&(t - ts)))
+}
+
 /// Whether every real of `o` is finite (the command, the dummy input and the residual norm).
 fn finite(o: &Output) -> bool {
     o.m_x_am2.is_finite() && o.v.is_finite() && o.f_norm.is_finite()
@@ -83,12 +89,7 @@ impl<C: Controller> StepCore<C> {
         if run.output.recovered {
             faults |= fault::SOLVER_RECOVERED;
         }
-        let law = if fallback {
-            ControllerKind::Bdot
-        } else {
-            self.settings.law
-        };
-        let mode = self.mode(valid, law, &run.output);
+        let mode = self.mode(valid, self.law(fallback), &run.output);
         let m_x = self.command(valid, measuring, &run.output);
         let detumbled = self.declare_detumbled(t, valid, run.rates_rad_s);
         let mut a = StepAnswer {
@@ -146,20 +147,16 @@ impl<C: Controller> StepCore<C> {
     fn sample_faults(&mut self, t: f64) -> u8 {
         let max_age = self.settings.max_sample_age_s;
         let mut faults = 0u8;
-        // A sample from after this step (a negative age) is no better than a stale one.
-        let age_ok =
-            |s: Option<f64>| s.is_some_and(|ts| (-1e-9..=max_age + 1e-9).contains(&(t - ts)));
-        if self.settings.law == ControllerKind::Mpc && !age_ok(self.last_gyro.map(|x| x.0)) {
+        if self.settings.law == ControllerKind::Mpc
+            && !young_enough(t, self.last_gyro.map(|x| x.0), max_age)
+        {
             faults |= fault::GYRO_STALE;
         }
         // A schedule takes one clean sample per cycle: its age may grow by a cycle.
         let cycle_s = self.settings.schedule.map_or(0.0, |s| {
             s.cycle_periods as f64 * self.syncs.period().unwrap_or(0.0)
         });
-        let mag_age_ok = self
-            .last_mag
-            .is_some_and(|(ts, _)| (-1e-9..=max_age + cycle_s + 1e-9).contains(&(t - ts)));
-        if !mag_age_ok {
+        if !young_enough(t, self.last_mag.map(|x| x.0), max_age + cycle_s) {
             faults |= fault::MAG_STALE;
         }
         let sat = self
@@ -191,11 +188,7 @@ impl<C: Controller> StepCore<C> {
         clock: &K,
     ) -> LawRun {
         let t = step.sync.time_s;
-        let law = if fallback {
-            ControllerKind::Bdot
-        } else {
-            self.settings.law
-        };
+        let law = self.law(fallback);
         let schedule = self.settings.schedule;
         let measured = self.last_gyro.map(|g| g.1.rate_rad_s).filter(|_| !fallback);
         let mut b_body_t = self.last_mag.map(|m| m.1.field_t).unwrap_or([0.0; 3]);
@@ -257,9 +250,7 @@ impl<C: Controller> StepCore<C> {
     /// the gyro, so it may hold an old one).
     fn declare_detumbled(&mut self, t: f64, valid: bool, rates: Option<[f64; 3]>) -> bool {
         let max_age = self.settings.max_sample_age_s;
-        let gyro_current = self
-            .last_gyro
-            .is_some_and(|(ts, _)| (-1e-9..=max_age + 1e-9).contains(&(t - ts)));
+        let gyro_current = young_enough(t, self.last_gyro.map(|x| x.0), max_age);
         let rates = rates.filter(|_| valid && gyro_current);
         self.declare.step(&self.settings.declare, t, rates)
     }
@@ -292,6 +283,16 @@ impl<C: Controller> StepCore<C> {
             non_finite: false,
             estimate: None,
             rates_rad_s: None,
+        }
+    }
+
+    /// The law that runs this step: the fallback B-dot while the MPC's gyro is lost, else the
+    /// configured one.
+    fn law(&self, fallback: bool) -> ControllerKind {
+        if fallback {
+            ControllerKind::Bdot
+        } else {
+            self.settings.law
         }
     }
 
