@@ -571,12 +571,17 @@ impl<B: CanBus> CanBus for CspBus<B> {
     }
 
     async fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
-        let deadline = std::time::Instant::now() + timeout;
+        self.recv_until(std::time::Instant::now() + timeout).await
+    }
+
+    async fn recv_until(
+        &mut self,
+        deadline: std::time::Instant,
+    ) -> Result<Option<CanFrame>, BusError> {
         loop {
-            let left = deadline.saturating_duration_since(std::time::Instant::now());
-            // The inner bus's timeout is ours: under the virtual bus's virtual time it fires
+            // The inner bus's deadline is ours: under the virtual bus's virtual time it fires
             // early on purpose, and waiting on for the wall clock would defeat that.
-            let Some(f) = self.inner.recv_timeout(left).await? else {
+            let Some(f) = self.inner.recv_until(deadline).await? else {
                 return Ok(None);
             };
             if let Some(native) = self.take(f) {
@@ -649,6 +654,16 @@ impl<B: CanBus> CanBus for TransportBus<B> {
         match self {
             TransportBus::Native(b) => b.recv_timeout(timeout).await,
             TransportBus::Csp(c) => c.recv_timeout(timeout).await,
+        }
+    }
+
+    async fn recv_until(
+        &mut self,
+        deadline: std::time::Instant,
+    ) -> Result<Option<CanFrame>, BusError> {
+        match self {
+            TransportBus::Native(b) => b.recv_until(deadline).await,
+            TransportBus::Csp(c) => c.recv_until(deadline).await,
         }
     }
 

@@ -154,6 +154,9 @@ pub struct FaultyBus<B> {
     rng: ChaCha20Rng,
     held: VecDeque<(CanFrame, usize)>,
     counts: FaultCounts,
+    /// `spec.is_active()`: without faults a frame passes straight through (no draws, which
+    /// only decide faults; a chacha draw per frame was a tenth of the bus path).
+    active: bool,
 }
 
 impl<B: CanBus> FaultyBus<B> {
@@ -162,6 +165,7 @@ impl<B: CanBus> FaultyBus<B> {
         let rng = ChaCha20Rng::seed_from_u64(spec.seed);
         Self {
             inner,
+            active: spec.is_active(),
             spec,
             rng,
             held: VecDeque::new(),
@@ -194,6 +198,9 @@ impl<B: CanBus> FaultyBus<B> {
 impl<B: CanBus> CanBus for FaultyBus<B> {
     async fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
         self.counts.frames += 1;
+        if !self.active {
+            return self.inner.send(frame).await;
+        }
         let n = self.counts.frames;
         let s = &self.spec;
         if s.burst_every_frames > 0
@@ -245,6 +252,13 @@ impl<B: CanBus> CanBus for FaultyBus<B> {
 
     async fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
         self.inner.recv_timeout(timeout).await
+    }
+
+    async fn recv_until(
+        &mut self,
+        deadline: std::time::Instant,
+    ) -> Result<Option<CanFrame>, BusError> {
+        self.inner.recv_until(deadline).await
     }
 
     fn interface(&self) -> &str {

@@ -104,6 +104,19 @@ pub trait CanBus: Send {
             }
         }
     }
+    /// Waits for the next frame until `deadline`; `Ok(None)` when it passed. A frame already
+    /// received is returned whatever the time: a caller holding a deadline reads no clock
+    /// while frames are waiting (the in-process bus's lockstep, where a clock read per frame
+    /// was a tenth of the loop).
+    fn recv_until(
+        &mut self,
+        deadline: std::time::Instant,
+    ) -> impl Future<Output = Result<Option<CanFrame>, BusError>> + Send {
+        async move {
+            self.recv_timeout(deadline.saturating_duration_since(std::time::Instant::now()))
+                .await
+        }
+    }
     /// The interface name, for logs ("virtual" for the in-process bus).
     fn interface(&self) -> &str;
 }
@@ -158,6 +171,17 @@ impl CanBus for AnyBus {
             AnyBus::Virtual(n) => n.recv_timeout(timeout).await,
             #[cfg(target_os = "linux")]
             AnyBus::SocketCan(s) => s.recv_timeout(timeout).await,
+        }
+    }
+
+    async fn recv_until(
+        &mut self,
+        deadline: std::time::Instant,
+    ) -> Result<Option<CanFrame>, BusError> {
+        match self {
+            AnyBus::Virtual(n) => n.recv_until(deadline).await,
+            #[cfg(target_os = "linux")]
+            AnyBus::SocketCan(s) => s.recv_until(deadline).await,
         }
     }
 

@@ -244,7 +244,15 @@ impl CanBus for Node {
     }
 
     async fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
+        // A waiting frame needs no deadline, so no clock read.
+        if let Some(f) = self.try_recv() {
+            return Ok(Some(f));
+        }
         self.wait(Some(Instant::now() + timeout)).await
+    }
+
+    async fn recv_until(&mut self, deadline: Instant) -> Result<Option<CanFrame>, BusError> {
+        self.wait(Some(deadline)).await
     }
 
     fn interface(&self) -> &str {

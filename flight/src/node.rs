@@ -437,6 +437,9 @@ impl FlightNode {
             opened: Instant::now(),
             last_step: Instant::now(),
         };
+        // At most two a frame (a Sync finishes the open step and may complete its own); one
+        // buffer for the run, drained by each frame: no allocation per frame.
+        let mut answers = Vec::with_capacity(2);
         loop {
             let frame = match self.wait_frame(bus, &clock).await? {
                 Waited::Frame(f) => f,
@@ -452,10 +455,11 @@ impl FlightNode {
             };
             self.report.frames_received += 1;
             self.log_frame(&frame)?;
-            // At most two: a Sync finishes the open step and may complete its own.
-            let mut answers = Vec::with_capacity(2);
             let intake = self.core.on_frame(&frame, &WallClock, |a| answers.push(a));
-            if self.take_intake(bus, intake, answers, &mut clock).await? {
+            if self
+                .take_intake(bus, intake, &mut answers, &mut clock)
+                .await?
+            {
                 return Ok(self.report());
             }
         }
@@ -470,12 +474,13 @@ impl FlightNode {
         clock: &StepClock,
     ) -> Result<Waited, FlightError> {
         let received = if self.core.open_tick().is_some() {
-            let deadline = wait_s(
-                self.cfg.step_deadline_s,
-                crate::config::limits::STEP_DEADLINE_MS / 1e3,
-            )
-            .saturating_sub(clock.opened.elapsed());
-            match bus.recv_timeout(deadline).await {
+            let deadline = clock.opened
+                + wait_s(
+                    self.cfg.step_deadline_s,
+                    crate::config::limits::STEP_DEADLINE_MS / 1e3,
+                );
+            // A deadline, not a timeout: no clock read while frames are waiting.
+            match bus.recv_until(deadline).await {
                 Ok(Some(f)) => Ok(f),
                 Ok(None) => return Ok(Waited::Deadline),
                 Err(e) => Err(e),
@@ -486,7 +491,7 @@ impl FlightNode {
                 None => (self.cfg.wait_start_s, WAIT_START_S),
                 Some(_) => (self.cfg.peer_timeout_s, PEER_TIMEOUT_S),
             };
-            let left = wait_s(limit, max).saturating_sub(clock.last_step.elapsed());
+            let deadline = clock.last_step + wait_s(limit, max);
             // Ran out (on the wall clock, or the bus's virtual time fired it).
             let silent = match self.core.last_sync() {
                 None => FlightError::NoPlant { waited_s: limit },
@@ -496,10 +501,7 @@ impl FlightNode {
                     t_s,
                 },
             };
-            if left.is_zero() {
-                return Err(silent);
-            }
-            match bus.recv_timeout(left).await {
+            match bus.recv_until(deadline).await {
                 Ok(Some(f)) => Ok(f),
                 Ok(None) => return Err(silent),
                 Err(e) => Err(e),
@@ -523,10 +525,10 @@ impl FlightNode {
         &mut self,
         bus: &mut B,
         intake: Intake,
-        answers: Vec<StepAnswer<Instant>>,
+        answers: &mut Vec<StepAnswer<Instant>>,
         clock: &mut StepClock,
     ) -> Result<bool, FlightError> {
-        let mut answers = answers.into_iter();
+        let mut answers = answers.drain(..);
         match intake {
             Intake::SyncDropped(s) => {
                 self.report.unmatched += 1;
@@ -543,7 +545,9 @@ impl FlightNode {
                 finished_prev,
                 restart_from,
             } => {
-                clock.last_step = Instant::now();
+                let now = Instant::now();
+                clock.last_step = now;
+                clock.opened = now;
                 if finished_prev {
                     let prev = answers.next().expect("the closed step's answer");
                     if self.answer(bus, prev).await? {
@@ -557,7 +561,11 @@ impl FlightNode {
                         sync.tick, sync.time_s, from.0, from.1
                     ));
                 }
-                clock.opened = Instant::now();
+                if finished_prev {
+                    // The closed step's answer took its time; this step's deadline runs
+                    // from now.
+                    clock.opened = Instant::now();
+                }
             }
             Intake::Unmatched => self.report.unmatched += 1,
             Intake::PlantFinished => {

@@ -1,5 +1,7 @@
 //! One closed-loop run and its summary.
 
+mod eager;
+
 use bus::candump;
 use bus::csp::{CspAddrs, Transport, TransportBus};
 use bus::faults::{FaultCounts, FaultyBus};
@@ -646,7 +648,7 @@ async fn run_on_bus(
     // The monitor only listens: the run is the same with it (under CSP it sees the CFP
     // frames of the wire, not native ones).
     let monitor_node = opts.monitor.then(|| bus.connect());
-    let nodes = both_nodes(plant, flight, &mut pb, &mut fb, stop);
+    let nodes = eager::Eager::new(both_nodes(plant, flight, &mut pb, &mut fb, stop));
     let (p, f) = match monitor_node {
         None => nodes.await,
         Some(mut node) => {

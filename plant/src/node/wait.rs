@@ -34,10 +34,15 @@ fn poll_once<F: Future>(fut: F) -> Option<F::Output> {
 /// How long the flight side has been silent, against the limit after which the board counts
 /// as gone. Armed by the first frame from the flight side: a board that has not started yet
 /// is waited for as before (a person may start the plant first), one that stops is not.
+///
+/// A frame is stamped when the watch is next asked ([`BoardWatch::lost`], once a step), not
+/// as it comes: a clock read for every frame cost more than the step's B-dot law. The silence
+/// is so measured short by at most one step's wait.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct BoardWatch {
     limit: Option<Duration>,
     last_heard: Option<Instant>,
+    heard_unstamped: bool,
 }
 
 impl BoardWatch {
@@ -46,18 +51,23 @@ impl BoardWatch {
         Self {
             limit,
             last_heard: None,
+            heard_unstamped: false,
         }
     }
 
-    /// A frame from the flight side came now.
+    /// A frame from the flight side came.
     pub(super) fn heard(&mut self) {
-        self.last_heard = Some(Instant::now());
+        self.heard_unstamped = true;
     }
 
     /// The silence so far, if it has lasted the limit.
-    pub(super) fn lost(&self) -> Option<Duration> {
-        let (limit, heard) = (self.limit?, self.last_heard?);
-        let silent = heard.elapsed();
+    pub(super) fn lost(&mut self) -> Option<Duration> {
+        let limit = self.limit?;
+        let now = Instant::now();
+        if std::mem::take(&mut self.heard_unstamped) {
+            self.last_heard = Some(now);
+        }
+        let silent = now.saturating_duration_since(self.last_heard?);
         (silent >= limit).then_some(silent)
     }
 }
@@ -243,24 +253,24 @@ impl PlantNode {
         }
     }
 
-    /// The next frame before `deadline`, if one comes; transient bus errors are counted,
-    /// logged and waited out.
+    /// The next frame before `deadline`, if one comes (one already waiting is taken whatever
+    /// the time); transient bus errors are counted, logged and waited out.
     pub(super) async fn recv_until<B: CanBus>(
         &mut self,
         bus: &mut B,
         deadline: Instant,
     ) -> Result<Option<CanFrame>, PlantError> {
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Ok(None);
-            }
-            match bus.recv_timeout(left).await {
+            match bus.recv_until(deadline).await {
                 Ok(None) => return Ok(None),
                 Ok(Some(f)) => return Ok(Some(f)),
                 Err(e) if e.is_transient() => {
                     self.report.bus_errors += 1;
                     self.log(&format!("{e} (continuing)"));
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        return Ok(None);
+                    }
                     tokio::time::sleep(Duration::from_millis(50).min(left)).await;
                 }
                 Err(e) => return Err(e.into()),
