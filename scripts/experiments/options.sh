@@ -60,3 +60,11 @@ opt_number() {
   [[ "$2" =~ ^([0-9]+\.?[0-9]*|\.[0-9]+)$ ]] && [[ ! "$2" =~ ^[0.]+$ ]] ||
     opt_fail "$1 needs a number > 0, got '$2'"
 }
+
+# DIR: a new folder of this call's own inside DIR (DIR made if missing), its path on stdout.
+# A script writes only there, so nothing already in DIR (an earlier call's results, a user's
+# files) is replaced, and it never needs hil's --force.
+opt_run_dir() {
+  mkdir -p "$1" || opt_fail "cannot create $1"
+  mktemp -d "$1/run-XXXX" || opt_fail "cannot create a folder in $1"
+}
