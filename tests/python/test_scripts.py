@@ -13,6 +13,8 @@ ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = ROOT / "scripts"
 
 OPTION_SCRIPTS = [
+    "experiments/bias-budget",
+    "experiments/estimator-ensemble",
     "experiments/f32-ensemble",
     "experiments/mpc-sweep",
     "experiments/pwm-ensemble",
