@@ -111,13 +111,17 @@ impl EstimatorConfig {
     /// The estimator these settings describe (the table was checked: it builds).
     pub fn build(&self) -> AnyEstimator {
         // from_toml built it once already (the degree and epoch fit the table); a config
-        // made by hand that does not gets the defaults, which always build.
-        let s = Estimator::<f64>::new(self.settings)
-            .map_or_else(|_| EstimatorSettings::default(), |_| self.settings);
+        // made by hand that does not gets the defaults, which always build. Built once: each
+        // build parses the IGRF table.
+        fn one<R: flight_core::Real>(s: EstimatorSettings) -> Estimator<R> {
+            Estimator::new(s).unwrap_or_else(|_| {
+                Estimator::new(EstimatorSettings::default()).expect("the defaults build")
+            })
+        }
         if self.f64 {
-            AnyEstimator::F64(Estimator::new(s).expect("checked settings build"))
+            AnyEstimator::F64(one(self.settings))
         } else {
-            AnyEstimator::F32(Estimator::new(s).expect("checked settings build"))
+            AnyEstimator::F32(one(self.settings))
         }
     }
 }
