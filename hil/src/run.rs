@@ -398,10 +398,7 @@ impl Summary {
     /// The declaration in a few words: when, and against the truth.
     fn declaration_line(&self) -> String {
         let d = &self.declaration;
-        let verdict = serde_json::to_value(d.verdict)
-            .ok()
-            .and_then(|v| v.as_str().map(String::from))
-            .unwrap_or_default();
+        let verdict = d.verdict.name();
         match (d.declared_s, d.minus_truth_s) {
             (Some(t), Some(dt)) => format!(
                 "{:.1} min, {:+.1} min from the truth ({verdict})",

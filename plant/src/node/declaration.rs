@@ -94,6 +94,20 @@ pub enum Verdict {
     NotReported,
 }
 
+impl Verdict {
+    /// Its name in summary.json (`agrees`, `not_reported`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Verdict::Agrees => "agrees",
+            Verdict::Early => "early",
+            Verdict::Late => "late",
+            Verdict::Never => "never",
+            Verdict::Unfounded => "unfounded",
+            Verdict::NotReported => "not_reported",
+        }
+    }
+}
+
 /// The declaration's record in summary.json, ensemble lines and plant_report.json.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Declaration {
@@ -118,6 +132,14 @@ pub struct Declaration {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn verdict_names_are_the_json_ones() {
+        use Verdict::*;
+        for v in [Agrees, Early, Late, Never, Unfounded, NotReported] {
+            assert_eq!(serde_json::to_value(v).unwrap(), v.name());
+        }
+    }
 
     const THR: f64 = 0.1 * core::f64::consts::PI / 180.0;
 
