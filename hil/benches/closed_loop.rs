@@ -5,6 +5,9 @@
 //! three interleaved runs of each (medians). Without `--bench` (`cargo test --benches`) it only
 //! smoke-runs 30 simulated seconds.
 //!
+//! Cases: B-dot, the default MPC (f32, analytic Jacobians) and the same MPC problem in f64 with
+//! forward differences (`mpc_f64diff`), the default's baseline.
+//!
 //! * bus: `hil::run::run_in_process(&RunOptions::paper(c))`, lockstep, no output files: the
 //!   plant node and the flight node on the virtual bus, current-thread tokio runtime.
 //! * direct: the same `plant::Simulation` and the same controller (`FlightConfig::
@@ -129,7 +132,7 @@ fn main() {
         "closed loop, paper scenario, lockstep, no output files; {runs} interleaved run(s) each"
     );
     println!(
-        "{:<6} {:>8} {:>8} {:>9} {:>8} {:>10} {:>11} {:>8} {:>9} {:>9} {:>5}",
+        "{:<11} {:>8} {:>8} {:>9} {:>8} {:>10} {:>11} {:>8} {:>9} {:>9} {:>5}",
         "ctrl",
         "sim min",
         "bus s",
@@ -142,11 +145,18 @@ fn main() {
         "cpu ratio",
         "same"
     );
-    for (name, c) in [
-        ("bdot", ControllerChoice::Bdot),
-        ("mpc", ControllerChoice::Mpc),
+    // The third: the default MPC's problem in f64 with forward differences (the paper's
+    // C/GMRES, the default before f32), the baseline of issue 27's "<= 1.0x" goal.
+    for (name, c, f64_difference) in [
+        ("bdot", ControllerChoice::Bdot, false),
+        ("mpc", ControllerChoice::Mpc, false),
+        ("mpc_f64diff", ControllerChoice::Mpc, true),
     ] {
         let mut opts = RunOptions::paper(c);
+        if f64_difference {
+            opts.flight.mpc_precision = flight::config::MpcPrecision::F64;
+            opts.flight.mpc.jacobian = flight_core::mpc::Jacobian::Difference;
+        }
         if !bench {
             opts.scenario.sim.duration_s = 30.0;
         }
@@ -188,7 +198,7 @@ fn main() {
             (median(bus_cpu), median(dir_cpu))
         };
         println!(
-            "{name:<6} {:>8.1} {b:>8.3} {d:>9.3} {:>8.0} {:>10.0} {:>11.2} {bc:>8.3} {dc:>9.3} {:>9.2} {:>5}",
+            "{name:<11} {:>8.1} {b:>8.3} {d:>9.3} {:>8.0} {:>10.0} {:>11.2} {bc:>8.3} {dc:>9.3} {:>9.2} {:>5}",
             sim_s / 60.0,
             sim_s / b,
             sim_s / d,
