@@ -394,7 +394,38 @@ pub fn export_with(
     r
 }
 
-// Long: the MCAP file's schema, channel and message writes in file order (a merge of three
+/// The attitude error, truth vs the flight software's estimate, of a run with the estimator
+/// (`/estimator/attitude_error`, one message per truth row with an estimate at the same time):
+/// joined here from truth.csv and flight_status.csv, because the estimate is not on the bus
+/// and the plant never sees it. Empty for a run without the estimator.
+fn attitude_error_items(dir: &Path, offset_s: f64, report: &mut ExportReport) -> Vec<Item> {
+    let data = match plot::load_estimator(dir) {
+        Ok(Some(d)) => d,
+        Ok(None) => return Vec::new(),
+        Err(e) => {
+            report.skip(format!("the attitude error: {e}"));
+            return Vec::new();
+        }
+    };
+    data.attitude_error_deg
+        .iter()
+        .filter_map(|&(t, deg)| {
+            let mut m = Map::new();
+            m.insert("t_s".into(), json!(t));
+            m.insert(
+                "attitude_error_deg".into(),
+                serde_json::Number::from_f64(deg)?.into(),
+            );
+            Some(Item {
+                time_ns: ns(t + offset_s),
+                topic: "/estimator/attitude_error".into(),
+                fields: m,
+            })
+        })
+        .collect()
+}
+
+// Long: the MCAP file's schema, channel and message writes in file order (a merge of four
 // sorted sources).
 fn write_file(dir: &Path, bus_log: &(PathBuf, Format), out: &Path) -> Result<ExportReport, String> {
     let (bus_path, format) = (bus_log.0.clone(), bus_log.1);
@@ -425,23 +456,25 @@ fn write_file(dir: &Path, bus_log: &(PathBuf, Format), out: &Path) -> Result<Exp
         .create(BufWriter::new(file))
         .map_err(werr)?;
     let mut report = ExportReport::default();
+    let mut errors = attitude_error_items(dir, offset, &mut report).into_iter();
     let mut channels: BTreeMap<String, (u16, u32)> = BTreeMap::new();
     // Sources, each in time order; the next message is the earliest of their heads.
-    let mut heads: [Option<Item>; 3] = [None, None, None];
-    let mut fill = |k: usize, heads: &mut [Option<Item>; 3], report: &mut ExportReport| {
+    let mut heads: [Option<Item>; 4] = [None, None, None, None];
+    let mut fill = |k: usize, heads: &mut [Option<Item>; 4], report: &mut ExportReport| {
         if heads[k].is_none() {
             heads[k] = match k {
                 0 => bus.as_mut().and_then(|b| b.next_item(report)),
                 1 => truth.as_mut().and_then(|t| t.next_item(report)),
-                _ => status.as_mut().and_then(|s| s.next_item(report)),
+                2 => status.as_mut().and_then(|s| s.next_item(report)),
+                _ => errors.next(),
             };
         }
     };
     loop {
-        for k in 0..3 {
+        for k in 0..4 {
             fill(k, &mut heads, &mut report);
         }
-        let Some(k) = (0..3)
+        let Some(k) = (0..4)
             .filter(|&k| heads[k].is_some())
             .min_by_key(|&k| heads[k].as_ref().map(|i| i.time_ns))
         else {
@@ -491,6 +524,43 @@ mod tests {
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
         d
+    }
+
+    /// A run with the estimator gets the attitude error, truth vs estimate, at the truth
+    /// rows that have an estimate at the same time (not where the filter did not run).
+    #[test]
+    fn the_attitude_error_is_joined_from_both_logs() {
+        let d = folder("atterr");
+        let h = 0.5_f64.to_radians(); // a 1 deg rotation about z
+        std::fs::write(
+            d.join("truth.csv"),
+            format!(
+                "t_s,qw,qx,qy,qz\n0,1,0,0,0\n1,1,0,0,0\n2,{},0,0,{}\n",
+                h.cos(),
+                h.sin()
+            ),
+        )
+        .unwrap();
+        std::fs::write(
+            d.join("flight_status.csv"),
+            "t_s,est_running,bias_x_deg_s,bias_y_deg_s,bias_z_deg_s,est_qw,est_qx,est_qy,est_qz\n\
+             0,0,0,0,0,1,0,0,0\n1,1,0,0,0,1,0,0,0\n2,1,0,0,0,1,0,0,0\n",
+        )
+        .unwrap();
+        let out = d.join("run.mcap");
+        let r = export(&d, &out).unwrap();
+        assert_eq!(r.messages["/estimator/attitude_error"], 2, "{r:?}");
+        let bytes = std::fs::read(&out).unwrap();
+        let errs: Vec<Value> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .filter(|m| m.channel.topic == "/estimator/attitude_error")
+            .map(|m| serde_json::from_slice(&m.data).unwrap())
+            .collect();
+        assert_eq!(errs[0]["t_s"], 1.0);
+        assert!(errs[0]["attitude_error_deg"].as_f64().unwrap().abs() < 1e-6);
+        assert!((errs[1]["attitude_error_deg"].as_f64().unwrap() - 1.0).abs() < 1e-9);
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     /// Unreadable lines are skipped and counted; a frame that does not decode goes to
