@@ -146,7 +146,7 @@ fn main() {
         "same"
     );
     // The third: the default MPC's problem in f64 with forward differences (the paper's
-    // C/GMRES, the default before f32), the baseline of issue 27's "<= 1.0x" goal.
+    // C/GMRES, the default before f32), the baseline the default must not be slower than.
     for (name, c, f64_difference) in [
         ("bdot", ControllerChoice::Bdot, false),
         ("mpc", ControllerChoice::Mpc, false),
