@@ -348,7 +348,10 @@ pub struct GyroSettings {
 impl Default for GyroSettings {
     fn default() -> Self {
         // Realistic figures are MEMS-class (0.02 deg/s noise, ~0.05 deg/s bias); ideal mode
-        // is the paper's perfect measurement. Range = what the bus can carry.
+        // is the paper's perfect measurement. Range = what the bus can carry. The bias walk,
+        // 1e-5 rad/s/sqrt(s) (124 deg/h/sqrt(h)), is a pessimistic choice, not a datasheet
+        // figure; it sets the on-board bias estimate's error (docs/ESTIMATOR.md, the error
+        // budget).
         GyroSettings {
             mode: SensorMode::Ideal,
             sample_period_s: 0.1,
