@@ -263,11 +263,9 @@ impl PlantNode {
         if !frame.standard_id().is_some_and(|id| OWN_IDS.contains(&id)) {
             self.board.heard();
         }
-        if self.outputs.bus_log.is_some() {
-            let stamp = self.stamp();
-            if let Some(w) = self.outputs.bus_log.as_mut() {
-                w.write(stamp, frame)?;
-            }
+        let stamp = self.stamp();
+        if let Some(w) = self.outputs.bus_log.as_mut() {
+            w.write(stamp, frame)?;
         }
         // A command echoing neither this step's tick nor the previous one's is not applied
         // (`command_tick`) and must not become the counter reference either: a foreign node
