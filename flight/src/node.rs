@@ -87,8 +87,18 @@ pub struct StepRecord {
 /// its one-sigma uncertainty (deg) and the last magnetometer innovation (deg).
 pub const ESTIMATOR_CSV_HEADER: &str = "bias_x_deg_s,bias_y_deg_s,bias_z_deg_s,bias_sigma_x_deg_s,bias_sigma_y_deg_s,bias_sigma_z_deg_s,est_wx_deg_s,est_wy_deg_s,est_wz_deg_s,est_updates,est_running,est_qw,est_qx,est_qy,est_qz,est_att_sigma_deg,est_innovation_deg";
 
-/// Fields of [`ESTIMATOR_CSV_HEADER`].
-const ESTIMATOR_CSV_FIELDS: usize = 17;
+/// Fields of [`ESTIMATOR_CSV_HEADER`], counted from it.
+const ESTIMATOR_CSV_FIELDS: usize = {
+    let h = ESTIMATOR_CSV_HEADER.as_bytes();
+    let (mut n, mut i) = (1, 0);
+    while i < h.len() {
+        if h[i] == b',' {
+            n += 1;
+        }
+        i += 1;
+    }
+    n
+};
 
 /// Header of the per-step CSV.
 pub const STEP_CSV_HEADER: &str = "tick,t_s,mx_am2,v_am2,f_norm,mode,phase,switched,recovered,gmres_iterations,residual_evals,trigger,faults,detumbled,compute_time_us";
@@ -547,7 +557,6 @@ impl FlightNode {
             } => {
                 let now = Instant::now();
                 clock.last_step = now;
-                clock.opened = now;
                 if finished_prev {
                     let prev = answers.next().expect("the closed step's answer");
                     if self.answer(bus, prev).await? {
@@ -561,11 +570,8 @@ impl FlightNode {
                         sync.tick, sync.time_s, from.0, from.1
                     ));
                 }
-                if finished_prev {
-                    // The closed step's answer took its time; this step's deadline runs
-                    // from now.
-                    clock.opened = Instant::now();
-                }
+                // This step's deadline runs from after the closed step's answer, if one went.
+                clock.opened = if finished_prev { Instant::now() } else { now };
             }
             Intake::Unmatched => self.report.unmatched += 1,
             Intake::PlantFinished => {
