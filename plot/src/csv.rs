@@ -73,21 +73,22 @@ fn parse_value(s: &str) -> Option<f64> {
 /// Blank lines are skipped. A row with the wrong number of fields, or a wanted field
 /// that is not a number, is an error naming the (1-based) line.
 pub(crate) fn read_table(path: &Path, wanted: &[&str]) -> Result<Table, PlotError> {
-    let text = std::fs::read_to_string(path).map_err(|source| PlotError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    parse_table(path, &text, wanted, false)
+    read_table_opts(path, wanted, false)
 }
 
 /// [`read_table`], except that an empty field reads as NaN: the estimator's columns of
 /// `flight_status.csv` are empty on a step where the law did not run.
 pub(crate) fn read_table_with_gaps(path: &Path, wanted: &[&str]) -> Result<Table, PlotError> {
+    read_table_opts(path, wanted, true)
+}
+
+/// The file at `path` parsed by [`parse_table`] with `gaps`.
+fn read_table_opts(path: &Path, wanted: &[&str], gaps: bool) -> Result<Table, PlotError> {
     let text = std::fs::read_to_string(path).map_err(|source| PlotError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    parse_table(path, &text, wanted, true)
+    parse_table(path, &text, wanted, gaps)
 }
 
 /// Parse CSV text (see [`read_table`]; `gaps`: an empty field is NaN, see
